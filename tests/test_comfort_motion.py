@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+
+from twin.comfort.config import load_config
+from twin.comfort.motion import analyse_motion
+
+
+def ride(fs=1000.0, jerk=1.0, a_max=1.0, cruise_s=6.0, rest_s=3.0, sign=1.0, noise=0.0):
+    """Jerk-limited ride: ramps of `jerk`, plateaus of a_max 1 s, cruise, then mirror."""
+    ramp = a_max / jerk
+    seg = [(rest_s, 0), (ramp, jerk), (1.0, 0), (ramp, -jerk), (cruise_s, 0),
+           (ramp, -jerk), (1.0, 0), (ramp, jerk), (rest_s, 0)]
+    j = np.concatenate([np.full(int(round(d * fs)), v) for d, v in seg])
+    a = np.cumsum(j) / fs
+    rng = np.random.default_rng(0)
+    return sign * a + noise * rng.standard_normal(a.size), fs
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_jerk_ramp_of_1_gives_1(sign):
+    a, fs = ride(sign=sign)
+    m = analyse_motion(a, fs, load_config()["motion"])
+    assert m.motion.direction == int(sign)
+    assert m.motion.max_jerk_mps3 == pytest.approx(1.0, rel=0.01)
+    assert m.motion.max_acceleration_mps2 == pytest.approx(1.0, rel=0.01)
+    assert m.motion.max_deceleration_mps2 == pytest.approx(1.0, rel=0.01)
+    assert m.motion.a95_acceleration_mps2 == pytest.approx(1.0, rel=0.01)
+    # v_max = a*(ramp + plateau) = 2 m/s; distance by hand: each accel phase 0.5*2*3=3 m ..
+    assert m.motion.max_velocity_mps == pytest.approx(2.0, rel=0.01)
+    assert m.motion.v95_mps == pytest.approx(2.0, rel=0.01)
+    # accel phase 3 s symmetric about v=1: 3 m; cruise 6 s * 2 m/s: 12 m; decel 3 m
+    assert m.motion.travel_distance_m == pytest.approx(18.0, rel=0.01)
+    b = m.boundaries
+    assert b.travel_start_s == pytest.approx(3.0, abs=0.02)
+    assert b.travel_stop_s == pytest.approx(3.0 + 12.0, abs=0.02)
+    assert b.ride_start_s == pytest.approx(b.travel_start_s - 0.5)
+    assert b.ride_stop_s == pytest.approx(b.travel_stop_s + 0.5)
+    # 0.5 m after start: s = t^3/6 up to 1 s (1/6 m), then 1/6 + tau/2 + tau^2/2 = 0.5
+    tau = (-1 + np.sqrt(1 + 8 / 3)) / 2
+    assert b.inner_start_s - b.travel_start_s == pytest.approx(1 + tau, abs=0.02)
+
+
+def test_no_travel_returns_none():
+    rng = np.random.default_rng(1)
+    assert analyse_motion(0.01 * rng.standard_normal(5000), 500.0,
+                          load_config()["motion"]) is None

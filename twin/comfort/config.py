@@ -1,0 +1,102 @@
+"""Defaults of twin.comfort, read from ``config/comfort.toml`` and validated.
+
+The file holds every numeric default (boundaries, filters, bands); this module only
+knows which keys exist and of which type, so a typo or a wrong type in the file is an
+:class:`~twin.errors.InputError` naming the key and the file, not a silent default.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from functools import lru_cache
+from pathlib import Path
+
+from twin.errors import InputError
+
+DEFAULT_PATH = Path(__file__).resolve().parents[2] / "config" / "comfort.toml"
+
+WINDOWS = ("ride", "inner", "constant_velocity", "record")
+
+# section -> key -> expected type; float keys accept integers too.
+SCHEMA: dict[str, dict[str, type]] = {
+    "input": {"standard_gravity_mps2": float, "min_samples": int, "time_step_rtol": float},
+    "weighting": {"accuracy_band_hz": float, "max_deviation_db": float,
+                  "min_internal_rate_hz": float, "interpolation_attenuation_db": float},
+    "vibration": {"peak_interpolation_half_taps": int, "peak_interpolation_kaiser_beta": float,
+                  "window_x": str, "window_y": str, "window_z": str},
+    "motion": {"lowpass_hz": float, "lowpass_order": int, "detection_threshold_mps2": float,
+               "rest_band_mps2": float, "min_travel_m": float, "start_margin_s": float,
+               "distance_margin_m": float,
+               "constant_acceleration_fraction": float, "constant_velocity_fraction": float},
+    "vdi2057": {"perception_threshold_mps2": float, "barely_perceptible_low_mps2": float,
+                "barely_perceptible_high_mps2": float, "rule_of_thumb_a95_per_rms": float,
+                "rule_of_thumb_pkpk_per_rms": float},
+}
+
+
+def load_config(path: str | Path | None = None) -> dict:
+    """Read and validate a comfort configuration file.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The TOML file; ``config/comfort.toml`` of the project when omitted.
+
+    Returns
+    -------
+    dict
+        ``{section: {key: value}}`` with every key of :data:`SCHEMA` present; a fresh
+        copy, so callers may override values.
+    """
+    path = Path(path) if path is not None else DEFAULT_PATH
+    return copy.deepcopy(_load_cached(str(path)))
+
+
+@lru_cache(maxsize=8)
+def _load_cached(path: str) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            raw = tomllib.load(fh)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    return validate_config(raw, path)
+
+
+def validate_config(raw: dict, where: str) -> dict:
+    """Check sections, keys, types and ranges; return the validated dict."""
+    for section in raw:
+        if section not in SCHEMA:
+            raise InputError(f"{where}: unknown section [{section}] "
+                             f"(known: {', '.join(SCHEMA)})")
+    out: dict[str, dict] = {}
+    for section, keys in SCHEMA.items():
+        table = raw.get(section)
+        if not isinstance(table, dict):
+            raise InputError(f"{where}: missing section [{section}]")
+        for key in table:
+            if key not in keys:
+                raise InputError(f"{where}: [{section}] unknown key {key!r}")
+        out[section] = {}
+        for key, kind in keys.items():
+            if key not in table:
+                raise InputError(f"{where}: [{section}] missing key {key!r}")
+            out[section][key] = _checked(table[key], kind, f"{where}: [{section}] {key}")
+    for axis in "xyz":
+        name = out["vibration"][f"window_{axis}"]
+        if name not in WINDOWS:
+            raise InputError(f"{where}: [vibration] window_{axis} = {name!r}, "
+                             f"expected one of {', '.join(WINDOWS)}")
+    return out
+
+
+def _checked(value, kind: type, where: str):
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise InputError(f"{where} = {value!r}: expected {kind.__name__}")
+    if kind in (int, float) and not value > 0:
+        raise InputError(f"{where} = {value!r}: must be positive")
+    return value

@@ -1,0 +1,1 @@
+"""CLI command groups of the model and simulation."""

@@ -1,0 +1,325 @@
+"""Parameter sets: load, validate and derive the model geometry.
+
+A parameter set is a TOML file under ``config/`` (the default is
+``config/multi_rottweil.toml``: Table 1 of the paper plus the values the paper does not
+give, each marked "chosen"). Loading checks every key against :data:`SCHEMA` (known keys
+only, types, units in the key names, positive masses and stiffnesses, positive definite
+inertias) and raises :class:`~twin.errors.InputError` naming the file and the key.
+
+The loaded :class:`Params` holds the raw values and the derived points of the mechanism
+(model.md, "Points"), so no part of the code retypes a number from Table 1.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import os
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.errors import InputError
+
+SCHEMA_NAME = "multi-twin.params.v1"
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def config_dir() -> Path:
+    """The folder of parameter sets and scenarios (``$TWIN_CONFIG_DIR`` or ``config/``)."""
+    return Path(os.environ.get("TWIN_CONFIG_DIR", REPO_ROOT / "config"))
+
+
+def default_params_path() -> Path:
+    return config_dir() / "multi_rottweil.toml"
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What one key holds: its kind, its unit, whether the paper gives it."""
+
+    kind: str  # "float", "vec3", "int", "signs2", "str", "points"
+    unit: str
+    source: str  # "table1" or "chosen"
+    positive: bool = False
+    inertia: bool = False
+    description: str = ""
+
+
+T1, CH = "table1", "chosen"
+
+SCHEMA: dict[str, Spec] = {
+    "schema": Spec("str", "", "meta"),
+    "name": Spec("str", "", "meta"),
+    "geometry.O_to_Bs_m": Spec("vec3", "m", T1, description="O -> B_s"),
+    "geometry.O_to_Cs_m": Spec("vec3", "m", T1, description="O -> C_s"),
+    "geometry.Bs_to_Cs_m": Spec("vec3", "m", T1, description="B_s -> C_s"),
+    "geometry.Bs_to_Cbc_m": Spec("vec3", "m", T1, description="B_s -> C_bc"),
+    "geometry.P0_to_Cbc_m": Spec("vec3", "m", T1, description="P_0 -> C_bc"),
+    "geometry.Bs_to_Be_m": Spec("vec3", "m", T1, description="B_s -> B_e (|y|, |z|)"),
+    "geometry.Ceu_to_Be_m": Spec("vec3", "m", T1, description="C_eu -> B_e"),
+    "geometry.Eb_to_Ceu_m": Spec("vec3", "m", T1, description="E_b -> C_eu"),
+    "geometry.Cel_to_Es_m": Spec("vec3", "m", T1, description="C_el -> E_s"),
+    "geometry.Se_to_Cel_m": Spec("vec3", "m", T1, description="S_e -> C_el (|y|)"),
+    "signs.Bs_to_Be_z": Spec("int", "", CH, description="sign of z in B_s -> B_e"),
+    "signs.actuator_side_y": Spec("signs2", "", CH, description="y side of actuators 1, 2"),
+    "bearing.c_Nm_per_rad": Spec("vec3", "N m/rad", T1, positive=True,
+                                 description="torsional stiffness at B_s about x, y, z"),
+    "bearing.d_Nms_per_rad": Spec("vec3", "N m s/rad", T1, positive=True,
+                                  description="torsional damping at B_s about x, y, z"),
+    "gravity.g_m_per_s2": Spec("float", "m/s^2", T1, positive=True),
+    "bodies.frame_cabin.mass_kg": Spec("float", "kg", T1, positive=True),
+    "bodies.frame_cabin.inertia_kgm2": Spec("vec3", "kg m^2", T1, inertia=True),
+    "bodies.actuator_active.mass_kg": Spec("float", "kg", T1, positive=True),
+    "bodies.actuator_active.inertia_kgm2": Spec("vec3", "kg m^2", T1, inertia=True),
+    "bodies.actuator_passive.mass_kg": Spec("float", "kg", T1, positive=True),
+    "bodies.actuator_passive.inertia_kgm2": Spec("vec3", "kg m^2", T1, inertia=True),
+    "bodies.sledge.mass_kg": Spec("float", "kg", CH, positive=True),
+    "bodies.sledge.inertia_kgm2": Spec("vec3", "kg m^2", CH, inertia=True),
+    "guide.x_rollers_at_m": Spec("points", "m", CH, description="x-acting rollers, from C_s"),
+    "guide.y_rollers_at_m": Spec("points", "m", CH, description="y-acting rollers, from C_s"),
+    "guide.k_N_per_m": Spec("float", "N/m", CH, positive=True),
+    "guide.d_Ns_per_m": Spec("float", "N s/m", CH, positive=True),
+    "propulsion.k_z_N_per_m": Spec("float", "N/m", CH, positive=True),
+    "propulsion.d_z_Ns_per_m": Spec("float", "N s/m", CH, positive=True),
+    "actuator.stroke_axis": Spec("str", "", CH),
+    "actuator.force_sign": Spec("int", "", CH),
+    "imu.cabin.offset_from_P0_m": Spec("vec3", "m", CH),
+    "imu.cabin.mount_rpy_rad": Spec("vec3", "rad", CH),
+    "imu.sledge.offset_from_Cs_m": Spec("vec3", "m", CH),
+    "imu.sledge.mount_rpy_rad": Spec("vec3", "rad", CH),
+    "pmlsm.L_dq_H": Spec("float", "H", T1, positive=True),
+    "pmlsm.R_s_ohm": Spec("float", "ohm", T1, positive=True),
+    "pmlsm.lambda_af_Vs": Spec("float", "V s", T1, positive=True),
+    "pmlsm.pole_pitch_m": Spec("float", "m", T1, positive=True),
+    "pmlsm.pole_pairs": Spec("int", "", T1, positive=True),
+    "current_control.loop_rate_hz": Spec("float", "Hz", CH, positive=True),
+    "current_control.bandwidth_hz": Spec("float", "Hz", CH, positive=True),
+    "current_control.u_max_V": Spec("float", "V", CH, positive=True),
+}
+
+# Dampings may be zero (the energy test sets them so); stiffnesses and masses may not.
+ZERO_ALLOWED = {"bearing.d_Nms_per_rad", "guide.d_Ns_per_m", "propulsion.d_z_Ns_per_m"}
+
+
+def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
+    flat = {}
+    for key, value in tree.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, path + "."))
+        else:
+            flat[path] = value
+    return flat
+
+
+def _unflatten(flat: dict[str, Any]) -> dict:
+    tree: dict = {}
+    for path, value in flat.items():
+        node = tree
+        *parents, leaf = path.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    return tree
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+
+
+def _check_value(where: str, key: str, spec: Spec, value: Any) -> Any:
+    def bad(msg: str) -> InputError:
+        return InputError(f"{where}: key '{key}': {msg} (got {value!r})")
+
+    if spec.kind == "str":
+        if not isinstance(value, str):
+            raise bad("must be a string")
+        return value
+    if spec.kind in ("int", "signs2"):
+        items = value if spec.kind == "signs2" else [value]
+        if spec.kind == "signs2" and (not isinstance(value, list) or len(value) != 2):
+            raise bad("must be a list of two signs")
+        for v in items:
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise bad("must be an integer")
+            if spec.positive and v <= 0:
+                raise bad("must be > 0")
+            if not spec.positive and v not in (-1, 1):
+                raise bad("must be -1 or 1")
+        return value
+    if spec.kind == "float":
+        if not _is_number(value):
+            raise bad("must be a finite number")
+        value = float(value)
+        if spec.positive and (value < 0 or (value == 0 and key not in ZERO_ALLOWED)):
+            raise bad("must be > 0")
+        return value
+    if spec.kind == "vec3":
+        if not isinstance(value, list) or len(value) != 3 or not all(map(_is_number, value)):
+            raise bad("must be a list of three finite numbers")
+        vec = [float(v) for v in value]
+        if spec.positive and any(v < 0 or (v == 0 and key not in ZERO_ALLOWED) for v in vec):
+            raise bad("every component must be > 0")
+        if spec.inertia:
+            _check_inertia(where, key, vec)
+        return vec
+    if spec.kind == "points":
+        if (not isinstance(value, list) or not value
+                or not all(isinstance(p, list) and len(p) == 3 and all(map(_is_number, p))
+                           for p in value)):
+            raise bad("must be a non-empty list of [x, y, z] points")
+        return [[float(c) for c in p] for p in value]
+    raise AssertionError(spec.kind)
+
+
+def _check_inertia(where: str, key: str, diag: list[float]) -> None:
+    """Principal moments must be positive; the triangle inequality is only warned about.
+
+    Table 1's passive actuator part breaks I_xx + I_yy >= I_zz by 0.001 kg m^2, a
+    rounding in the paper (model.md): more than 1 % gets an error.
+    """
+    if any(v <= 0 for v in diag):
+        raise InputError(f"{where}: key '{key}': inertia must be positive definite "
+                         f"(principal moments > 0, got {diag})")
+    a, b, c = diag
+    excess = max(a - b - c, b - a - c, c - a - b)
+    if excess > 0:
+        if excess > 0.01 * max(diag):
+            raise InputError(f"{where}: key '{key}': principal moments {diag} break the "
+                             f"triangle inequality by {excess:.4g} kg m^2: not a rigid body")
+        warnings.warn(f"{where}: key '{key}': principal moments {diag} break the triangle "
+                      f"inequality by {excess:.3g} kg m^2 (a rounding; accepted)", stacklevel=3)
+
+
+def validate(raw: dict, where: str) -> dict[str, Any]:
+    """Check a parsed parameter tree; return it flat (``"section.key": value``)."""
+    flat = _flatten(raw)
+    for key in flat:
+        if key not in SCHEMA:
+            hint = difflib.get_close_matches(key, SCHEMA, n=1)
+            more = f" (did you mean '{hint[0]}'?)" if hint else ""
+            raise InputError(f"{where}: unknown key '{key}'{more}")
+    missing = [k for k in SCHEMA if k not in flat]
+    if missing:
+        raise InputError(f"{where}: missing key '{missing[0]}'"
+                         + (f" and {len(missing) - 1} more" if len(missing) > 1 else ""))
+    if flat["schema"] != SCHEMA_NAME:
+        raise InputError(f"{where}: key 'schema': expected {SCHEMA_NAME!r}, got {flat['schema']!r}")
+    checked = {key: _check_value(where, key, SCHEMA[key], value) for key, value in flat.items()}
+    if checked["actuator.stroke_axis"] != "x":
+        raise InputError(f"{where}: key 'actuator.stroke_axis': only 'x' is modelled "
+                         f"(got {checked['actuator.stroke_axis']!r})")
+    implied = np.subtract(checked["geometry.O_to_Cs_m"], checked["geometry.O_to_Bs_m"])
+    if not np.allclose(implied, checked["geometry.Bs_to_Cs_m"], atol=1e-9):
+        raise InputError(f"{where}: key 'geometry.Bs_to_Cs_m': {checked['geometry.Bs_to_Cs_m']} "
+                         f"contradicts O_to_Cs_m - O_to_Bs_m = {implied.tolist()}")
+    return checked
+
+
+@dataclass
+class Params:
+    """A validated parameter set with the derived mechanism points (O axes at rest).
+
+    Attributes are SI. ``values`` is the flat ``"section.key": value`` mapping as in the file.
+    """
+
+    values: dict[str, Any]
+    source: str = "<memory>"
+    points: dict[str, np.ndarray] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.points = derive_points(self.values)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+    def replace(self, **updates: Any) -> Params:
+        """A copy with some flat keys changed (validated again)."""
+        flat = copy.deepcopy(self.values)
+        for key, value in updates.items():
+            key = key.replace("__", ".")
+            if key not in SCHEMA:
+                raise InputError(f"{self.source}: unknown key '{key}'")
+            flat[key] = value
+        return Params(validate(_unflatten(flat), self.source), self.source)
+
+    def to_tree(self) -> dict:
+        return _unflatten(copy.deepcopy(self.values))
+
+    def describe(self) -> list[dict]:
+        """Every key with its value, unit and whether the paper gives it or it is chosen."""
+        return [{"key": k, "value": v, "unit": SCHEMA[k].unit, "source": SCHEMA[k].source,
+                 "description": SCHEMA[k].description}
+                for k, v in self.values.items() if SCHEMA[k].source != "meta"]
+
+    @property
+    def g(self) -> float:
+        return self.values["gravity.g_m_per_s2"]
+
+
+def derive_points(v: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The mechanism's points in O at rest (model.md "Points"), and body-frame offsets.
+
+    Keys ending in ``_O`` are positions in O; the others are vectors in the axes of the
+    body named, with all bodies undeflected (so the axes coincide with O's).
+    Actuator-dependent entries carry the actuator number 1 or 2.
+    """
+    a = np.asarray
+    pts: dict[str, np.ndarray] = {}
+    Bs = a(v["geometry.O_to_Bs_m"])
+    Cs = a(v["geometry.O_to_Cs_m"])
+    pts["Bs_O"], pts["Cs_O"] = Bs, Cs
+    pts["Cs_to_Bs"] = Bs - Cs
+    pts["Bs_to_Cbc"] = a(v["geometry.Bs_to_Cbc_m"])
+    pts["Bs_to_P0"] = pts["Bs_to_Cbc"] - a(v["geometry.P0_to_Cbc_m"])
+    pts["Bs_to_Pimu"] = pts["Bs_to_P0"] + a(v["imu.cabin.offset_from_P0_m"])
+    pts["Cs_to_Su"] = a(v["imu.sledge.offset_from_Cs_m"])
+    zsign = v["signs.Bs_to_Be_z"]
+    Be_mag = a(v["geometry.Bs_to_Be_m"])
+    Se_Cel_mag = a(v["geometry.Se_to_Cel_m"])
+    Ceu_Be = a(v["geometry.Ceu_to_Be_m"])
+    Eb_Ceu = a(v["geometry.Eb_to_Ceu_m"])
+    Cel_Es = a(v["geometry.Cel_to_Es_m"])
+    for i, side in zip((1, 2), v["signs.actuator_side_y"], strict=True):
+        Be = np.array([Be_mag[0], side * Be_mag[1], zsign * Be_mag[2]])
+        pts[f"Bs_to_Be{i}"] = Be
+        # passive part eu: C_eu = B_e - (C_eu -> B_e); E_b = C_eu - (E_b -> C_eu)
+        Be_to_Ceu = -Ceu_Be
+        Be_to_Eb = Be_to_Ceu - Eb_Ceu
+        # active part el at stroke l = 0: E_s = E_b; C_el = E_s - (C_el -> E_s)
+        Be_to_Cel = Be_to_Eb - Cel_Es
+        Se_to_Cel = np.array([Se_Cel_mag[0], side * Se_Cel_mag[1], Se_Cel_mag[2]])
+        Be_to_Se = Be_to_Cel - Se_to_Cel
+        pts[f"Be_to_Ceu{i}"] = Be_to_Ceu
+        pts[f"Be_to_Cel{i}"] = Be_to_Cel
+        pts[f"Be_to_Se{i}"] = Be_to_Se
+        pts[f"Be{i}_O"] = Bs + Be
+        pts[f"Se{i}_O"] = Bs + Be + Be_to_Se
+    pts["Cbc_O"] = Bs + pts["Bs_to_Cbc"]
+    pts["P0_O"] = Bs + pts["Bs_to_P0"]
+    pts["Su_O"] = Cs + pts["Cs_to_Su"]
+    return pts
+
+
+def load(path: str | Path | None = None) -> Params:
+    """Load and validate a parameter set (default: ``config/multi_rottweil.toml``)."""
+    path = Path(path) if path is not None else default_params_path()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read parameter set ({exc.strerror})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    return Params(validate(raw, str(path)), str(path))
+
+
+def from_tree(tree: dict, where: str = "<parameters>") -> Params:
+    """Validate a nested mapping (as parsed from TOML or JSON) into :class:`Params`."""
+    return Params(validate(tree, where), where)
