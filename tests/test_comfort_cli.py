@@ -10,7 +10,8 @@ import pytest
 from twin.comfort import cli as comfort_cli
 from twin.errors import InputError
 
-EVA = Path("/work/shared/data/eva625/2024F1447R01.txt")
+# a copy of ../shared/data/eva625/2024F1447R01.txt (a real EVA-625 export)
+EVA = Path(__file__).parent / "data" / "eva625" / "2024F1447R01.txt"
 
 
 def run_cli(argv):
@@ -125,10 +126,6 @@ def test_real_subprocess_exit_code_and_stdout(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text("EVIMP1\n256\n1 2\n")
     code = ("import sys; from twin.cli import main; sys.exit(main(sys.argv[1:]))")
-    try:
-        import twin.commands.params  # noqa: F401  (the full CLI needs all command modules)
-    except ImportError:
-        pytest.skip("twin.cli command modules of the model are not written yet")
     p = subprocess.run([sys.executable, "-c", code, "comfort", str(bad)], capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 2

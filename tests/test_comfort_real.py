@@ -7,8 +7,8 @@ import pytest
 
 from twin.comfort import analyse, load_config, read_cabin
 
-EVA = Path("/work/shared/data/eva625/2024F1447R01.txt")
-pytestmark = pytest.mark.skipif(not EVA.exists(), reason="shared EVA-625 file not present")
+# a copy of ../shared/data/eva625/2024F1447R01.txt (a real EVA-625 export)
+EVA = Path(__file__).parent / "data" / "eva625" / "2024F1447R01.txt"
 
 
 def test_real_eva625_ride():

@@ -65,13 +65,15 @@ def interpolate_inputs(U0, U1, th, h, out):
 
 
 @njit(**JIT)
-def rk4_run(free, x, Useq, h, P, J, G, Bw, M, rhs, qdd, k1, k2, k3, k4, xs, us, ydummy, Y):
+def rk4_run(free, x, Useq, h, P, J, G, Bw, M, rhs, qdd, k1, k2, k3, k4, xs, us, ydummy, Y,
+            XX):
     """Advance ``x`` over ``len(Useq) - 1`` steps of size ``h`` (classic Runge-Kutta 4).
 
     ``Useq[k]`` is the input at t_0 + k h; ``Y[k]`` receives the outputs at t_0 + (k+1) h
     (the first row of outputs belongs to the end of the first step). ``x`` is updated in
     place. The evaluation that gives the outputs at a sample is the first stage of the
-    next step, so a step costs four evaluations.
+    next step, so a step costs four evaluations. If ``XX`` has rows, ``XX[k]`` receives
+    the state and its derivative ``[x, x']`` at the same samples as ``Y``.
     """
     nx = x.shape[0]
     nsteps = Useq.shape[0] - 1
@@ -92,3 +94,7 @@ def rk4_run(free, x, Useq, h, P, J, G, Bw, M, rhs, qdd, k1, k2, k3, k4, xs, us, 
         for i in range(nx):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         evaluate(free, x, U1, P, J, G, Bw, M, rhs, qdd, k1, Y[s], True, False)
+        if XX.shape[0]:
+            for i in range(nx):
+                XX[s, i] = x[i]
+                XX[s, nx + i] = k1[i]

@@ -68,12 +68,14 @@ class Stepper:
         self._ydummy = np.zeros(L.N_Y)
         self._useq = np.zeros((2, L.N_U))
         self._y1 = np.zeros((1, L.N_Y))
+        self._no_states = np.zeros((0, 2 * nx))
 
-    def _run(self, useq: np.ndarray, Y: np.ndarray) -> None:
+    def _run(self, useq: np.ndarray, Y: np.ndarray, XX: np.ndarray | None = None) -> None:
         ws = self.model.ws
         k1, k2, k3, k4 = self._k
-        rk4_run(ws.free, self.x, useq, self.dt_s, self.model.P, ws.J, ws.G, ws.Bw, ws.M, ws.rhs,
-                ws.qdd, k1, k2, k3, k4, self._xs, self._us, self._ydummy, Y)
+        rk4_run(ws.free, self.x, useq, self.dt_s, self.model.P, ws.J, ws.G, ws.Bw, ws.M,
+                ws.rhs, ws.qdd, k1, k2, k3, k4, self._xs, self._us, self._ydummy, Y,
+                self._no_states if XX is None else XX)
 
     def step(self, u: np.ndarray) -> np.ndarray:
         """Advance one sample to ``u`` (the input at t + dt); return the outputs there."""
@@ -84,8 +86,9 @@ class Stepper:
         self.t_s += self.dt_s
         return self._y1[0].copy()
 
-    def run(self, U: np.ndarray) -> np.ndarray:
-        """Advance over a block of samples (rows of ``U``); return their outputs (rows)."""
+    def run(self, U: np.ndarray, states: bool = False):
+        """Advance over a block of samples (rows of ``U``); return their outputs (rows),
+        and with ``states`` also ``[x, x']`` at each of them (rows)."""
         U = np.ascontiguousarray(U, dtype=float)
         if U.ndim != 2 or U.shape[1] != L.N_U:
             raise InputError(f"input block has shape {U.shape}, need (n, {L.N_U})")
@@ -93,11 +96,12 @@ class Stepper:
         useq[0] = self.u_last
         useq[1:] = U
         Y = np.empty((len(U), L.N_Y))
+        XX = np.empty((len(U), 2 * self.model.nx)) if states else None
         if len(U):
-            self._run(useq, Y)
+            self._run(useq, Y, XX)
             self.u_last[:] = U[-1]
             self.t_s += self.dt_s * len(U)
-        return Y
+        return (Y, XX) if states else Y
 
     def save(self) -> StepperState:
         return StepperState(self.t_s, self.x.copy(), self.u_last.copy())

@@ -1,0 +1,44 @@
+"""``twin params show``: the parameter set in use, with units and sources."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+from twin.commands.common import add_json_option, add_params_option, load_params, table
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("params", help="parameter sets")
+    psub = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
+    show = psub.add_parser("show", help="show (and validate) a parameter set")
+    add_params_option(show)
+    add_json_option(show)
+    show.set_defaults(func=run_show)
+
+
+def run_show(args: argparse.Namespace) -> int:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        params = load_params(args)
+    notes = [str(w.message) for w in caught]
+    entries = params.describe()
+    if args.json:
+        from twin.cli import print_json
+        print_json({"source": params.source, "name": params["name"],
+                    "parameters": entries, "warnings": notes})
+        return 0
+    print(f"{params['name']}\n{params.source}\n")
+    print(table([[e["key"], _fmt(e["value"]), e["unit"], e["source"]] for e in entries],
+                ["key", "value", "unit", "source"]))
+    for note in notes:
+        print(f"\nwarning: {note}")
+    return 0
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return str(value)
