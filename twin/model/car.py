@@ -107,6 +107,30 @@ class CarModel:
         U = self.inputs() if U is None else U
         return self.ws.generalized_forces(self.state(q, qd), U, self.P)
 
+    def output_acceleration_jacobian(self, x: np.ndarray, point: str = "P0") -> np.ndarray:
+        """d(output)/d(q'') at state ``x``: the point's velocity Jacobian (3 x n), in O axes
+        for "P0" and "Su", in sensor axes for "cabin_imu" and "sledge_imu"."""
+        from twin.model import multibody as mb
+        slot, rot = {"P0": (mb.J_V_P0, None), "Su": (mb.J_V_SU, None),
+                     "cabin_imu": (mb.J_V_PIMU, "cabin"), "sledge_imu": (mb.J_V_SU, "sledge")
+                     }[point]
+        self.evaluate(x)
+        J = self.ws.J[slot].T.copy()
+        if rot is None:
+            return J
+        R = self._sensor_rotation(x, rot)
+        return R.T @ J
+
+    def _sensor_rotation(self, x: np.ndarray, which: str) -> np.ndarray:
+        """Rotation from sensor axes to O axes of an IMU at state ``x``."""
+        q = x[:self.n]
+        sledge = q[3:6] if self.free else np.zeros(3)
+        Rs = L.rpy_matrix(sledge)
+        if which == "sledge":
+            return Rs @ L.rpy_matrix(self.params["imu.sledge.mount_rpy_rad"])
+        Rb = Rs @ L.rpy_matrix(q[self.bearing_slice])
+        return Rb @ L.rpy_matrix(self.params["imu.cabin.mount_rpy_rad"])
+
     def state(self, q=None, qd=None) -> np.ndarray:
         x = np.zeros(self.nx)
         if q is not None:

@@ -129,6 +129,39 @@ class LinearModel:
         return out
 
 
+    def output_second_order(self, point: str = "P0"):
+        """Output matrices of a point in second-order form: y = C_q dq + C_qd dq' + C_qdd dq''.
+
+        C_qdd is the point's velocity Jacobian from the model (turned into sensor axes for
+        an IMU); C_q and C_qd follow from the state-space outputs, which already hold
+        C_qdd times the accelerations: C_ss = [C_q, C_qd] + C_qdd [-M^-1 K, -M^-1 D].
+        With them, the response for any stiffness and damping of eq. (5) is
+        (C_q + s C_qd + s^2 C_qdd) (s^2 M + s D + K)^-1 B, without linearizing again.
+        """
+        if point not in OUTPUT_POINTS:
+            raise InputError(f"unknown point {point!r} (choose from {list(OUTPUT_POINTS)})")
+        n = self.M.shape[0]
+        rows = slice(OUTPUT_POINTS[point][0], OUTPUT_POINTS[point][0] + 3)
+        C_qdd = self.model.output_acceleration_jacobian(self.x_eq, point)
+        MinvK = linalg.solve(self.M, self.K)
+        MinvD = linalg.solve(self.M, self.D)
+        C_q = self.C_ss[rows, :n] + C_qdd @ MinvK
+        C_qd = self.C_ss[rows, n:] + C_qdd @ MinvD
+        return C_q, C_qd, C_qdd
+
+
+def frf_second_order(M, K, D, B, C_q, C_qd, C_qdd, f_hz) -> np.ndarray:
+    """(C_q + s C_qd + s^2 C_qdd)(s^2 M + s D + K)^-1 B at s = j 2 pi f, for all f at once.
+
+    Returns a complex array (len(f_hz), outputs, inputs).
+    """
+    s = 2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float))[:, None, None]
+    Z = s * s * M + s * D + K
+    Q = np.linalg.solve(Z, np.broadcast_to(B, (len(s), *B.shape)))
+    C = C_q + s * C_qd + s * s * C_qdd
+    return C @ Q
+
+
 def linearize(model: CarModel, U0: np.ndarray | None = None,
               x_eq: np.ndarray | None = None) -> LinearModel:
     """Linearize ``model`` about its static equilibrium under gravity and inputs ``U0``
