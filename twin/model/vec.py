@@ -10,7 +10,7 @@ import math
 
 from numba import njit
 
-JIT = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
+JIT = {"cache": True, "fastmath": False, "nogil": True}
 
 
 @njit(**JIT)
