@@ -44,3 +44,13 @@ def test_no_travel_returns_none():
     rng = np.random.default_rng(1)
     assert analyse_motion(0.01 * rng.standard_normal(5000), 500.0,
                           load_config()["motion"]) is None
+
+
+def test_cumulative_trapezoid_matches_scipy_bit_for_bit():
+    from scipy import integrate
+
+    from twin.comfort.motion import cumulative_trapezoid
+    y = np.random.default_rng(2).standard_normal(1001)
+    ref = integrate.cumulative_trapezoid(y, dx=1e-3, initial=0.0)
+    assert np.array_equal(cumulative_trapezoid(y, 1e-3), ref)
+    assert cumulative_trapezoid(np.zeros(0), 1e-3).size == 0

@@ -61,3 +61,27 @@ def test_bilinear_alone_would_miss_at_256_hz():
     sos = signal.zpk2sos(*signal.bilinear_zpk(*analog_zpk(WK), 256.0))
     _, h = signal.sosfreqz(sos, worN=[63.0], fs=256.0)
     assert 20 * np.log10(abs(h[0] / analog_response("Wk", 63.0))) < -2.0
+
+
+@pytest.mark.parametrize("name", ["Wk", "Wd"])
+@pytest.mark.parametrize("fs", [256, 500, 1000])
+def test_folded_filter_equals_upsample_filter_decimate_chain(name, fs):
+    """The one filter at fs gives the output of the chain it was folded from."""
+    from scipy import signal
+
+    from twin.comfort.weighting import bilinear_sections, get_weighting, interpolation_fir
+    cfg = load_config()["weighting"]
+    filt = design_filter(name, fs, cfg)
+    fir = interpolation_fir(fs, filt.factor, cfg["accuracy_band_hz"],
+                            cfg["interpolation_attenuation_db"])
+    sos = bilinear_sections(get_weighting(name), filt.internal_rate_hz)
+    x = np.random.default_rng(5).standard_normal(int(20 * fs))
+    chain = signal.sosfilt(sos, signal.upfirdn(fir, x, up=filt.factor))
+    chain = chain[(len(fir) - 1) // 2::filt.factor][: x.size]
+    assert np.abs(filt.apply(x) - chain).max() < 1e-6 * chain.std()
+
+
+@pytest.mark.parametrize("fs", [256, 500, 1000, 2000])
+def test_weighting_has_an_exact_zero_at_dc(fs):
+    y = design_filter("Wk", fs, load_config()["weighting"]).apply(np.ones(60 * fs))
+    assert abs(y[-10 * fs]) < 1e-10

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import integrate, signal
+from scipy import signal
 
 from twin.comfort.vibration import a95
 
@@ -104,15 +104,47 @@ def detect_travel(a_lp: np.ndarray, threshold_mps2: float, rest_band_mps2: float
     """
     rest = float(np.median(a_lp))
     d = a_lp - rest
-    moving = np.flatnonzero(np.abs(d) > threshold_mps2)
-    if moving.size == 0:
+    moving = np.abs(d) > threshold_mps2
+    first = _first_true(moving)
+    if first is None:
         return None
-    first, last = int(moving[0]), int(moving[-1])
-    before = np.flatnonzero(d[:first] * np.sign(d[first]) <= rest_band_mps2)
-    start = int(before[-1]) if before.size else 0
-    after = np.flatnonzero(d[last + 1:] * np.sign(d[last]) <= rest_band_mps2)
-    stop = last + 1 + int(after[0]) if after.size else len(d) - 1
+    last = len(d) - 1 - _first_true(moving[::-1])
+    before = _last_true(d[:first] * np.sign(d[first]) <= rest_band_mps2)
+    start = before if before is not None else 0
+    after = _first_true(d[last + 1:] * np.sign(d[last]) <= rest_band_mps2)
+    stop = last + 1 + after if after is not None else len(d) - 1
     return start, stop
+
+
+def _first_true(mask: np.ndarray) -> int | None:
+    """Index of the first True of ``mask`` (None if there is none), without an index list."""
+    if mask.size == 0:
+        return None
+    i = int(np.argmax(mask))
+    return i if mask[i] else None
+
+
+def _last_true(mask: np.ndarray) -> int | None:
+    """Index of the last True of ``mask`` (None if there is none)."""
+    i = _first_true(mask[::-1])
+    return None if i is None else mask.size - 1 - i
+
+
+def cumulative_trapezoid(y: np.ndarray, dt: float) -> np.ndarray:
+    """Running trapezoidal integral of ``y`` from 0, the same length as ``y``.
+
+    The same arithmetic as ``scipy.integrate.cumulative_trapezoid(y, dx=dt, initial=0)``
+    (bit for bit), computed in one output array instead of four temporaries.
+    """
+    out = np.empty(len(y))
+    if out.size:
+        out[0] = 0.0
+        body = out[1:]
+        np.add(y[1:], y[:-1], out=body)
+        body *= dt
+        body /= 2.0
+        np.cumsum(body, out=body)
+    return out
 
 
 def analyse_motion(az_mps2, fs_hz: float, config: dict, t0_s: float = 0.0
@@ -144,31 +176,24 @@ def analyse_motion(az_mps2, fs_hz: float, config: dict, t0_s: float = 0.0
     if found is None:
         return None
     i0, i1 = found
-    rest = np.ones(n, dtype=bool)
-    rest[i0:i1 + 1] = False
-    offset = float(a_lp[rest].mean()) if rest.any() else float(np.median(a_lp))
-    acc_full = a_lp - offset
-    acc = acc_full.copy()
-    acc[rest] = 0.0  # at rest by definition: no drift into velocity
     dt = 1.0 / fs_hz
-    vel = integrate.cumulative_trapezoid(acc, dx=dt, initial=0.0)
-    if i1 > i0:
-        ramp = np.clip((np.arange(n) - i0) / (i1 - i0), 0.0, 1.0)
-        vel = vel - vel[i1] * ramp
-    vel[i1:] = 0.0
-    dist = integrate.cumulative_trapezoid(vel, dx=dt, initial=0.0)
-    i_vmax = int(np.argmax(np.abs(vel)))
+    acc_full = a_lp - _rest_mean(a_lp, i0, i1)
+    acc = np.zeros(n)
+    acc[i0:i1 + 1] = acc_full[i0:i1 + 1]  # at rest by definition: no drift into velocity
+    vel, dist = _integrate_travel(acc, i0, i1, dt)
+    travel_slice = slice(i0, i1 + 1)
+    i_vmax = i0 + int(np.argmax(np.abs(vel[travel_slice])))
     direction = 1 if vel[i_vmax] >= 0 else -1
     travel = abs(float(dist[i1]))
     if travel < c["min_travel_m"]:
         return None
-    acc_dir = direction * acc
-    s_dir = direction * dist
-    jerk = np.gradient(direction * acc_full, dt)  # unclipped: no step at the boundaries
-    speed = direction * vel
-    vmax = float(speed[i_vmax])
+    acc_dir = acc if direction > 0 else np.negative(acc, out=acc)
+    jerk_src = acc_full if direction > 0 else np.negative(acc_full, out=acc_full)
+    jerk = np.gradient(jerk_src, dt)  # unclipped: no step at the boundaries
+    speed = direction * vel[travel_slice]  # the car is at rest outside the travel
+    vmax = float(speed[i_vmax - i0])
 
-    cruise = np.flatnonzero(speed >= c["constant_velocity_fraction"] * vmax)
+    cruise = np.flatnonzero(speed >= c["constant_velocity_fraction"] * vmax) + i0
     cv0, cv1 = int(cruise[0]), int(cruise[-1])
     accel = acc_dir[i0:cv0 + 1]
     decel = -acc_dir[cv1:i1 + 1]
@@ -179,19 +204,18 @@ def analyse_motion(az_mps2, fs_hz: float, config: dict, t0_s: float = 0.0
     margin = c["start_margin_s"]
     r0 = max(0, i0 - round(margin * fs_hz))
     r1 = min(n - 1, i1 + round(margin * fs_hz))
-    t = t0_s + np.arange(n) * dt
-    dm = c["distance_margin_m"]
-    if travel > 2 * dm:
-        inner0 = t[int(np.argmax(s_dir >= dm))]
-        inner1 = t[int(np.flatnonzero(s_dir <= travel - dm)[-1])]
-    else:
-        inner0 = inner1 = None
+
+    def t(i: int) -> float:
+        return t0_s + i * dt
+
+    inner = _inner_boundaries(direction * dist, travel, c["distance_margin_m"])
+    inner0, inner1 = (None, None) if inner is None else (t(inner[0]), t(inner[1]))
     bounds = Boundaries(
-        travel_start_s=t[i0], travel_stop_s=t[i1], ride_start_s=t[r0], ride_stop_s=t[r1],
+        travel_start_s=t(i0), travel_stop_s=t(i1), ride_start_s=t(r0), ride_stop_s=t(r1),
         inner_start_s=inner0, inner_stop_s=inner1,
-        constant_acceleration_start_s=t[ca0], constant_acceleration_stop_s=t[ca1],
-        constant_velocity_start_s=t[cv0], constant_velocity_stop_s=t[cv1],
-        constant_deceleration_start_s=t[cd0], constant_deceleration_stop_s=t[cd1])
+        constant_acceleration_start_s=t(ca0), constant_acceleration_stop_s=t(ca1),
+        constant_velocity_start_s=t(cv0), constant_velocity_stop_s=t(cv1),
+        constant_deceleration_start_s=t(cd0), constant_deceleration_stop_s=t(cd1))
     motion = Motion(
         direction=direction,
         max_acceleration_mps2=float(accel.max()),
@@ -200,10 +224,52 @@ def analyse_motion(az_mps2, fs_hz: float, config: dict, t0_s: float = 0.0
         a95_deceleration_mps2=a95(-acc_dir[cd0:cd1 + 1]),
         max_jerk_mps3=float(np.abs(jerk[r0:r1 + 1]).max()),
         max_velocity_mps=vmax,
-        v95_mps=a95(speed[cv0:cv1 + 1]),
+        v95_mps=a95(speed[cv0 - i0:cv1 - i0 + 1]),
         travel_distance_m=travel,
         travel_time_s=(i1 - i0) * dt)
-    return MotionAnalysis(motion, bounds, acc_dir, direction * speed, dist, jerk)
+    return MotionAnalysis(motion, bounds, acc_dir, vel, dist, jerk)
+
+
+def _rest_mean(a_lp: np.ndarray, i0: int, i1: int) -> float:
+    """Mean of ``a_lp`` outside the travel [i0, i1] (the median if there is no outside)."""
+    count = a_lp.size - (i1 + 1 - i0)
+    if count == 0:
+        return float(np.median(a_lp))
+    return float((a_lp[:i0].sum() + a_lp[i1 + 1:].sum()) / count)
+
+
+def _integrate_travel(acc: np.ndarray, i0: int, i1: int, dt: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and distance from ``acc`` (zero outside [i0, i1]), full length.
+
+    The velocity left at the stop by the remaining offset is removed as a linear ramp
+    over the travel, so the car is at rest from the stop on. Only the travel is
+    integrated: before it both are zero, after it the distance stays constant.
+    """
+    n = acc.size
+    lo = max(0, i0 - 1)  # the trapezoid ending at i0 already carries half of acc[i0]
+    vel = np.zeros(n)
+    seg = vel[lo:i1 + 1]
+    seg[:] = cumulative_trapezoid(acc[lo:i1 + 1], dt)
+    if i1 > i0:
+        seg[i0 - lo:] -= vel[i1] * (np.arange(i1 + 1 - i0) / (i1 - i0))
+    vel[i1:] = 0.0
+    dist = np.zeros(n)
+    dist[lo:i1 + 1] = cumulative_trapezoid(seg, dt)
+    dist[i1 + 1:] = dist[i1]
+    return vel, dist
+
+
+def _inner_boundaries(s_dir: np.ndarray, travel: float, margin_m: float
+                      ) -> tuple[int, int] | None:
+    """First index with distance >= margin and last with <= travel - margin.
+
+    ``s_dir`` is the distance in the travel direction; None when the travel is too short
+    for both margins.
+    """
+    if not travel > 2 * margin_m:
+        return None
+    return int(np.argmax(s_dir >= margin_m)), _last_true(s_dir <= travel - margin_m)
 
 
 def _region(values: np.ndarray, fraction: float) -> tuple[int, int]:

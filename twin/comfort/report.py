@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,46 +103,58 @@ def analyse(signals: CabinSignals, config: dict, motion: str = "auto") -> Comfor
     if signals.n < config["input"]["min_samples"]:
         raise InputError(f"{signals.source}: {signals.n} sample(s), need at least "
                          f"{config['input']['min_samples']}")
-    fs = signals.fs_hz
-    found = None
-    note = "motion not asked (--motion off)"
-    if motion != "off":
-        found = analyse_motion(signals.az, fs, config["motion"], signals.t0_s)
-        if found is None:
-            note = ("no travel detected (z never leaves its rest level by "
-                    f"{config['motion']['detection_threshold_mps2']:g} m/s^2 over at least "
-                    f"{config['motion']['min_travel_m']:g} m): vibration over the whole record")
-            if motion == "require":
-                raise InputError(f"{signals.source}: no travel detected: {note.split(': ')[0]}"
-                                 f"; motion values need a ride (use --motion auto for "
-                                 "vibration only)")
-        else:
-            note = "travel detected"
-    axes = {}
-    vib = config["vibration"]
-    weighted = _weight_axes(signals, config["weighting"])
-    for axis in AXES:
-        name = AXIS_WEIGHTING[axis]
-        w = weighted[axis]
-        window = vib[f"window_{axis}"] if found else "record"
-        (t_a, t_b), window = _window_s(window, found, signals)
-        i0 = max(0, int(np.ceil((t_a - signals.t0_s) * fs - 1e-9)))
-        i1 = min(signals.n, int(np.floor((t_b - signals.t0_s) * fs + 1e-9)) + 1)
-        v = vibration(w, fs, i0, i1, signals.t0_s, True, vib["peak_interpolation_half_taps"],
-                      vib["peak_interpolation_kaiser_beta"])
-        axes[axis] = AxisReport(name, window, (t_a, t_b), v,
-                                perception(w[i0:i1], config["vdi2057"]))
-    return ComfortReport(signals.source, signals.format, fs, signals.duration_s, axes, found,
-                         note, signals.resampled, weighted, signals.t0_s)
-
-
-def _weight_axes(signals: CabinSignals, config: dict) -> dict[str, np.ndarray]:
-    """Weighted x, y, z; the axes run in threads (sosfilt and upfirdn release the GIL)."""
-    filters = {a: design_filter(AXIS_WEIGHTING[a], signals.fs_hz, config) for a in AXES}
-    data = {"x": signals.ax, "y": signals.ay, "z": signals.az}
+    # The weightings (sosfilt releases the GIL) run in threads while this thread does the
+    # motion analysis; then each axis's vibration is evaluated in its own thread.
     with ThreadPoolExecutor(max_workers=3) as pool:
-        futures = {a: pool.submit(filters[a].apply, data[a]) for a in AXES}
-        return {a: f.result() for a, f in futures.items()}
+        pending = _weight_axes(signals, config["weighting"], pool)
+        found, note = _motion(signals, config, motion)
+        weighted = {a: f.result() for a, f in pending.items()}
+        futures = {a: pool.submit(_axis_report, a, weighted[a], found, signals, config)
+                   for a in AXES}
+        axes = {a: f.result() for a, f in futures.items()}
+    return ComfortReport(signals.source, signals.format, signals.fs_hz, signals.duration_s,
+                         axes, found, note, signals.resampled, weighted, signals.t0_s)
+
+
+def _motion(signals: CabinSignals, config: dict, motion: str
+            ) -> tuple[MotionAnalysis | None, str]:
+    """Motion analysis of z as asked by ``motion``, and the report's note about it."""
+    if motion == "off":
+        return None, "motion not asked (--motion off)"
+    found = analyse_motion(signals.az, signals.fs_hz, config["motion"], signals.t0_s)
+    if found is not None:
+        return found, "travel detected"
+    note = ("no travel detected (z never leaves its rest level by "
+            f"{config['motion']['detection_threshold_mps2']:g} m/s^2 over at least "
+            f"{config['motion']['min_travel_m']:g} m): vibration over the whole record")
+    if motion == "require":
+        raise InputError(f"{signals.source}: no travel detected: {note.split(': ')[0]}"
+                         f"; motion values need a ride (use --motion auto for "
+                         "vibration only)")
+    return None, note
+
+
+def _axis_report(axis: str, w: np.ndarray, found: MotionAnalysis | None,
+                 signals: CabinSignals, config: dict) -> AxisReport:
+    """Vibration and perception of one weighted axis within its evaluation window."""
+    vib = config["vibration"]
+    fs = signals.fs_hz
+    window = vib[f"window_{axis}"] if found else "record"
+    (t_a, t_b), window = _window_s(window, found, signals)
+    i0 = max(0, int(np.ceil((t_a - signals.t0_s) * fs - 1e-9)))
+    i1 = min(signals.n, int(np.floor((t_b - signals.t0_s) * fs + 1e-9)) + 1)
+    v = vibration(w, fs, i0, i1, signals.t0_s, True, vib["peak_interpolation_half_taps"],
+                  vib["peak_interpolation_kaiser_beta"])
+    return AxisReport(AXIS_WEIGHTING[axis], window, (t_a, t_b), v,
+                      perception(w[i0:i1], config["vdi2057"]))
+
+
+def _weight_axes(signals: CabinSignals, config: dict, pool: ThreadPoolExecutor
+                 ) -> dict[str, Future]:
+    """Start weighting x, y, z in ``pool``; the futures give the weighted signals."""
+    data = {"x": signals.ax, "y": signals.ay, "z": signals.az}
+    return {a: pool.submit(design_filter(AXIS_WEIGHTING[a], signals.fs_hz, config).apply,
+                           data[a]) for a in AXES}
 
 
 def _window_s(name: str, found: MotionAnalysis | None, signals: CabinSignals):

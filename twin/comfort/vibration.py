@@ -98,16 +98,25 @@ def half_cycle_peaks(x, start: int = 0, stop: int | None = None, interpolate: bo
     starts = edges[:-1]
     mag = np.abs(seg)
     seg_max = np.maximum.reduceat(mag[: edges[-1]], starts)
-    lengths = np.diff(edges)
-    owner = np.repeat(np.arange(starts.size), lengths)
-    inside = mag[edges[0]:edges[-1]]
-    hits = np.flatnonzero(inside == seg_max[owner])
-    first_hit = np.unique(owner[hits], return_index=True)[1]
-    k = hits[first_hit] + edges[0] + start
+    k = _first_argmax(mag, edges, seg_max) + start
     if not interpolate:
         return Peaks(k.astype(float), x[k])
     idx, val = _refine(x, k, half_taps, kaiser_beta)
     return Peaks(idx, val)
+
+
+def _first_argmax(mag: np.ndarray, edges: np.ndarray, seg_max: np.ndarray) -> np.ndarray:
+    """Index of the first sample reaching ``seg_max`` in each half-cycle [edges[i], edges[i+1]).
+
+    One comparison over the signal; ties (rare) are resolved on the short list of hits,
+    not with a per-sample owner array.
+    """
+    inside = mag[edges[0]:edges[-1]]
+    hits = np.flatnonzero(inside == np.repeat(seg_max, np.diff(edges))) + edges[0]
+    owner = np.searchsorted(edges, hits, side="right")
+    first = np.ones(hits.size, dtype=bool)
+    first[1:] = owner[1:] != owner[:-1]
+    return hits[first]
 
 
 def _refine(x: np.ndarray, k: np.ndarray, half_taps: int, beta: float):

@@ -9,13 +9,17 @@ The analog definition is the product of four factors in the Laplace variable s:
   (Wk only)
 
 Digital filter: bilinear sections lose accuracy towards the Nyquist rate (at 256 Hz
-about -2.9 dB at 63 Hz, at 1 kHz still 0.15 dB at 80 Hz, at 2 kHz 0.07 dB), so an input slower than
-``min_internal_rate_hz`` is first upsampled by an integer factor L with a linear-phase
-(delay-compensated, hence zero-phase) Kaiser FIR, filtered by the bilinear sections at
-L*fs, and every L-th sample is kept. No second anti-alias filter is needed on the way
-down: the weighting is linear and time-invariant, so the upsampled signal stays inside
-the original band. Magnitude and phase then follow the analog curve closely up to the
-accuracy band (see :func:`WeightingFilter.frequency_response`).
+about -2.9 dB at 63 Hz, at 1 kHz still 0.15 dB at 80 Hz, at 2 kHz 0.07 dB), so for an
+input slower than ``min_internal_rate_hz`` the filter is designed as: upsample by an
+integer factor L, interpolate with a linear-phase (delay-compensated, hence zero-phase)
+Kaiser FIR, filter by the bilinear sections at L*fs, keep every L-th sample. No second
+anti-alias filter is needed on the way down: the weighting is linear and time-invariant,
+so the upsampled signal stays inside the original band.
+
+That chain is never run at L*fs: it is folded exactly into one filter at the input rate
+(see :func:`_fold`), which costs a single ``sosfilt`` of a few more sections at fs
+instead of an FIR and an IIR at L*fs. Magnitude and phase follow the analog curve
+closely up to the accuracy band (see :func:`WeightingFilter.frequency_response`).
 """
 
 from __future__ import annotations
@@ -120,21 +124,23 @@ class WeightingFilter:
     fs_hz : float
         Rate of the input and output signals.
     factor : int
-        Internal upsampling factor L (1: filtered at ``fs_hz`` directly).
-    fir : ndarray
-        Interpolation FIR at ``factor * fs_hz`` (gain L included); empty when L = 1.
+        Design upsampling factor L (1: bilinear sections at ``fs_hz`` directly).
     sos : ndarray
-        Bilinear second-order sections at ``factor * fs_hz``.
+        Second-order sections at ``fs_hz`` (the upsample-filter-decimate chain folded).
+    advance : int
+        Samples by which the output of ``sos`` is advanced: the interpolation FIR's
+        delay, removed so the weighting is not delayed (0 when L = 1).
     """
 
     weighting: Weighting
     fs_hz: float
     factor: int
-    fir: np.ndarray
     sos: np.ndarray
+    advance: int = 0
 
     @property
     def internal_rate_hz(self) -> float:
+        """Rate L*fs at which the bilinear sections were designed."""
         return self.factor * self.fs_hz
 
     def apply(self, x) -> np.ndarray:
@@ -149,23 +155,22 @@ class WeightingFilter:
         ndarray, shape (n,)
         """
         x = np.asarray(x, dtype=float)
-        if self.factor == 1:
+        if self.advance == 0:
             return signal.sosfilt(self.sos, x)
-        up = signal.upfirdn(self.fir, x, up=self.factor)
-        y = signal.sosfilt(self.sos, up)
-        delay = (len(self.fir) - 1) // 2
-        return np.ascontiguousarray(y[delay::self.factor][: len(x)])
+        # y[n] = w[n + advance]: the last outputs need the response to the zeros after x
+        y, state = signal.sosfilt(self.sos, x, zi=np.zeros((len(self.sos), 2)))
+        tail, _ = signal.sosfilt(self.sos, np.zeros(self.advance), zi=state)
+        return np.concatenate([y[self.advance:], tail])[: len(x)]
 
     def frequency_response(self, f_hz) -> np.ndarray:
-        """Complex response input-to-output at ``f_hz`` (below fs/2), delay removed."""
+        """Complex response input-to-output at ``f_hz`` (below fs/2), advance included.
+
+        This is the response of exactly what :meth:`apply` computes (including the tiny
+        images the interpolation FIR lets through), not a model of it.
+        """
         f = np.asarray(f_hz, dtype=float)
-        _, h = signal.sosfreqz(self.sos, worN=f, fs=self.internal_rate_hz)
-        if self.factor > 1:
-            _, hf = signal.freqz(self.fir, worN=f, fs=self.internal_rate_hz)
-            delay = (len(self.fir) - 1) // 2
-            hf = hf * np.exp(2j * np.pi * f * delay / self.internal_rate_hz) / self.factor
-            h = h * hf
-        return h
+        _, h = signal.sosfreqz(self.sos, worN=f, fs=self.fs_hz)
+        return h * np.exp(2j * np.pi * f * self.advance / self.fs_hz)
 
 
 def design_filter(weighting: str | Weighting, fs_hz: float, config: dict) -> WeightingFilter:
@@ -196,19 +201,78 @@ def _design(w: Weighting, fs_hz: float, band_hz: float, min_rate_hz: float,
         raise InputError(f"sampling rate {fs_hz:g} Hz is too low for the {w.name} weighting: "
                          f"need more than {2 * band_hz:g} Hz (accuracy band {band_hz:g} Hz)")
     factor = max(1, math.ceil(min_rate_hz / fs_hz - 1e-9))
-    rate = factor * fs_hz
-    z, p, k = analog_zpk(w)
-    zd, pd, kd = signal.bilinear_zpk(z, p, k, rate)
-    sos = signal.zpk2sos(zd, pd, kd)
+    sos = bilinear_sections(w, factor * fs_hz)
     if factor == 1:
-        return WeightingFilter(w, fs_hz, 1, np.zeros(0), sos)
-    # Transition band symmetric about the input Nyquist rate, so images of content
-    # inside the accuracy band are suppressed by atten_db.
+        return WeightingFilter(w, fs_hz, 1, sos)
+    fir = interpolation_fir(fs_hz, factor, band_hz, atten_db)
+    folded, advance = _fold(fir, sos, factor)
+    return WeightingFilter(w, fs_hz, factor, folded, advance)
+
+
+def bilinear_sections(w: Weighting, rate_hz: float) -> np.ndarray:
+    """Second-order sections of the bilinear transform of the weighting at ``rate_hz``."""
+    z, p, k = analog_zpk(w)
+    return signal.zpk2sos(*signal.bilinear_zpk(z, p, k, rate_hz))
+
+
+def interpolation_fir(fs_hz: float, factor: int, band_hz: float, atten_db: float
+                      ) -> np.ndarray:
+    """Odd-length Kaiser low-pass interpolating ``fs_hz`` by ``factor`` (gain included).
+
+    The transition band is symmetric about the input Nyquist rate, so images of content
+    inside the accuracy band are suppressed by ``atten_db``; the odd length gives an
+    integer group delay.
+    """
+    rate = factor * fs_hz
     width = (fs_hz - 2 * band_hz) / (rate / 2)
     ntaps, beta = signal.kaiserord(atten_db, width)
-    ntaps |= 1  # odd length: integer group delay
-    fir = signal.firwin(ntaps, fs_hz / 2, window=("kaiser", beta), fs=rate) * factor
-    return WeightingFilter(w, fs_hz, factor, fir, sos)
+    ntaps |= 1
+    return signal.firwin(ntaps, fs_hz / 2, window=("kaiser", beta), fs=rate) * factor
+
+
+def _fold(fir: np.ndarray, sos: np.ndarray, factor: int) -> tuple[np.ndarray, int]:
+    """Fold "upsample by L, ``fir``, ``sos``, keep every L-th sample" into sections at fs.
+
+    Each section's denominator, with poles p, is multiplied out to a polynomial in
+    z^-L: ``(1 - p z^-1) * sum_{m<L} p^m z^-m = 1 - p^L z^-L`` (exact, no root finding).
+    The chain is then FIR(z) / A(z^L), and by the noble identity "upsample, FIR G,
+    keep every L-th sample starting at r" is the FIR made of every L-th tap of G from
+    tap r, and A(z^L) before the decimation is A(w) after it. So the whole chain is
+    one IIR at the input rate with poles p^L: the same output, without running
+    anything at L*fs.
+
+    The double zero of the 0.4 Hz high-pass at DC is kept exact: rounding in the
+    long numerator would otherwise leave a leak at DC that the poles near 1 amplify.
+    Dropping the division remainder removes only that leak (and, for L > 2, the
+    interpolator's residual images aliased onto DC, around 1e-12).
+
+    Returns
+    -------
+    sos : ndarray
+        Sections at the input rate.
+    advance : int
+        Output samples to drop at the start (the interpolator's delay at fs).
+    """
+    g, poles = fir, []
+    for section in sos:
+        b, a = section[:3], section[3:]
+        p = np.roots(a)
+        fill = np.real(np.convolve(*(pi ** np.arange(factor) for pi in p)))
+        g = np.convolve(g, np.convolve(b, fill))
+        poles.append(p**factor)
+    delay = (len(fir) - 1) // 2
+    phase = g[delay % factor::factor]
+    kept = np.flatnonzero(np.abs(phase) > 1e-13 * np.abs(phase).max())
+    advance = delay // factor - int(kept[0])  # exact-zero leading taps are a delay
+    phase = phase[kept[0]:kept[-1] + 1]
+    # polynomial in u = 1/w: divide by (1 - u)^2, the high-pass double zero at DC
+    quotient, _ = np.polydiv(phase[::-1], [1.0, -2.0, 1.0])
+    zeros = np.concatenate([np.roots(quotient[::-1]), [1.0, 1.0]])
+    poles = np.concatenate(poles)
+    # equal numbers of zeros and poles; the surplus sits at the origin
+    zeros = np.concatenate([zeros, np.zeros(max(0, poles.size - zeros.size))])
+    poles = np.concatenate([poles, np.zeros(max(0, zeros.size - poles.size))])
+    return signal.zpk2sos(zeros, poles, quotient[-1]), advance
 
 
 def weight(x, fs_hz: float, weighting: str | Weighting, config: dict) -> np.ndarray:
