@@ -52,10 +52,18 @@ def hermite5(q0, v0, a0, q1, v1, a1, h, th):
 
 
 @njit(**JIT)
-def interpolate_inputs(U0, U1, th, h, out):
-    """The continuous input at t_k + th h between samples U0 and U1 (see module doc)."""
+def interpolate_inputs(U0, U1, th, h, out, hermite):
+    """The continuous input at t_k + th h between samples U0 and U1 (see module doc).
+
+    Without ``hermite`` every channel, the sledge's too, is held linearly: for measured
+    sledge motion whose pose, rate and acceleration are estimated separately and so are
+    not exact integrals of each other, where the quintic would turn their small
+    inconsistency into large mid-step accelerations.
+    """
     for j in range(L.N_U):
         out[j] = U0[j] + th * (U1[j] - U0[j])
+    if not hermite:
+        return
     for j in range(6):
         q, v, a = hermite5(U0[L.U_SQ + j], U0[L.U_SQD + j], U0[L.U_SQDD + j],
                            U1[L.U_SQ + j], U1[L.U_SQD + j], U1[L.U_SQDD + j], h, th)
@@ -66,7 +74,7 @@ def interpolate_inputs(U0, U1, th, h, out):
 
 @njit(**JIT)
 def rk4_run(free, x, Useq, h, P, J, G, Bw, M, rhs, qdd, k1, k2, k3, k4, xs, us, ydummy, Y,
-            XX):
+            XX, hermite):
     """Advance ``x`` over ``len(Useq) - 1`` steps of size ``h`` (classic Runge-Kutta 4).
 
     ``Useq[k]`` is the input at t_0 + k h; ``Y[k]`` receives the outputs at t_0 + (k+1) h
@@ -81,7 +89,7 @@ def rk4_run(free, x, Useq, h, P, J, G, Bw, M, rhs, qdd, k1, k2, k3, k4, xs, us, 
     for s in range(nsteps):
         U0 = Useq[s]
         U1 = Useq[s + 1]
-        interpolate_inputs(U0, U1, 0.5, h, us)
+        interpolate_inputs(U0, U1, 0.5, h, us, hermite)
         for i in range(nx):
             xs[i] = x[i] + 0.5 * h * k1[i]
         evaluate(free, xs, us, P, J, G, Bw, M, rhs, qdd, k2, ydummy, False, False)

@@ -47,9 +47,17 @@ class Stepper:
     u0 : array, optional
         The input sample at ``t0_s`` (default: all zero).
     t0_s : float
+    sledge_hold : {"hermite5", "linear"}
+        How the prescribed sledge motion is interpolated inside a step (see
+        :func:`twin.sim.rk4.interpolate_inputs`): the quintic for exact trajectories,
+        linear for estimated ones.
     """
 
-    def __init__(self, model: CarModel, dt_s: float, x0=None, u0=None, t0_s: float = 0.0):
+    def __init__(self, model: CarModel, dt_s: float, x0=None, u0=None, t0_s: float = 0.0,
+                 sledge_hold: str = "hermite5"):
+        if sledge_hold not in ("hermite5", "linear"):
+            raise InputError(f"sledge_hold {sledge_hold!r}: 'hermite5' or 'linear'")
+        self.hermite = sledge_hold == "hermite5"
         if not (dt_s > 0 and np.isfinite(dt_s)):
             raise InputError(f"step size must be a positive number of seconds, got {dt_s}")
         self.model = model
@@ -75,7 +83,7 @@ class Stepper:
         k1, k2, k3, k4 = self._k
         rk4_run(ws.free, self.x, useq, self.dt_s, self.model.P, ws.J, ws.G, ws.Bw, ws.M,
                 ws.rhs, ws.qdd, k1, k2, k3, k4, self._xs, self._us, self._ydummy, Y,
-                self._no_states if XX is None else XX)
+                self._no_states if XX is None else XX, self.hermite)
 
     def step(self, u: np.ndarray) -> np.ndarray:
         """Advance one sample to ``u`` (the input at t + dt); return the outputs there."""
@@ -102,6 +110,11 @@ class Stepper:
             self.u_last[:] = U[-1]
             self.t_s += self.dt_s * len(U)
         return (Y, XX) if states else Y
+
+    @property
+    def derivative(self) -> np.ndarray:
+        """x' at the last sample (the first stage of the next step)."""
+        return self._k[0]
 
     def save(self) -> StepperState:
         return StepperState(self.t_s, self.x.copy(), self.u_last.copy())
