@@ -1,0 +1,69 @@
+"""The tower emulator without the bus: scenarios, plant, safety of commands."""
+
+import numpy as np
+import pytest
+
+from twin.bus.stream import DropLog
+from twin.errors import InputError
+from twin.tower.emulator import Emulator
+from twin.tower.ride import trip_profile
+from twin.tower.safety import CommandChannel
+from twin.tower.scenario import load_scenario
+
+SAFETY = {"force_limit_N": 800.0, "frequency_limit_hz": 40.0, "watchdog_s": 0.02,
+          "ramp_s": 0.05, "standstill_speed_m_s": 0.01}
+
+
+def test_trip_is_jerk_limited_and_arrives():
+    s, v, a = trip_profile(20.0, 1.5, 0.5, 1.0, 1e-3)
+    assert abs(s[-1] - 20.0) < 1e-9 and abs(v[-1]) < 1e-3
+    assert np.max(np.abs(np.diff(a))) / 1e-3 <= 1.0 + 1e-6
+    assert 0.49 < a.max() <= 0.5 + 1e-9 and 1.45 < v.max() <= 1.5 + 1e-9
+
+
+def test_scenario_errors_name_the_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    base = load_scenario().source
+    bad.write_text(f'schema = "multi-twin.scenario.v1"\nbase = "{base}"\n[sensors]\n'
+                   'fs_hz = -1\n')
+    with pytest.raises(InputError, match="sensors.fs_hz"):
+        load_scenario(bad)
+    bad.write_text(f'schema = "multi-twin.scenario.v1"\nbase = "{base}"\n'
+                   '[effects.warp_drive]\nx = 1\n')
+    with pytest.raises(InputError, match="unknown effect 'effects.warp_drive'"):
+        load_scenario(bad)
+
+
+def test_sensors_read_gravity_noise_and_the_clock():
+    em = Emulator(load_scenario())
+    blocks = [em.step_block() for _ in range(50)]
+    cabin = np.vstack([b.cabin for b in blocks])
+    assert abs(np.median(cabin[:, 2]) - 9.81) < 0.1         # a resting IMU reads +g on z
+    noise = np.vstack([b.cabin - b.truth_cabin for b in blocks])[:, :3]
+    sens = em.scenario["sensors"]
+    assert np.allclose(noise.std(0), sens["accel_noise_m_s2"], rtol=0.15)
+    assert np.allclose(noise.mean(0), sens["accel_bias_m_s2"], atol=0.002)
+    t0 = [b.t0_ns for b in blocks]
+    assert np.all(np.diff(t0) == 10 * blocks[0].dt_ns)
+    assert blocks[0].dt_ns != 1_000_000                     # the sensor clock drifts
+
+
+def test_commands_refused_limited_and_ramped_down():
+    drops = DropLog()
+    ch = CommandChannel("k", SAFETY, 1e-3, drops)
+    assert not ch.offer(np.full(10, 900.0), 0.0)            # force limit
+    assert not ch.offer(np.array([0.0, 700.0]), 0.0)        # slew: far above 40 Hz
+    assert not ch.offer(np.full(10, 10.0), 0.5)             # car travels
+    ramp = np.linspace(0, 100, 50)
+    assert ch.offer(ramp, 0.0)
+    out = ch.next_setpoints(200)
+    assert np.allclose(out[:50], ramp)
+    assert out[50:70].max() == pytest.approx(100.0)          # held until the watchdog
+    assert out[-1] == 0.0                                   # then ramped to zero
+    ch.offer(np.full(5, 100.0), 0.0)
+    ch.abort()
+    assert not ch.offer(np.full(5, 50.0), 0.0)
+    assert ch.next_setpoints(100)[-1] == 0.0
+    reasons = {r for (_, r) in drops.counts}
+    assert {"refused: force limit", "refused: frequency limit", "refused: car travels",
+            "refused: aborted"} <= reasons

@@ -1,0 +1,94 @@
+"""Key expressions of the data path (architecture.md).
+
+The tower side publishes under ``multi/<tower>/<car>/...``; the twin publishes what it
+predicts under ``twin/<tower>/<car>/...``. One twin process follows every car matched by
+a key expression such as ``multi/rottweil/*``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from twin.errors import InputError
+
+TOWER_ROOT = "multi"
+TWIN_ROOT = "twin"
+_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
+def _check(name: str, what: str) -> str:
+    if not _NAME.match(name):
+        raise InputError(f"{what} {name!r}: use letters, digits, '_' or '-'")
+    return name
+
+
+@dataclass(frozen=True)
+class CarKeys:
+    """All keys of one car."""
+
+    tower: str
+    car: str
+
+    def __post_init__(self):
+        _check(self.tower, "tower name")
+        _check(self.car, "car name")
+
+    @property
+    def base(self) -> str:
+        return f"{TOWER_ROOT}/{self.tower}/{self.car}"
+
+    @property
+    def twin_base(self) -> str:
+        return f"{TWIN_ROOT}/{self.tower}/{self.car}"
+
+    def imu(self, where: str) -> str:
+        if where not in ("cabin", "sledge"):
+            raise InputError(f"IMU {where!r}: 'cabin' or 'sledge'")
+        return f"{self.base}/imu/{where}"
+
+    def actuator_state(self, i: int) -> str:
+        return f"{self.base}/actuator/{_actuator(i)}/state"
+
+    def actuator_command(self, i: int) -> str:
+        return f"{self.base}/actuator/{_actuator(i)}/command"
+
+    @property
+    def travel(self) -> str:
+        return f"{self.base}/travel"
+
+    @property
+    def abort(self) -> str:
+        return f"{self.base}/abort"
+
+    def predicted(self, where: str = "cabin") -> str:
+        return f"{self.twin_base}/predicted/imu/{where}"
+
+    def residual(self, where: str = "cabin") -> str:
+        return f"{self.twin_base}/residual/imu/{where}"
+
+    @property
+    def health(self) -> str:
+        return f"{self.twin_base}/health"
+
+    def sensor_keys(self) -> list[str]:
+        """The streams the twin subscribes to."""
+        return [self.imu("cabin"), self.imu("sledge"), self.actuator_state(1),
+                self.actuator_state(2), self.travel]
+
+
+def _actuator(i: int) -> int:
+    if i not in (1, 2):
+        raise InputError(f"actuator {i!r}: 1 or 2")
+    return i
+
+
+def parse_sensor_key(key: str) -> tuple[CarKeys, str] | None:
+    """``multi/<tower>/<car>/<stream...>`` -> (CarKeys, stream) or None."""
+    parts = key.split("/")
+    if len(parts) < 4 or parts[0] != TOWER_ROOT:
+        return None
+    try:
+        return CarKeys(parts[1], parts[2]), "/".join(parts[3:])
+    except InputError:
+        return None

@@ -1,0 +1,97 @@
+"""One car's running twin: aligned samples in, predicted cabin IMU and residual out.
+
+Plain numpy: it takes decoded batches and returns output batches; the zenoh side is in
+:mod:`twin.live.runner`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin.live.align import Aligner
+from twin.live.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
+from twin.model import layout as L
+from twin.model.car import CarModel
+from twin.params import Params
+from twin.sim.stepper import Stepper
+
+
+@dataclass
+class TwinOutput:
+    t0_ns: int
+    dt_ns: int
+    predicted: np.ndarray  # (n, 6) cabin IMU as the twin predicts it
+    residual: np.ndarray  # (n, 6) measured minus predicted
+    measured: np.ndarray  # (n, 6)
+
+
+@dataclass
+class Health:
+    latencies_s: list = field(default_factory=list)
+    samples: int = 0
+    resets: int = 0
+
+
+class CarTwin:
+    """The 3-DOF twin of one car, stepped on the measured forces and sledge motion."""
+
+    def __init__(self, params: Params, dt_ns: int, max_wait: int = 40):
+        self.params = params
+        self.dt_ns = dt_ns
+        self.fs_hz = 1e9 / dt_ns
+        self.model = CarModel(params, "twin")
+        self.aligner = Aligner(dt_ns, max_wait)
+        self.estimator = SledgeMotionEstimator(params, self.fs_hz)
+        self.stepper: Stepper | None = None
+        self.pending: dict[str, np.ndarray] | None = None
+        self.pending_k0 = 0
+        self.health = Health()
+
+    def add(self, stream: str, t0_ns: int, data: np.ndarray) -> None:
+        self.aligner.add(stream, t0_ns, data)
+
+    def process(self) -> TwinOutput | None:
+        """Step over every released sample but the last ``LOOKAHEAD`` (the sledge's
+        angular acceleration needs them); None when nothing is ready."""
+        ready = self.aligner.release()
+        if ready is not None:
+            k0, rows = ready
+            if self.pending is None:
+                self.pending_k0, self.pending = k0, rows
+            else:
+                self.pending = {s: np.vstack([self.pending[s], rows[s]]) for s in rows}
+        if self.pending is None or len(self.pending["cabin"]) <= LOOKAHEAD:
+            return None
+        rows = {s: v[:-LOOKAHEAD] for s, v in self.pending.items()}
+        ahead = self.pending["sledge"][-LOOKAHEAD:]
+        k0 = self.pending_k0
+        n = len(rows["cabin"])
+        self.pending = {s: v[-LOOKAHEAD:] for s, v in self.pending.items()}
+        self.pending_k0 = k0 + n
+        travel_acc = rows["travel"][:, 2]
+        q, qd, qdd = self.estimator.estimate(rows["sledge"], travel_acc, ahead)
+        forces = np.column_stack([rows["actuator1"][:, 0], rows["actuator2"][:, 0]])
+        U = self.model.input_sequence(n, f_N=forces, travel_acc_m_s2=travel_acc, sledge_q=q,
+                                      sledge_qd=qd, sledge_qdd=qdd)
+        if self.stepper is None:
+            self.stepper = Stepper(self.model, 1.0 / self.fs_hz, u0=U[0],
+                                   sledge_hold="linear")
+            Y0 = self.model.evaluate(self.stepper.x, U[0])[1][None, :]
+            Y = np.vstack([Y0, self.stepper.run(U[1:])]) if n > 1 else Y0
+        else:
+            Y = self.stepper.run(U)
+        if not np.isfinite(Y).all():  # never seen; a reset keeps the stream alive
+            self.stepper = None
+            self.health.resets += 1
+            return None
+        predicted = Y[:, L.Y_CABIN_F:L.Y_CABIN_F + 6]
+        measured = rows["cabin"]
+        self.health.samples += n
+        return TwinOutput(self.aligner.time_ns(k0), self.dt_ns, predicted.copy(),
+                          measured - predicted, measured)
+
+    def stamp_latency(self, arrival_s: float) -> None:
+        self.health.latencies_s.append(time.perf_counter() - arrival_s)

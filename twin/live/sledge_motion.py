@@ -1,0 +1,109 @@
+"""The sledge's 6-DOF motion from one 6-axis IMU at S_u (it rides on a rigid body).
+
+From the rate gyro: the rotation rates, the angles by integration, the angular
+acceleration by differentiation; from the specific force: the acceleration of S_u
+(gravity removed with the estimated tilt, the travel acceleration of frame O removed),
+moved to C_s with the rigid-body relation a_C = a_S - w' x r - w x (w x r); velocity and
+position by integration. The biases (and the static tilt, which an IMU cannot tell from
+a bias) are removed by high-passes at ``f_highpass_hz``, started on the first sample so
+they need no settling; the angles integrate with a leak at the same frequency, velocity
+and position with a stronger one at ``f_leak_hz``: the twin needs the sledge's
+vibration, not its absolute pose (the bearing springs act on relative angles, and the
+sledge's translation enters the closed chain only through millimetre-scale geometry),
+so a bias left over may move the estimated position by a fraction of a millimetre but
+never lets it drift.
+
+The angular acceleration is the one differentiated signal. A causal differentiator
+lags (a backward difference and a low-pass cost about 10 degrees at 11 Hz, and the
+frame's resonances amplify that error); the smoothed central difference
+(-w[k-2] - 2 w[k-1] + 2 w[k+1] + w[k+2]) / (8 dt) has no phase error, 0.2 % gain
+error at 11 Hz, a quarter of a backward difference's noise, and no gain at Nyquist.
+It needs two samples ahead: the twin runs ``LOOKAHEAD`` samples behind the newest.
+All filters run block by block with their state carried, so any split of a stream
+into blocks gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+from twin.model.layout import rpy_matrix
+from twin.params import Params
+
+LOOKAHEAD = 2
+DIFF_TAPS = np.array([-1.0, -2.0, 0.0, 2.0, 1.0]) / 8.0  # w[k-2] .. w[k+2]
+
+
+class SledgeMotionEstimator:
+    def __init__(self, params: Params, fs_hz: float, f_highpass_hz: float = 0.02,
+                 f_leak_hz: float = 0.05):
+        self.dt = 1.0 / fs_hz
+        self.g = params.g
+        self.R_mount = rpy_matrix(params["imu.sledge.mount_rpy_rad"])
+        self.r_su = np.asarray(params.points["Cs_to_Su"])
+        self.hp = signal.butter(1, f_highpass_hz, "highpass", fs=fs_hz)
+        self.integ_angle = self._leaky_integrator(f_highpass_hz)
+        self.translation = self._translation_filters(f_leak_hz, fs_hz)
+        self.reset()
+
+    @staticmethod
+    def _translation_filters(f_hz: float, fs_hz: float):
+        """Position, velocity and acceleration of C_s from its measured acceleration, as
+        a damped second-order high-pass pair: p = a / (s^2 + 2 z w s + w^2), v = s p,
+        a_used = s^2 p. All three share one denominator (bilinear, i.e. the trapezoid
+        rule), so they are consistent with each other, as the stepper's interpolation
+        of the sledge motion needs: a leak applied to the velocity alone would not be."""
+        w = 2 * np.pi * f_hz
+        den = [1.0, 2 * 0.7 * w, w * w]
+        return [signal.bilinear(num, den, fs=fs_hz) for num in ([1.0], [1.0, 0.0],
+                                                                [1.0, 0.0, 0.0])]
+
+    def _leaky_integrator(self, f_hz: float):
+        """y_k = leak y_{k-1} + dt/2 (x_k + x_{k-1}): a trapezoid integrator that forgets
+        below ``f_hz``."""
+        leak = np.exp(-2 * np.pi * f_hz * self.dt)
+        return np.array([self.dt / 2, self.dt / 2]), np.array([1.0, -leak])
+
+    def reset(self) -> None:
+        z1, z2 = np.zeros((1, 3)), np.zeros((2, 3))
+        self.z = {"w_hp": None, "a_hp": None, "ang": z1.copy(), "pos": z2.copy(),
+                  "vel": z2.copy(), "acc": z2.copy()}
+        self.w_past = None  # the last LOOKAHEAD raw rates before the block
+
+    def _run(self, name: str, ba, x: np.ndarray) -> np.ndarray:
+        if self.z[name] is None:  # start the high-pass in its steady state on x[0]
+            self.z[name] = signal.lfilter_zi(*ba)[:, None] * x[:1]
+        y, self.z[name] = signal.lfilter(ba[0], ba[1], x, axis=0, zi=self.z[name])
+        return y
+
+    def estimate(self, sledge_imu: np.ndarray, travel_acc_m_s2: np.ndarray,
+                 sledge_imu_ahead: np.ndarray):
+        """Sledge coordinates, rates and accelerations (n, 6) each, for one block.
+
+        ``sledge_imu`` (n, 6): specific force (m/s^2) and rate (rad/s) in sensor axes;
+        ``sledge_imu_ahead``: the ``LOOKAHEAD`` samples that follow the block.
+        """
+        f = sledge_imu[:, 0:3] @ self.R_mount.T
+        w_raw = sledge_imu[:, 3:6] @ self.R_mount.T
+        w_next = sledge_imu_ahead[:, 3:6] @ self.R_mount.T
+        if self.w_past is None:
+            self.w_past = np.repeat(w_raw[:1], LOOKAHEAD, axis=0)
+        span = np.vstack([self.w_past, w_raw, w_next])
+        self.w_past = span[-2 * LOOKAHEAD:-LOOKAHEAD].copy()
+        n = len(w_raw)
+        # the bias is constant, so differentiating the raw rate loses nothing
+        wd = sum(c * span[j:j + n] for j, c in enumerate(DIFF_TAPS)) / self.dt
+        w = self._run("w_hp", self.hp, w_raw)
+        ang = self._run("ang", self.integ_angle, w)
+        # specific force to O axes with the estimated tilt: a = R f - g e_z (small angles)
+        a_su = f + np.cross(ang, f)
+        a_su[:, 2] -= self.g + travel_acc_m_s2
+        a_su = self._run("a_hp", self.hp, a_su)
+        r = self.r_su
+        a_cs = a_su - np.cross(wd, r) - np.cross(w, np.cross(w, r))
+        f_pos, f_vel, f_acc = self.translation
+        pos = self._run("pos", f_pos, a_cs)
+        vel = self._run("vel", f_vel, a_cs)
+        acc = self._run("acc", f_acc, a_cs)
+        return np.hstack([pos, ang]), np.hstack([vel, w]), np.hstack([acc, wd])

@@ -1,0 +1,105 @@
+"""Unmodelled effects the emulator's plant can switch on (the twin does not know them).
+
+Each effect acts where it would on the tower: on the force the actuators apply, or on
+what a sensor reads. They are applied block by block with state carried over.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+from twin.model.layout import rpy_matrix
+
+
+class StructuralMode:
+    """An elastic mode of the cabin (its plate, or the cabin on its passive dampers) seen
+    by the cabin IMU: a base-excited oscillator along ``direction``; the IMU reads
+    ``gain`` times its relative acceleration on top of the rigid-body motion."""
+
+    def __init__(self, f_hz, zeta, gain, direction, fs_hz):
+        w = 2 * np.pi * f_hz
+        d = np.asarray(direction, float)
+        self.direction = d / np.linalg.norm(d)
+        self.gain = gain
+        # relative acceleration per base acceleration: -s^2 / (s^2 + 2 zeta w s + w^2)
+        self.sos = signal.bilinear_zpk(*signal.tf2zpk([-1.0, 0.0, 0.0],
+                                                      [1.0, 2 * zeta * w, w * w]),
+                                       fs=fs_hz)
+        self.sos = signal.zpk2sos(*self.sos)
+        self.zi = np.zeros((self.sos.shape[0], 2))
+
+    def apply_cabin(self, a_base_O: np.ndarray, cabin: np.ndarray) -> None:
+        base = a_base_O @ self.direction
+        rel, self.zi = signal.sosfilt(self.sos, base, zi=self.zi)
+        cabin[:, 0:3] += self.gain * rel[:, None] * self.direction[None, :]
+
+
+class SensorMisalignment:
+    """The cabin IMU's axes rotated by (roll, pitch, yaw) against the frame's axes."""
+
+    def __init__(self, rpy_rad):
+        self.R = rpy_matrix(rpy_rad)
+
+    def apply_cabin(self, cabin: np.ndarray) -> None:
+        cabin[:, 0:3] = cabin[:, 0:3] @ self.R
+        cabin[:, 3:6] = cabin[:, 3:6] @ self.R
+
+
+class StreamDelay:
+    """One stream's samples arrive ``delay_s`` late against their timestamps."""
+
+    def __init__(self, stream: str, delay_s: float, fs_hz: float, width: int):
+        self.stream = stream
+        self.n = int(round(delay_s * fs_hz))
+        self.buffer = None
+        self.width = width
+
+    def apply(self, data: np.ndarray) -> np.ndarray:
+        if self.n == 0:
+            return data
+        if self.buffer is None:
+            self.buffer = np.repeat(data[:1], self.n, axis=0)
+        joined = np.vstack([self.buffer, data])
+        self.buffer = joined[-self.n:]
+        return joined[:len(data)]
+
+
+class ForceRipple:
+    """The PMLSM's force ripple, periodic in the stroke: f (1 + a sin(2 pi l / period))."""
+
+    def __init__(self, amplitude, period_m):
+        self.amplitude = amplitude
+        self.period_m = period_m
+
+    def applied(self, force: float, stroke_m: float) -> float:
+        return force * (1.0 + self.amplitude * np.sin(2 * np.pi * stroke_m / self.period_m))
+
+
+class ActuatorLag:
+    """The drive reports its force setpoint, but the force applied lags behind it by a
+    first-order loop of ``bandwidth_hz`` (a slower current loop than assumed)."""
+
+    def __init__(self, bandwidth_hz, fs_hz):
+        self.alpha = 1.0 - np.exp(-2 * np.pi * bandwidth_hz / fs_hz)
+        self.state = np.zeros(2)
+
+    def applied(self, i: int, force: float) -> float:
+        self.state[i] += self.alpha * (force - self.state[i])
+        return float(self.state[i])
+
+
+def build_effects(effects: dict, fs_hz: float) -> dict:
+    out = {}
+    for name, p in effects.items():
+        if name == "structural_mode":
+            out[name] = StructuralMode(p["f_hz"], p["zeta"], p["gain"], p["direction"], fs_hz)
+        elif name == "sensor_misalignment":
+            out[name] = SensorMisalignment(p["rpy_rad"])
+        elif name == "delay":
+            out[name] = StreamDelay(p["stream"], p["delay_s"], fs_hz, 6)
+        elif name == "force_ripple":
+            out[name] = ForceRipple(p["amplitude"], p["period_m"])
+        elif name == "actuator_lag":
+            out[name] = ActuatorLag(p["bandwidth_hz"], fs_hz)
+    return out

@@ -1,0 +1,197 @@
+"""Emulator scenarios: which car, what the sensors and the bridge do, rides, effects.
+
+A scenario file (``config/scenarios/*.toml``) may name a ``base`` scenario whose values
+it overrides. Every key is checked against :data:`SCHEMA`; an unknown or ill-typed key
+gets an :class:`~twin.errors.InputError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from twin.errors import InputError
+from twin.params import config_dir
+
+SCENARIO_SCHEMA = "multi-twin.scenario.v1"
+
+# section -> key -> (type, check)
+NUM, INT, STR, VEC3, LIST = "num", "int", "str", "vec3", "list"
+SCHEMA: dict[str, dict[str, str]] = {
+    "car": {"tower": STR, "car": STR},
+    "plant": {"drive": STR},
+    "sensors": {"fs_hz": NUM, "batch_samples": INT, "accel_noise_m_s2": NUM,
+                "gyro_noise_rad_s": NUM, "accel_bias_m_s2": VEC3, "gyro_bias_rad_s": VEC3,
+                "accel_lsb_m_s2": NUM, "gyro_lsb_rad_s": NUM, "force_noise_N": NUM,
+                "clock_offset_s": NUM, "clock_drift_ppm": NUM},
+    "bridge": {"jitter_ms": NUM, "dropout_probability": NUM},
+    "rail": {"roughness_m": NUM, "correlation_length_m": NUM, "shaft_length_m": NUM},
+    "ride": {"trips": LIST, "period_s": NUM},
+    "excitation": {"actuator": INT, "amplitude_N": NUM, "frequencies_hz": LIST,
+                   "step_s": NUM, "start_s": NUM},
+    "safety": {"force_limit_N": NUM, "frequency_limit_hz": NUM, "watchdog_s": NUM,
+               "ramp_s": NUM, "standstill_speed_m_s": NUM},
+}
+EFFECTS: dict[str, dict[str, str]] = {
+    "structural_mode": {"f_hz": NUM, "zeta": NUM, "gain": NUM, "direction": VEC3},
+    "sensor_misalignment": {"rpy_rad": VEC3},
+    "delay": {"stream": STR, "delay_s": NUM},
+    "force_ripple": {"amplitude": NUM, "period_m": NUM},
+    "actuator_lag": {"bandwidth_hz": NUM},
+}
+NON_NEGATIVE = {"accel_noise_m_s2", "gyro_noise_rad_s", "accel_lsb_m_s2", "gyro_lsb_rad_s",
+                "force_noise_N", "jitter_ms", "dropout_probability", "roughness_m",
+                "amplitude_N", "start_s", "zeta", "delay_s", "amplitude"}
+
+
+@dataclass
+class Scenario:
+    """A validated scenario: ``values[section][key]``, ``effects[name][key]``."""
+
+    name: str
+    seed: int
+    values: dict[str, dict[str, Any]]
+    effects: dict[str, dict[str, Any]]
+    source: str
+
+    def __getitem__(self, section: str) -> dict[str, Any]:
+        return self.values[section]
+
+    def with_effects(self, effects: dict[str, dict[str, Any]], seed: int | None = None
+                     ) -> Scenario:
+        """A copy with other effects (validated), for generated experiments."""
+        raw = {"schema": SCENARIO_SCHEMA, "name": self.name,
+               "seed": self.seed if seed is None else seed,
+               **copy.deepcopy(self.values), "effects": copy.deepcopy(effects)}
+        return _validate(raw, self.source)
+
+
+def default_scenario_path() -> Path:
+    return config_dir() / "scenarios" / "demo.toml"
+
+
+def _read(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read scenario ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    path = Path(path) if path is not None else default_scenario_path()
+    raw = _read(path)
+    seen = {path.resolve()}
+    while "base" in raw:
+        base_path = path.parent / raw.pop("base")
+        if base_path.resolve() in seen:
+            raise InputError(f"{path}: key 'base': scenarios include each other")
+        seen.add(base_path.resolve())
+        raw = _merge(_read(base_path), raw)
+    return _validate(raw, str(path))
+
+
+def _check(where: str, key: str, kind: str, value: Any) -> Any:
+    def bad(msg):
+        return InputError(f"{where}: key '{key}': {msg} (got {value!r})")
+
+    leaf = key.rsplit(".", 1)[-1]
+    if kind == STR:
+        if not isinstance(value, str):
+            raise bad("must be a string")
+        return value
+    if kind == INT:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise bad("must be an integer")
+        return value
+    if kind == NUM:
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise bad("must be a number")
+        if leaf in NON_NEGATIVE and value < 0:
+            raise bad("must be >= 0")
+        if leaf not in NON_NEGATIVE and leaf not in ("clock_offset_s", "clock_drift_ppm",
+                                                     "gain") and value <= 0:
+            raise bad("must be > 0")
+        return float(value)
+    if kind == VEC3:
+        if (not isinstance(value, list) or len(value) != 3
+                or not all(isinstance(v, (int, float)) for v in value)):
+            raise bad("must be a list of three numbers")
+        return [float(v) for v in value]
+    if kind == LIST:
+        if not isinstance(value, list):
+            raise bad("must be a list")
+        return value
+    raise AssertionError(kind)
+
+
+def _validate(raw: dict, where: str) -> Scenario:
+    if raw.get("schema") != SCENARIO_SCHEMA:
+        raise InputError(f"{where}: key 'schema': expected {SCENARIO_SCHEMA!r}, "
+                         f"got {raw.get('schema')!r}")
+    values: dict[str, dict[str, Any]] = {}
+    for section, keys in SCHEMA.items():
+        sec = raw.get(section)
+        if not isinstance(sec, dict):
+            raise InputError(f"{where}: missing section [{section}]")
+        for key in sec:
+            if key not in keys:
+                raise InputError(f"{where}: unknown key '{section}.{key}'")
+        for key in keys:
+            if key not in sec:
+                raise InputError(f"{where}: missing key '{section}.{key}'")
+        values[section] = {k: _check(where, f"{section}.{k}", kind, sec[k])
+                           for k, kind in keys.items()}
+    effects: dict[str, dict[str, Any]] = {}
+    for name, eff in (raw.get("effects") or {}).items():
+        if name not in EFFECTS:
+            raise InputError(f"{where}: unknown effect 'effects.{name}' "
+                             f"(known: {', '.join(EFFECTS)})")
+        for key in eff:
+            if key not in EFFECTS[name]:
+                raise InputError(f"{where}: unknown key 'effects.{name}.{key}'")
+        for key in EFFECTS[name]:
+            if key not in eff:
+                raise InputError(f"{where}: missing key 'effects.{name}.{key}'")
+        effects[name] = {k: _check(where, f"effects.{name}.{k}", kind, eff[k])
+                         for k, kind in EFFECTS[name].items()}
+    for key in raw:
+        if key not in (*SCHEMA, "effects", "schema", "name", "seed"):
+            raise InputError(f"{where}: unknown key '{key}'")
+    _check_semantics(values, effects, where)
+    return Scenario(str(raw.get("name", where)), int(raw.get("seed", 0)), values, effects,
+                    where)
+
+
+def _check_semantics(v: dict, effects: dict, where: str) -> None:
+    if v["plant"]["drive"] not in ("pi", "ideal"):
+        raise InputError(f"{where}: key 'plant.drive': 'pi' or 'ideal'")
+    if v["sensors"]["batch_samples"] < 1:
+        raise InputError(f"{where}: key 'sensors.batch_samples': must be >= 1")
+    if v["bridge"]["dropout_probability"] >= 1:
+        raise InputError(f"{where}: key 'bridge.dropout_probability': must be < 1")
+    for k, trip in enumerate(v["ride"]["trips"]):
+        if (not isinstance(trip, list) or len(trip) != 5
+                or not all(isinstance(x, (int, float)) for x in trip)
+                or min(trip[2:]) <= 0 or trip[1] == 0):
+            raise InputError(f"{where}: key 'ride.trips': trip {k + 1} must be "
+                             "[start_s, distance_m (!= 0), v_max, a_max, j_max (> 0)]")
+    if v["excitation"]["actuator"] not in (1, 2):
+        raise InputError(f"{where}: key 'excitation.actuator': 1 or 2")
+    if "delay" in effects and effects["delay"]["stream"] not in ("cabin", "sledge",
+                                                                 "actuator"):
+        raise InputError(f"{where}: key 'effects.delay.stream': cabin, sledge or actuator")
