@@ -22,6 +22,8 @@ COMMAND_MODULES = (
     "twin.commands.simulate",
     "twin.comfort.cli",
     "twin.commands.bench",
+    "twin.record.cli",
+    "twin.ident.cli",
 )
 
 

@@ -1,0 +1,102 @@
+"""CSV interchange <-> MCAP: import, export, round trip of values, bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from twin import interchange
+from twin.bus import wire
+from twin.bus.keys import CarKeys
+from twin.errors import InputError
+from twin.record import csv_io, mcap_io
+
+CAR = CarKeys("rottweil", "car1")
+
+
+def write_csv(path, n=95, t0=2.5, rate_hz=1000.0, seed=3):
+    rng = np.random.default_rng(seed)
+    cols = {"t": t0 + np.arange(n) / rate_hz}
+    for name in ("s", "v", "f1", "f2", "i1"):
+        cols[name] = rng.normal(size=n) * 100
+    for b in ("cabin", "sledge"):
+        for c in interchange.IMU_COLUMNS:
+            cols[f"{b}_{c}"] = rng.normal(size=n)
+    interchange.write_csv(path, cols, precision=17)
+    return cols
+
+
+def test_import_layout(tmp_path):
+    cols = write_csv(tmp_path / "in.csv")
+    s = csv_io.import_csv(tmp_path / "in.csv", tmp_path / "r.mcap", CAR)
+    assert s.samples == 95 and s.rate_hz == pytest.approx(1000.0)
+    assert s.messages == {k: 10 for k in (CAR.imu("cabin"), CAR.imu("sledge"),
+                                          CAR.actuator_state(1), CAR.actuator_state(2),
+                                          CAR.travel)}
+    assert s.zero_filled[CAR.actuator_state(2)] == ["i_q", "i_d", "u_q", "u_d"]
+    assert s.zero_filled[CAR.travel] == ["a"]
+    rec = mcap_io.read_recording(tmp_path / "r.mcap")
+    first = [wire.decode(m.data) for m in rec.messages if m.key == CAR.actuator_state(1)]
+    assert [b.n for b in first] == [10] * 9 + [5]
+    assert first[0].t0_ns == 2_500_000_000 and first[0].dt_ns == 1_000_000
+    assert rec.messages[0].publish_time_ns == 2_509_000_000
+    np.testing.assert_array_equal(first[0].data[:, 0], cols["f1"][:10])
+    np.testing.assert_array_equal(first[0].data[:, 1], cols["i1"][:10])
+    assert rec.channel(CAR.travel).message_encoding == \
+        "application/octet-stream;multi.travel.v1"
+
+
+def test_csv_round_trip_values(tmp_path):
+    cols = write_csv(tmp_path / "in.csv")
+    csv_io.import_csv(tmp_path / "in.csv", tmp_path / "r.mcap", CAR)
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "recording", "export",
+                        str(tmp_path / "r.mcap"), str(tmp_path / "out.csv"), "--json"],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["rows"] == 95
+    back = interchange.read_csv(tmp_path / "out.csv")
+    np.testing.assert_allclose(back["t"], cols["t"], rtol=0, atol=1e-9)
+    for name, values in cols.items():
+        if name != "t":
+            np.testing.assert_array_equal(back[name], values, err_msg=name)
+    # Columns the CSV lacked come back as the zeros the import filled in.
+    np.testing.assert_array_equal(back["i2"], 0.0)
+    np.testing.assert_array_equal(back["a"], 0.0)
+
+
+def test_export_aligns_offset_clocks(tmp_path):
+    """A stream whose clock is 0.3 ms off is matched to the nearest sample."""
+    w = mcap_io.RecordingWriter(tmp_path / "r.mcap")
+    imu, trav = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["travel"]
+    for seq in range(5):
+        b = wire.Batch(imu, seq, seq * 10_000_000, 1_000_000, np.full((10, 6), seq), 1)
+        w.add(CAR.imu("cabin"), wire.encode(b), b)
+        if seq:  # the travel stream starts one batch late
+            b = wire.Batch(trav, seq, seq * 10_000_000 + 300_000, 1_000_000,
+                           np.full((10, 3), -seq), 1)
+            w.add(CAR.travel, wire.encode(b), b)
+    w.close()
+    s = csv_io.export_csv(tmp_path / "r.mcap", tmp_path / "o.csv")
+    back = interchange.read_csv(tmp_path / "o.csv")
+    assert s.rows == 40 and back["t"][0] == pytest.approx(0.010)
+    np.testing.assert_array_equal(back["s"], -np.repeat(np.arange(1, 5), 10))
+    np.testing.assert_array_equal(back["cabin_ax"], np.repeat(np.arange(1, 5), 10))
+
+
+@pytest.mark.parametrize("content, match", [
+    ("x,cabin_ax\n0,1\n1,2\n", "no time column"),
+    ("t,cabin_ax\n0,1\n0.001,abc\n", "not a number"),
+    ("t,foo\n0,1\n0.001,2\n", "no stream columns"),
+    ("t,f1\n0,1\n0.001,2\n0.0035,3\n", "irregular"),
+])
+def test_bad_csv_exit_2_one_line(tmp_path, content, match):
+    bad = tmp_path / "bad.csv"
+    bad.write_text(content)
+    with pytest.raises(InputError, match=match):
+        csv_io.import_csv(bad, tmp_path / "r.mcap", CAR)
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "recording", "import", str(bad),
+                        str(tmp_path / "r.mcap")], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and r.stdout == ""
+    assert len(r.stderr.strip().splitlines()) == 1 and match in r.stderr, r.stderr

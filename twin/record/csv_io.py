@@ -1,0 +1,207 @@
+"""CSV interchange (twin.interchange) <-> MCAP recordings of wire batches.
+
+Import turns a CSV recording into the streams the tower publishes, on the keys of one
+car, in batches of :data:`BATCH_SAMPLES` samples like the tower's bridge:
+
+=================================  =============================  ======================
+CSV columns                        key                            kind, channels
+=================================  =============================  ======================
+``cabin_ax .. cabin_gz``           ``multi/T/C/imu/cabin``        imu
+``sledge_ax .. sledge_gz``         ``multi/T/C/imu/sledge``       imu
+``f1``, ``i1`` (``f2``, ``i2``)    ``multi/T/C/actuator/1/state`` actuator_state: force
+                                   (``.../2/state``)              = f, i_q = i, rest 0
+``s``, ``v``, ``a``                ``multi/T/C/travel``           travel
+=================================  =============================  ======================
+
+A stream is written when any of its columns is present; its missing channels are
+filled with 0 and listed in the summary (``zero_filled``): the interchange format has
+no i_d, u_q, u_d, and an IMU or travel stream may come with only some columns. The
+sample times must be regular (the bus carries t0 and one interval per batch). Batch k
+starts at sample 10 k; its publish time is its last sample's time (when a bridge could
+send it) and its log time its first sample's.
+
+Export writes the tower streams of one car back to interchange columns, aligned on
+sample times: the rows are the sample times of the first stream present (cabin IMU,
+sledge IMU, actuators, travel), and every other stream contributes the sample nearest
+in time, within half an interval; rows where a stream has no such sample are left out.
+All exported streams must run at the same rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from twin import interchange
+from twin.bus import wire
+from twin.bus.keys import CarKeys, parse_sensor_key
+from twin.errors import InputError
+from twin.record import mcap_io
+
+BATCH_SAMPLES = 10
+IMU = wire.KIND_BY_NAME["imu"]
+STATE = wire.KIND_BY_NAME["actuator_state"]
+TRAVEL = wire.KIND_BY_NAME["travel"]
+
+
+def _streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
+    """(key, kind, {kind channel: CSV column}) of every stream the CSV can fill."""
+    out = [(car.imu(where), IMU, {c: f"{where}_{c}" for c in IMU.channels})
+           for where in ("cabin", "sledge")]
+    out += [(car.actuator_state(i), STATE, {"force": f"f{i}", "i_q": f"i{i}"})
+            for i in (1, 2)]
+    out.append((car.travel, TRAVEL, {c: c for c in TRAVEL.channels}))
+    return out
+
+
+@dataclass
+class ImportSummary:
+    source: str
+    out: str
+    samples: int
+    rate_hz: float
+    messages: dict[str, int]
+    zero_filled: dict[str, list[str]]
+    ignored_columns: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"source": self.source, "file": self.out, "samples": self.samples,
+                "rate_hz": self.rate_hz, "messages": self.messages,
+                "zero_filled": self.zero_filled, "ignored_columns": self.ignored_columns}
+
+
+def import_csv(csv_path: str | Path, out: str | Path, car: CarKeys) -> ImportSummary:
+    """Write an interchange CSV file as an MCAP recording of wire batches."""
+    rec = interchange.read_csv(csv_path)
+    rate = interchange.sampling_rate(rec.t, str(csv_path))
+    t_ns = np.round(rec.t * 1e9).astype(np.int64)
+    dt_ns = int(round(1e9 / rate))
+    plan, zero = [], {}
+    for key, kind, cols in _streams(car):
+        present = {ch: col for ch, col in cols.items() if col in rec}
+        if not present:
+            continue
+        data = np.zeros((len(rec), len(kind.channels)))
+        for j, ch in enumerate(kind.channels):
+            if ch in present:
+                data[:, j] = rec[present[ch]]
+        missing = [ch for ch in kind.channels if ch not in present]
+        if missing:
+            zero[key] = missing
+        plan.append((key, kind, data))
+    if not plan:
+        raise InputError(f"{csv_path}: no stream columns besides 't' (need any of: "
+                         f"{', '.join(c for c in interchange.KNOWN_COLUMNS if c != 't')})")
+    writer = mcap_io.RecordingWriter(out, info={"recorder": "twin recording import",
+                                                "source": str(csv_path)})
+    counts: dict[str, int] = {}
+    try:
+        # Interleave the streams batch by batch, as they would arrive from the tower.
+        for seq, k0 in enumerate(range(0, len(rec), BATCH_SAMPLES)):
+            k1 = min(k0 + BATCH_SAMPLES, len(rec))
+            for key, kind, data in plan:
+                batch = wire.Batch(kind, seq, int(t_ns[k0]), dt_ns, data[k0:k1],
+                                   int(t_ns[k1 - 1]))
+                writer.add(key, wire.encode(batch), batch)
+                counts[key] = counts.get(key, 0) + 1
+            writer.flush()
+    finally:
+        writer.close()
+    return ImportSummary(str(csv_path), str(out), len(rec), round(rate, 6), counts, zero,
+                         interchange.unknown_columns(rec))
+
+
+@dataclass
+class _Stream:
+    key: str
+    t_ns: np.ndarray
+    dt_ns: int
+    data: np.ndarray
+
+
+def _collect(rec: mcap_io.Recording, key: str) -> _Stream | None:
+    batches = []
+    for m in rec.messages:
+        if m.key == key:
+            try:
+                batches.append(wire.decode(m.data))
+            except wire.WireError as exc:
+                raise InputError(f"{rec.path}: {key}: {exc}") from None
+    if not batches:
+        return None
+    t = np.concatenate([b.times_ns() for b in batches])
+    data = np.concatenate([b.data for b in batches])
+    order = np.argsort(t, kind="stable")
+    t, data = t[order], data[order]
+    keep = np.concatenate([[True], np.diff(t) > 0])  # duplicates: keep the first
+    return _Stream(key, t[keep], int(np.median([b.dt_ns for b in batches])), data[keep])
+
+
+@dataclass
+class ExportSummary:
+    source: str
+    out: str
+    car: str
+    rows: int
+    columns: list[str]
+    skipped_keys: list[str]
+    recovered: bool
+
+    def as_dict(self) -> dict:
+        return {"source": self.source, "file": self.out, "car": self.car, "rows": self.rows,
+                "columns": self.columns, "skipped_keys": self.skipped_keys,
+                "recovered": self.recovered}
+
+
+def export_csv(mcap_path: str | Path, out: str | Path, car: str | None = None) \
+        -> ExportSummary:
+    """Write the tower streams of one car of a recording as an interchange CSV."""
+    rec = mcap_io.read_recording(mcap_path)
+    cars = sorted({(p[0].tower, p[0].car) for c in rec.channels.values()
+                   if (p := parse_sensor_key(c.key))})
+    if car is None:
+        if len(cars) != 1:
+            names = ", ".join("/".join(c) for c in cars) or "none"
+            raise InputError(f"{mcap_path}: {len(cars)} cars ({names}); "
+                             "choose one with --car TOWER/CAR")
+        ck = CarKeys(*cars[0])
+    else:
+        tower, _, name = car.partition("/")
+        ck = CarKeys(tower, name)
+        if (ck.tower, ck.car) not in cars:
+            raise InputError(f"{mcap_path}: no streams of car {car!r}")
+    streams, columns = [], {}
+    for key, kind, cols in _streams(ck):
+        s = _collect(rec, key)
+        if s is not None:
+            streams.append((s, kind, cols))
+    if not streams:
+        raise InputError(f"{mcap_path}: car {ck.tower}/{ck.car} has no exportable stream")
+    ref = streams[0][0]
+    rows = np.ones(len(ref.t_ns), dtype=bool)
+    picks = []
+    for s, kind, cols in streams:
+        if abs(s.dt_ns - ref.dt_ns) > 1e-3 * ref.dt_ns:
+            raise InputError(f"{mcap_path}: {s.key} runs at {1e9 / s.dt_ns:.6g} Hz, "
+                             f"{ref.key} at {1e9 / ref.dt_ns:.6g} Hz; resample first")
+        j = np.clip(np.searchsorted(s.t_ns, ref.t_ns), 1, len(s.t_ns) - 1) \
+            if len(s.t_ns) > 1 else np.zeros(len(ref.t_ns), dtype=int)
+        if len(s.t_ns) > 1:
+            j = np.where(np.abs(s.t_ns[j - 1] - ref.t_ns) <= np.abs(s.t_ns[j] - ref.t_ns),
+                         j - 1, j)
+        rows &= np.abs(s.t_ns[j] - ref.t_ns) <= ref.dt_ns // 2
+        picks.append((s, kind, cols, j))
+    if not rows.any():
+        raise InputError(f"{mcap_path}: the streams of {ck.tower}/{ck.car} share no "
+                         "sample times")
+    columns["t"] = ref.t_ns[rows] * 1e-9
+    for s, kind, cols, j in picks:
+        for ch, col in cols.items():
+            columns[col] = s.data[j[rows], kind.channels.index(ch)]
+    interchange.write_csv(out, columns, precision=17)
+    used = {s.key for s, *_ in streams}
+    skipped = sorted(c.key for c in rec.channels.values() if c.key not in used)
+    return ExportSummary(str(mcap_path), str(out), f"{ck.tower}/{ck.car}", int(rows.sum()),
+                         list(columns), skipped, rec.recovered)
