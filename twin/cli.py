@@ -23,6 +23,8 @@ COMMAND_MODULES = (
     "twin.comfort.cli",
     "twin.commands.bench",
     "twin.record.cli",
+    "twin.tower.cli",
+    "twin.live.cli",
     "twin.ident.cli",
 )
 

@@ -7,11 +7,13 @@ moved to C_s with the rigid-body relation a_C = a_S - w' x r - w x (w x r); velo
 position by integration. The biases (and the static tilt, which an IMU cannot tell from
 a bias) are removed by high-passes at ``f_highpass_hz``, started on the first sample so
 they need no settling; the angles integrate with a leak at the same frequency, velocity
-and position with a stronger one at ``f_leak_hz``: the twin needs the sledge's
-vibration, not its absolute pose (the bearing springs act on relative angles, and the
-sledge's translation enters the closed chain only through millimetre-scale geometry),
-so a bias left over may move the estimated position by a fraction of a millimetre but
-never lets it drift.
+and position with a strong one at ``f_leak_hz``. The twin needs the sledge's vibration,
+not its absolute pose: the bearing springs act on relative angles, and the sledge's
+translation enters only through the closed chain's geometry, where a millimetre of
+error costs about 0.003 m/s^2 at the cabin floor near resonance. So the position must
+never drift, and the strong leak keeps it at the micrometre scale; the velocity it
+distorts matters little. These estimates are not exact integrals of each other, so the
+twin holds the sledge motion linearly inside a step (``Stepper(sledge_hold="linear")``).
 
 The angular acceleration is the one differentiated signal. A causal differentiator
 lags (a backward difference and a low-pass cost about 10 degrees at 11 Hz, and the
@@ -37,27 +39,15 @@ DIFF_TAPS = np.array([-1.0, -2.0, 0.0, 2.0, 1.0]) / 8.0  # w[k-2] .. w[k+2]
 
 class SledgeMotionEstimator:
     def __init__(self, params: Params, fs_hz: float, f_highpass_hz: float = 0.02,
-                 f_leak_hz: float = 0.05):
+                 f_leak_hz: float = 1.0):
         self.dt = 1.0 / fs_hz
         self.g = params.g
         self.R_mount = rpy_matrix(params["imu.sledge.mount_rpy_rad"])
         self.r_su = np.asarray(params.points["Cs_to_Su"])
         self.hp = signal.butter(1, f_highpass_hz, "highpass", fs=fs_hz)
         self.integ_angle = self._leaky_integrator(f_highpass_hz)
-        self.translation = self._translation_filters(f_leak_hz, fs_hz)
+        self.integ = self._leaky_integrator(f_leak_hz)
         self.reset()
-
-    @staticmethod
-    def _translation_filters(f_hz: float, fs_hz: float):
-        """Position, velocity and acceleration of C_s from its measured acceleration, as
-        a damped second-order high-pass pair: p = a / (s^2 + 2 z w s + w^2), v = s p,
-        a_used = s^2 p. All three share one denominator (bilinear, i.e. the trapezoid
-        rule), so they are consistent with each other, as the stepper's interpolation
-        of the sledge motion needs: a leak applied to the velocity alone would not be."""
-        w = 2 * np.pi * f_hz
-        den = [1.0, 2 * 0.7 * w, w * w]
-        return [signal.bilinear(num, den, fs=fs_hz) for num in ([1.0], [1.0, 0.0],
-                                                                [1.0, 0.0, 0.0])]
 
     def _leaky_integrator(self, f_hz: float):
         """y_k = leak y_{k-1} + dt/2 (x_k + x_{k-1}): a trapezoid integrator that forgets
@@ -66,9 +56,9 @@ class SledgeMotionEstimator:
         return np.array([self.dt / 2, self.dt / 2]), np.array([1.0, -leak])
 
     def reset(self) -> None:
-        z1, z2 = np.zeros((1, 3)), np.zeros((2, 3))
-        self.z = {"w_hp": None, "a_hp": None, "ang": z1.copy(), "pos": z2.copy(),
-                  "vel": z2.copy(), "acc": z2.copy()}
+        z1 = np.zeros((1, 3))
+        self.z = {"w_hp": None, "a_hp": None, "ang": z1.copy(), "vel": z1.copy(),
+                  "pos": z1.copy()}
         self.w_past = None  # the last LOOKAHEAD raw rates before the block
 
     def _run(self, name: str, ba, x: np.ndarray) -> np.ndarray:
@@ -102,8 +92,6 @@ class SledgeMotionEstimator:
         a_su = self._run("a_hp", self.hp, a_su)
         r = self.r_su
         a_cs = a_su - np.cross(wd, r) - np.cross(w, np.cross(w, r))
-        f_pos, f_vel, f_acc = self.translation
-        pos = self._run("pos", f_pos, a_cs)
-        vel = self._run("vel", f_vel, a_cs)
-        acc = self._run("acc", f_acc, a_cs)
-        return np.hstack([pos, ang]), np.hstack([vel, w]), np.hstack([acc, wd])
+        vel = self._run("vel", self.integ, a_cs)
+        pos = self._run("pos", self.integ, vel)
+        return np.hstack([pos, ang]), np.hstack([vel, w]), np.hstack([a_cs, wd])

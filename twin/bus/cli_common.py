@@ -1,0 +1,33 @@
+"""Options and lifetime shared by the bus processes (emulate, bridge, live)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+
+from twin.bus.session import BusConfig, load_bus_config
+
+
+def add_bus_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--bus", metavar="TOML", default=None,
+                   help="bus settings (default: config/bus.toml)")
+    p.add_argument("--hub", metavar="ENDPOINT", default=None,
+                   help="the hub endpoint, e.g. tcp/127.0.0.1:7447 (overrides the settings)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary at the end")
+
+
+def bus_config(args: argparse.Namespace) -> BusConfig:
+    return load_bus_config(args.bus).with_hub(args.hub)
+
+
+def stop_event(duration_s: float | None) -> threading.Event:
+    """Set on SIGINT or SIGTERM, or after ``duration_s``."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    if duration_s is not None:
+        threading.Timer(duration_s, stop.set).start()
+    return stop

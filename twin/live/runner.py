@@ -1,0 +1,181 @@
+"""``twin live``: the running twin on the bus.
+
+It subscribes to the sensor streams of every car matched by a key expression (for
+example ``multi/rottweil/*``), and for each car aligns the streams, estimates the
+sledge motion, steps the 3-DOF model on the measured forces, and publishes on
+``twin/<tower>/<car>/``: ``predicted/imu/cabin`` (what the cabin IMU should read),
+``residual/imu/cabin`` (measured minus predicted) and ``health`` (JSON, every
+``health_period_s``: latency, lag, gaps, drops, bridged samples).
+
+zenoh callbacks only decode, check and queue; one worker thread does the numerical work,
+so a slow step never blocks the network threads. Bad messages are counted and logged
+once per key and reason (see :mod:`twin.bus.stream`); gaps and stopped sensors are
+bridged by the aligner and reported, never fatal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin import params as params_mod
+from twin.bus import wire
+from twin.bus.keys import CarKeys, parse_sensor_key
+from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
+from twin.live.car import CarTwin
+
+log = logging.getLogger("twin.live")
+
+STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
+                 "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
+                 "travel": "travel"}
+EXPECTED_KIND = {"cabin": "imu", "sledge": "imu", "actuator1": "actuator_state",
+                 "actuator2": "actuator_state", "travel": "travel"}
+
+
+@dataclass
+class CarRuntime:
+    keys: CarKeys
+    twin: CarTwin
+    pub_pred: BatchPublisher
+    pub_resid: BatchPublisher
+    pub_health: object
+    guards: dict = field(default_factory=dict)
+    latencies_s: list = field(default_factory=list)
+    last_arrival_s: float = 0.0
+    newest_sensor_ns: int = 0
+    processed_ns: int = 0
+    outputs: int = 0
+
+
+class LiveTwin:
+    """Follows the cars matched by ``selector`` (``multi/<tower>/<car>`` with wildcards)."""
+
+    def __init__(self, session, selector: str = "multi/*/*", params=None,
+                 max_wait_samples: int = 40, health_period_s: float = 1.0):
+        self.session = session
+        self.selector = selector.rstrip("/")
+        self.params = params if params is not None else params_mod.load()
+        self.max_wait = max_wait_samples
+        self.health_period_s = health_period_s
+        self.drops = DropLog()
+        self.cars: dict[str, CarRuntime] = {}
+        self.queue: queue.Queue = queue.Queue(maxsize=100_000)
+        self.stop_event = threading.Event()
+        self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
+        self._sub = session.declare_subscriber(f"{self.selector}/**", self._on_sample)
+        self.worker.start()
+
+    # ---- network thread ---------------------------------------------------------------
+    def _on_sample(self, sample) -> None:
+        arrival = time.perf_counter()
+        key = str(sample.key_expr)
+        parsed = parse_sensor_key(key)
+        if parsed is None:
+            return
+        car_keys, stream_path = parsed
+        stream = STREAM_OF_KEY.get(stream_path)
+        if stream is None:
+            return  # commands, abort and other keys are not the twin's input
+        try:
+            self.queue.put_nowait((car_keys, stream, key, bytes(sample.payload.to_bytes()),
+                                   arrival))
+        except queue.Full:
+            self.drops.add(key, "queue full", "the twin falls behind")
+
+    # ---- worker thread ----------------------------------------------------------------
+    def _car(self, car_keys: CarKeys, dt_ns: int) -> CarRuntime:
+        rt = self.cars.get(car_keys.base)
+        if rt is None:
+            imu = wire.KIND_BY_NAME["imu"]
+            rt = CarRuntime(
+                car_keys, CarTwin(self.params, dt_ns, self.max_wait),
+                BatchPublisher(self.session, car_keys.predicted("cabin"), imu),
+                BatchPublisher(self.session, car_keys.residual("cabin"),
+                               wire.KIND_BY_NAME["residual"]),
+                self.session.declare_publisher(car_keys.health))
+            self.cars[car_keys.base] = rt
+            log.info("following %s", car_keys.base)
+        return rt
+
+    def _work(self) -> None:
+        next_health = time.perf_counter() + self.health_period_s
+        while not self.stop_event.is_set():
+            try:
+                item = self.queue.get(timeout=0.05)
+            except queue.Empty:
+                item = None
+            if item is not None:
+                self.handle(*item)
+            now = time.perf_counter()
+            if now >= next_health:
+                self.publish_health()
+                next_health = now + self.health_period_s
+
+    def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
+               arrival_s: float) -> None:
+        base = car_keys.base
+        rt = self.cars.get(base)
+        guard = rt.guards.get(key) if rt else None
+        if guard is None:
+            guard = StreamGuard(key, self.drops, wire.KIND_BY_NAME[EXPECTED_KIND[stream]])
+        batch = guard.check(payload)
+        if batch is None:
+            if rt is not None:
+                rt.guards[key] = guard
+            return
+        rt = self._car(car_keys, batch.dt_ns)
+        rt.guards[key] = guard
+        if batch.dt_ns != rt.twin.dt_ns:
+            self.drops.add(key, "wrong rate", f"{batch.dt_ns} ns, car runs at "
+                           f"{rt.twin.dt_ns} ns")
+            return
+        try:
+            rt.twin.add(stream, batch.t0_ns, batch.data)
+        except OverflowError:
+            self.drops.add(key, "far ahead", f"batch at {batch.t0_ns} ns beyond the buffer")
+            return
+        rt.newest_sensor_ns = max(rt.newest_sensor_ns, batch.t_end_ns)
+        rt.last_arrival_s = arrival_s
+        while True:
+            out = rt.twin.process()
+            if out is None:
+                break
+            rt.pub_pred.publish(out.t0_ns, out.dt_ns, out.predicted)
+            rt.pub_resid.publish(out.t0_ns, out.dt_ns, out.residual)
+            rt.latencies_s.append(time.perf_counter() - arrival_s)
+            rt.processed_ns = out.t0_ns + out.dt_ns * (len(out.residual) - 1)
+            rt.outputs += 1
+
+    def health(self, rt: CarRuntime) -> dict:
+        lat = np.array(rt.latencies_s[-2000:]) if rt.latencies_s else np.zeros(1)
+        al = rt.twin.aligner
+        return {
+            "car": rt.keys.base, "samples": rt.twin.health.samples, "outputs": rt.outputs,
+            "latency_median_s": float(np.median(lat)),
+            "latency_p99_s": float(np.quantile(lat, 0.99)),
+            "lag_s": (rt.newest_sensor_ns - rt.processed_ns) * 1e-9,
+            "stale_s": time.perf_counter() - rt.last_arrival_s,
+            "bridged_samples": dict(al.bridged), "late_batches": al.late,
+            "missing_batches": {k: g.missing_batches for k, g in rt.guards.items()},
+            "drops": {k: v for k, v in self.drops.as_dict().items()
+                      if k.startswith(rt.keys.base)},
+            "resets": rt.twin.health.resets,
+        }
+
+    def publish_health(self) -> None:
+        for rt in list(self.cars.values()):
+            rt.pub_health.put(json.dumps(self.health(rt)).encode())
+
+    def close(self) -> None:
+        self.stop_event.set()
+        self.worker.join(timeout=2)
+        with contextlib.suppress(Exception):  # the session may already be closed
+            self._sub.undeclare()

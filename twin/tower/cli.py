@@ -1,0 +1,101 @@
+"""``twin emulate`` and ``twin bridge``: the tower side of the data path."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import warnings
+
+from twin.bus.cli_common import add_bus_options, bus_config, stop_event
+from twin.bus.keys import CarKeys
+from twin.bus.session import open_session
+from twin.errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser("emulate", help="the tower emulator: plays the car's hardware")
+    e.add_argument("--scenario", default=None, help="scenario TOML (default: demo)")
+    e.add_argument("--params", default=None, help="parameter set of the emulated plant")
+    e.add_argument("--speed", type=float, default=1.0,
+                   help="times real time (0: as fast as possible)")
+    e.add_argument("--udp", type=int, default=None, metavar="PORT",
+                   help="send sensor frames to a bridge on 127.0.0.1:PORT")
+    e.add_argument("--join", action="store_true",
+                   help="connect to the hub instead of being it")
+    e.add_argument("--to-file", default=None, metavar="CSV",
+                   help="write the scenario to a CSV file, no bus (needs --duration)")
+    add_bus_options(e)
+    e.set_defaults(func=run_emulate)
+    b = sub.add_parser("bridge", help="UDP sensor frames to zenoh, as the tower's bridge")
+    b.add_argument("--udp-port", type=int, default=0, help="UDP port on 127.0.0.1 (0: any)")
+    b.add_argument("--car", default=None, metavar="TOWER/CAR")
+    b.add_argument("--join", action="store_true",
+                   help="connect to the hub instead of being it")
+    add_bus_options(b)
+    b.set_defaults(func=run_bridge)
+
+
+def _quiet_params(path):
+    from twin import params as params_mod
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return params_mod.load(path)
+
+
+def run_emulate(args: argparse.Namespace) -> int:
+    from twin.tower.emulator import Emulator
+    from twin.tower.offline import write_scenario_csv
+    from twin.tower.scenario import load_scenario
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    scenario = load_scenario(args.scenario)
+    params = _quiet_params(args.params)
+    if args.to_file:
+        if not args.duration:
+            raise InputError("--to-file needs --duration S")
+        path = write_scenario_csv(scenario, args.duration, args.to_file, params)
+        return _report(args, {"csv": str(path), "duration_s": args.duration})
+    cfg = bus_config(args)
+    join = args.join or args.udp is not None
+    session = open_session(cfg, is_hub=not join)
+    target = ("127.0.0.1", args.udp) if args.udp is not None else None
+    em = Emulator(scenario, session, target, params, cfg.tower, cfg.car)
+    print(f"twin emulate: {em.keys.base} on {cfg.hub} ({scenario.name})", file=sys.stderr,
+          flush=True)
+    stop = stop_event(None)
+    try:
+        summary = em.run(args.duration, args.speed, stop)
+    finally:
+        em.close()
+        session.close()
+    return _report(args, summary)
+
+
+def run_bridge(args: argparse.Namespace) -> int:
+    from twin.tower.bridge import Bridge
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    cfg = bus_config(args)
+    tower, car = (args.car.split("/", 1) if args.car else (cfg.tower, cfg.car))
+    session = open_session(cfg, is_hub=not args.join)
+    bridge = Bridge(session, CarKeys(tower, car), ("127.0.0.1", args.udp_port))
+    print(f"twin bridge: udp 127.0.0.1:{bridge.address[1]} -> {bridge.keys.base}",
+          file=sys.stderr, flush=True)
+    stop = stop_event(args.duration)
+    thread = threading.Thread(target=bridge.run, args=(stop,), daemon=True)
+    thread.start()
+    stop.wait()
+    thread.join(timeout=1)
+    summary = bridge.report()
+    bridge.close()
+    session.close()
+    return _report(args, summary)
+
+
+def _report(args, summary: dict) -> int:
+    if args.json:
+        from twin.cli import print_json
+        print_json(summary)
+    else:
+        print(summary, file=sys.stderr)
+    return 0
