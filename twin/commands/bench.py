@@ -1,4 +1,4 @@
-"""``twin bench model|comfort``: benchmarks that print figures (median of several runs)."""
+"""``twin bench model|comfort|ident|live``: benchmarks that print figures."""
 
 from __future__ import annotations
 
@@ -16,9 +16,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--repeats", type=int, default=5)
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=_comfort)
+    i = bsub.add_parser("ident", help="stepped-sine response estimate and fit of a full record")
+    i.add_argument("--repeats", type=int, default=5)
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=_ident)
+    from twin.live import bench as live_bench
+    v = bsub.add_parser("live", help="zenoh and twin latency side by side, cars per core")
+    live_bench.add_arguments(v)
+    v.set_defaults(func=live_bench.report)
 
 
 def _comfort(args: argparse.Namespace) -> int:
     from twin.comfort import bench
     argv = ["--repeats", str(args.repeats)] + (["--json"] if args.json else [])
     return bench.main(argv)
+
+
+def _ident(args: argparse.Namespace) -> int:
+    from twin.ident import bench
+    return bench.main(["--repeats", str(args.repeats)] + (["--json"] if args.json else []))

@@ -1,0 +1,146 @@
+"""``twin ident frf|fit|synth``: stepped-sine identification of the bearing from a recording."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+from twin.errors import InputError
+
+
+def register(subparsers) -> None:
+    """Add the ``ident`` command group."""
+    p = subparsers.add_parser("ident", help="identify the bearing stiffness and damping "
+                                            "from a stepped-sine recording")
+    sub = p.add_subparsers(dest="ident_command", metavar="WHAT", required=True)
+    frf = sub.add_parser("frf", help="frequency responses by orthogonal correlation")
+    _common(frf)
+    frf.set_defaults(func=run_frf)
+    ft = sub.add_parser("fit", help="gray-box fit of c and d (eq. 5) to the responses")
+    _common(ft)
+    ft.add_argument("--tied", action="store_true",
+                    help="one damping law for all axes (config fit.tied_form)")
+    ft.add_argument("--params", metavar="TOML", help="parameter set: geometry, masses, start")
+    ft.set_defaults(func=run_fit)
+    sy = sub.add_parser("synth", help="write a stepped-sine recording made by the model")
+    sy.add_argument("out", help="output CSV (interchange format)")
+    sy.add_argument("--actuator", choices=("1", "2", "both"), default="both")
+    sy.add_argument("--noise", type=float, metavar="M/S2",
+                    help="IMU noise RMS (default config noise.imu_rms_mps2)")
+    sy.add_argument("--force-noise", type=float, metavar="N",
+                    help="force noise RMS (default config noise.force_rms_N)")
+    sy.add_argument("--seed", type=int)
+    sy.add_argument("--params", metavar="TOML", help="parameter set of the simulated car")
+    sy.add_argument("--config", help="ident TOML (default config/ident.toml)")
+    sy.add_argument("--json", action="store_true", help="print one JSON object")
+    sy.set_defaults(func=run_synth)
+
+
+def _common(p) -> None:
+    p.add_argument("file", help="recording: interchange CSV with t, f1, f2, cabin_ax..az")
+    p.add_argument("--config", help="ident TOML (default config/ident.toml)")
+    p.add_argument("--settle-s", type=float, help="settle time skipped per step (detect)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE.png", help="write a Bode plot as PNG")
+
+
+def _responses(args):
+    from twin.ident.config import load_config
+    from twin.ident.correlation import estimate
+    from twin.ident.records import read
+
+    cfg = load_config(args.config)
+    if args.settle_s is not None:
+        if args.settle_s < 0:
+            raise InputError(f"--settle-s must be >= 0, got {args.settle_s}")
+        cfg["detect"]["settle_s"] = args.settle_s
+    data = read(args.file)
+    return cfg, estimate(data.f1, data.f2, data.Y, data.fs_hz, cfg["detect"], data.source)
+
+
+def run_frf(args: argparse.Namespace) -> int:
+    _, responses = _responses(args)
+    if args.plot:
+        from twin.ident.plot import bode
+        bode(responses, args.plot)
+    if args.json:
+        from twin.cli import print_json
+        dicts = [r.to_dict() for r in responses]
+        print_json(dicts[0] if len(dicts) == 1 else dicts)
+        return 0
+    for r in responses:
+        print(f"actuator {r.actuator}: {len(r.f_hz)} steps, {r.f_hz.min():.3g} to "
+              f"{r.f_hz.max():.3g} Hz")
+        print("   f_hz  " + "  ".join(f"|G_{c}| (m/s^2/N)  se      thd" for c in r.channels))
+        for i, f in enumerate(r.f_hz):
+            cells = "  ".join(f"{abs(r.G[i, k]):.4e}  {r.stderr[i, k]:.1e}  {r.thd[i, k]:.1e}"
+                              for k in range(3))
+            print(f"{f:7.3f}  {cells}")
+    return 0
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    from twin import params as params_mod
+    from twin.ident.fit import fit
+
+    cfg, responses = _responses(args)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
+        params = params_mod.load(args.params)
+    result = fit(responses, params, cfg["fit"], tied=cfg["fit"]["tied_form"] if args.tied
+                 else None)
+    if args.plot:
+        from twin.ident.plot import bode
+        bode(responses, args.plot, result)
+    if args.json:
+        from twin.cli import print_json
+        print_json(result.to_dict())
+        return 0
+    print(f"fit ({'tied: ' + result.tied if result.tied else 'free'}), chi2 {result.cost:.4g} "
+          f"for {result.dof} dof, {result.wall_s:.3f} s")
+    for k, v in result.params.items():
+        lo, hi = result.ci95[k]
+        unit = "N m/rad" if k.startswith("c") else "N m s/rad"
+        print(f"  {k:8s} {v:12.5g} {unit:10s} 95 % [{lo:.5g}, {hi:.5g}]")
+    for k, v in result.extra.items():
+        print(f"  {k:8s} {v:12.5g}")
+    for j, m in enumerate(result.modes):
+        print(f"  mode {j + 1}: {m.f_hz:.4f} Hz, zeta {m.zeta:.4f}")
+    for w in result.warnings:
+        print(f"  warning: {w}")
+    return 0
+
+
+def run_synth(args: argparse.Namespace) -> int:
+    from twin import params as params_mod
+    from twin.ident import synth
+    from twin.ident.config import load_config
+    from twin.ident.plan import plan_for_model
+    from twin.interchange import write_csv
+    from twin.model.car import CarModel
+    from twin.model.linear import linearize
+
+    cfg = load_config(args.config)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        params = params_mod.load(args.params)
+    noise = cfg["noise"]
+    imu = noise["imu_rms_mps2"] if args.noise is None else args.noise
+    fn = noise["force_rms_N"] if args.force_noise is None else args.force_noise
+    if imu < 0 or fn < 0:
+        raise InputError("--noise and --force-noise must be >= 0")
+    plan = plan_for_model(cfg["plan"], linearize(CarModel(params)), cfg["detect"]["settle_s"])
+    acts = (1, 2) if args.actuator == "both" else (int(args.actuator),)
+    cols = synth.simulate(plan, params, acts, cfg["plan"]["fs_hz"], cfg["synth"]["oversample"])
+    cols = synth.add_noise(cols, imu, fn, noise["seed"] if args.seed is None else args.seed)
+    path = write_csv(args.out, cols)
+    info = {"file": str(path), "samples": len(cols["t"]), "duration_s": float(cols["t"][-1]),
+            "actuators": list(acts), "imu_rms_mps2": imu, "force_rms_N": fn,
+            "plan": plan.to_dict()}
+    if args.json:
+        from twin.cli import print_json
+        print_json(info)
+    else:
+        print(f"wrote {path}: {info['samples']} samples, {info['duration_s']:.1f} s, "
+              f"actuator(s) {acts}, IMU noise {imu} m/s^2 RMS")
+    return 0

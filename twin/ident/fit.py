@@ -1,0 +1,538 @@
+"""Gray-box fit of the bearing's stiffness and damping to measured frequency responses.
+
+The model is the linear model of eq. (5): ``M_lin q'' + D q' + K q = B_lin u`` with
+``K = K_gravity + diag(c)`` and ``D = diag(d)``; M_lin, B_lin, the gravity terms that
+eq. (6) drops and the output matrices of the cabin IMU come from one linearization of the
+nonlinear model (:func:`twin.model.linear.linearize`), never retyped. The cabin IMU reads
+specific force, so its response has the g-tilt terms (C_q ~ g): the fit uses the IMU's
+output model, not the kinematic acceleration of P_0. The equilibrium moves with c: a 30 %
+change of c changes K_gravity by < 2 N m/rad (< 1e-5 of c) but turns M_lin and the IMU's
+output matrices by ~3e-4, which near the modes is many standard errors of a good
+measurement; so :func:`fit` linearizes again at the result and refits until the
+linearization stops moving (config [fit] ``relinearize``).
+
+Each cost evaluation is a batched 3 x 3 solve over the frequencies; the Jacobian is
+analytic (dZ^-1 = -Z^-1 dZ Z^-1). Parameters are fitted in logarithms. Residuals are the
+real and imaginary parts of (H - G) over the standard error of each point (complex
+modulus se; each part has variance se^2 / 2).
+
+Natural frequencies as constraints (paper, section 4: "points to be met"): for every mode
+of the starting model the channel where that mode dominates is chosen, the measured peak
+is picked there by a parabola through log|G| at the three grid points around the maximum,
+and the model's peak is picked by the *same* rule on the same three points. The
+constraint residual is their difference over the pick's own standard error (times
+``constraint_weight``), so it is met exactly at the true parameters on noise-free data
+and is a statistically weighted point on noisy data. A first stage fits c alone to the
+picked frequencies (a start robust to a 30 % wrong guess).
+
+Confidence intervals: covariance from the Jacobian at the optimum by the sandwich rule
+``A^-1 J_e' J_e A^-1`` (A = J'J of all rows; J_e = J_d + T' J_c folds the constraints,
+which reuse the same data, back onto the data noise, so that information is not counted
+twice). Rule for scaling: when the weighted data chi2 exceeds its ``chi2_quantile``
+quantile for n - p degrees of freedom, the weights understate the misfit (model error or
+optimistic standard errors) and the covariance is multiplied by chi2 / (n - p); it is
+never scaled down. Intervals are symmetric in log parameters, so they stay positive.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import linalg, optimize, stats
+
+from twin import params as params_mod
+from twin.errors import InputError
+from twin.ident.correlation import CHANNELS, Response
+from twin.model.car import CarModel
+from twin.model.linear import linearize
+
+PARAM_NAMES = ("c_alpha", "c_beta", "c_gamma", "d_alpha", "d_beta", "d_gamma")
+C_KEY, D_KEY = "bearing.c_Nm_per_rad", "bearing.d_Nms_per_rad"
+
+
+@dataclass
+class Mode:
+    f_hz: float
+    zeta: float
+    shape: np.ndarray
+
+
+class ResponseModel:
+    """Eq. (5) for any c, d with the geometry of one linearization (cabin IMU outputs)."""
+
+    def __init__(self, params: params_mod.Params, point: str = "cabin_imu"):
+        lin = linearize(CarModel(params, "twin"))
+        self.params = params
+        self.M, self.K_g, self.B = lin.M, lin.K_gravity, lin.B
+        self.C_q, self.C_qd, self.C_qdd = lin.output_second_order(point)
+        self.c0 = np.asarray(params[C_KEY], float)
+        self.d0 = np.asarray(params[D_KEY], float)
+
+    def frf(self, c, d, f_hz, jac: bool = False):
+        """H (nf, 3 outputs, 2 inputs) and, with ``jac``, dH/dlog[c, d] (6, nf, 3, 2)."""
+        s = 2j * np.pi * np.asarray(f_hz, float)[:, None, None]
+        Z = s * s * self.M + s * np.diag(d) + self.K_g + np.diag(c)
+        Zi = np.linalg.inv(Z)
+        CZi = (self.C_q + s * self.C_qd + s * s * self.C_qdd) @ Zi
+        H = CZi @ self.B
+        if not jac:
+            return H
+        Q = Zi @ self.B
+        dH = np.empty((6, *H.shape), complex)
+        for i in range(3):
+            outer = CZi[:, :, i, None] * Q[:, None, i, :]
+            dH[i] = -c[i] * outer
+            dH[3 + i] = -(s * d[i]) * outer
+        return H, dH
+
+    def modes(self, c, d) -> list[Mode]:
+        """Natural frequencies and damping ratios of eq. (5), lowest first."""
+        K = self.K_g + np.diag(c)
+        lam, vec = _eig2(self.M, K, np.diag(d))
+        out = []
+        for k in np.flatnonzero(lam.imag > 0):
+            phi = vec[:3, k]
+            j = int(np.argmax(np.abs(phi)))
+            shape = (phi * np.exp(-1j * np.angle(phi[j]))).real
+            out.append(Mode(abs(lam[k]) / (2 * np.pi), -lam[k].real / abs(lam[k]),
+                            shape / shape[j]))
+        return sorted(out, key=lambda m: m.f_hz)
+
+    def dominant_channels(self, c, d, actuators) -> list[tuple[int, int]]:
+        """For each mode (lowest first): the (actuator, channel) where it dominates most."""
+        Mi = linalg.inv(self.M)
+        K, D = self.K_g + np.diag(c), np.diag(d)
+        lam, V = _eig2(self.M, K, D)
+        W = linalg.inv(V)
+        B2 = np.vstack([np.zeros((3, 2)), Mi @ self.B])
+        Cy = np.hstack([self.C_q - self.C_qdd @ Mi @ K, self.C_qd - self.C_qdd @ Mi @ D])
+        R = np.einsum("ok,ka->koa", Cy @ V, W @ B2)        # residues (eig, out, in)
+        picks = []
+        for k in sorted(np.flatnonzero(lam.imag > 0), key=lambda k: abs(lam[k])):
+            w = 1j * lam[k].imag
+            contrib = np.abs(R / (w - lam)[:, None, None])
+            own = contrib[k]
+            dom = own / (contrib.sum(axis=0) - own + 1e-300)
+            best = max(((a, o) for a in actuators for o in range(3)),
+                       key=lambda ao: dom[ao[1], ao[0] - 1])
+            picks.append(best)
+        return picks
+
+
+def _eig2(M, K, D):
+    n = M.shape[0]
+    A2 = np.block([[np.zeros((n, n)), np.eye(n)],
+                   [-linalg.solve(M, K), -linalg.solve(M, D)]])
+    return linalg.eig(A2)
+
+
+# ---- peaks -------------------------------------------------------------------------------
+def _vertex(x: np.ndarray, y: np.ndarray) -> float:
+    """Abscissa of the parabola's vertex through three points."""
+    a, b, _ = np.polyfit(x, y, 2)
+    return -b / (2 * a)
+
+
+def _vertex_grad(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    h = 1e-6
+    return np.array([(_vertex(x, y + h * e) - _vertex(x, y - h * e)) / (2 * h)
+                     for e in np.eye(3)])
+
+
+@dataclass
+class Peak:
+    """A natural frequency picked from a measured response, as a point to be met."""
+
+    mode: int
+    actuator: int
+    channel: int
+    index: int          # grid index of the maximum; the parabola uses index - 1 .. + 1
+    f_hz: float
+    sigma_hz: float
+
+
+def pick_peaks(responses: list[Response], model: ResponseModel, c, d, search_rel: float,
+               weights=None):
+    """Peaks of the measured responses near the starting model's modes.
+
+    ``weights`` (per response, sqrt(2) / se) sets the picks' standard errors; default
+    from the responses' own standard errors.
+    """
+    acts = [r.actuator for r in responses]
+    by_act = {r.actuator: r for r in responses}
+    peaks, notes = [], []
+    for j, (m, (a, o)) in enumerate(zip(model.modes(c, d),
+                                        model.dominant_channels(c, d, acts), strict=True)):
+        r = by_act[a]
+        mag = np.abs(r.G[:, o])
+        band = np.flatnonzero(np.abs(r.f_hz - m.f_hz) <= search_rel * m.f_hz)
+        if band.size == 0:
+            notes.append(f"mode {j + 1} ({m.f_hz:.3g} Hz): no measured point within "
+                         f"{search_rel:.0%}: not used as a constraint")
+            continue
+        i = int(band[np.argmax(mag[band])])
+        if i == 0 or i == len(mag) - 1 or not (mag[i] > mag[i - 1] and mag[i] > mag[i + 1]):
+            notes.append(f"mode {j + 1} ({m.f_hz:.3g} Hz): no peak in f{a} -> {CHANNELS[o]} "
+                         "near it: not used as a constraint")
+            continue
+        x = r.f_hz[i - 1:i + 2]
+        f = _vertex(x, np.log(mag[i - 1:i + 2]))
+        g = _vertex_grad(x, np.log(mag[i - 1:i + 2]))
+        # log|G| of a point with circular complex error se has standard error se/(|G| sqrt 2)
+        se = (r.stderr[:, o] if weights is None
+              else np.sqrt(2) / weights[acts.index(a)][:, o])[i - 1:i + 2]
+        sig = np.sqrt(np.sum((g * se / (mag[i - 1:i + 2] * np.sqrt(2))) ** 2))
+        peaks.append(Peak(j, a, o, i, float(f), float(max(sig, 1e-12))))
+    return peaks, notes
+
+
+# ---- parameterizations ----------------------------------------------------------------------
+def _param_map(tied: str | None, M: np.ndarray, n_extra: int):
+    """log [c, d] = A theta[:k] + b; names of theta; k."""
+    if tied is None:
+        return np.eye(6), np.zeros(6), list(PARAM_NAMES)
+    A = np.zeros((6, 4))
+    A[:3, :3] = np.eye(3)
+    A[3:, :3] = 0.5 * np.eye(3)
+    A[3:, 3] = 1.0
+    if tied == "sqrt":
+        return A, np.zeros(6), ["c_alpha", "c_beta", "c_gamma", "kappa"]
+    if tied == "zeta":
+        b = np.concatenate([np.zeros(3), np.log(2.0) + 0.5 * np.log(np.diag(M))])
+        return A, b, ["c_alpha", "c_beta", "c_gamma", "zeta"]
+    raise InputError(f"fit: unknown tied form {tied!r} (use 'sqrt' or 'zeta')")
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit` found; :meth:`to_dict` is the ``twin ident fit --json`` object."""
+
+    params: dict[str, float]
+    ci95: dict[str, list[float]]
+    names: list[str]                   # fitted coordinates (log)
+    correlation: np.ndarray
+    modes: list[Mode]
+    cost: float                        # weighted data chi2
+    dof: int
+    covariance_scaled: bool
+    peaks: list[dict]
+    residuals: list[dict]
+    warnings: list[str]
+    tied: str | None
+    extra: dict[str, float] = field(default_factory=dict)
+    wall_s: float = 0.0
+    model: ResponseModel | None = None
+    c: np.ndarray | None = None
+    d: np.ndarray | None = None
+
+    def to_dict(self) -> dict:
+        return {"params": self.params, "ci95": self.ci95,
+                "modes": [{"f_hz": m.f_hz, "zeta": m.zeta} for m in self.modes],
+                "cost": self.cost, "warnings": self.warnings,
+                "tied": self.tied, "dof": self.dof, "chi2_per_dof": self.cost / max(self.dof, 1),
+                "covariance_scaled": self.covariance_scaled,
+                "correlation": {"names": self.names, "matrix": self.correlation.tolist()},
+                "peaks": self.peaks, "residuals": self.residuals, "extra": self.extra}
+
+
+def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
+        tied: str | None = None, extra: tuple[str, ...] = (), verify: bool = True,
+        model: ResponseModel | None = None) -> FitResult:
+    """Fit c_alpha .. d_gamma (eq. 5) to all measured responses at once.
+
+    The linearization (M_lin, B_lin, the IMU's output matrices) is taken at the static
+    equilibrium of the parameter set, and that equilibrium moves with c: the car sags
+    more on a softer bearing, which turns M_lin and the IMU's g-tilt and sensor axes by a
+    few 1e-4 (Table 1 against c off by 10 to 30 %: up to 1.7e-3 of |H| near the modes),
+    many times the standard error of a good measurement. So after the fit the model is
+    linearized again at the fitted values and the fit repeated from there, up to
+    ``relinearize`` times (config [fit]), until the linearization stops moving
+    (``_RELIN_RTOL``); the result is the last fit's.
+
+    Parameters
+    ----------
+    responses : list of Response
+        From :func:`twin.ident.correlation.estimate`: one or both actuators, cabin IMU axes.
+    params : Params
+        Geometry and masses, and the starting values of c and d.
+    cfg : dict
+        The [fit] section of ``config/ident.toml``.
+    tied : {None, "sqrt", "zeta"}
+        One damping law for all three axes: ``d_i = kappa sqrt(c_i)`` (Table 1 has
+        d / sqrt(c) = 2.375 on every axis) or ``d_i = 2 zeta sqrt(c_i M_ii)``.
+    extra : tuple of str
+        Further scalar positive parameter keys to fit (e.g. ``"bodies.frame_cabin.mass_kg"``);
+        each evaluation then linearizes again (slower, numerical Jacobian).
+    """
+    t_start = time.perf_counter()
+    model = model if model is not None else ResponseModel(params)
+    res = _fit_once(responses, params, cfg, tied, extra, model)
+    for _ in range(cfg["relinearize"]):
+        upd = {C_KEY: res.c.tolist(), D_KEY: res.d.tolist(), **res.extra}
+        upd = {k: v for k, v in upd.items() if k in params_mod.SCHEMA}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the set's own notes, reported when it was loaded
+            at = params.replace(**upd)
+        new = ResponseModel(at)
+        moved = max(float(np.max(np.abs(getattr(new, nm) - getattr(model, nm)))
+                          / np.max(np.abs(getattr(model, nm))))
+                    for nm in ("M", "K_g", "B", "C_q", "C_qdd"))
+        if moved < _RELIN_RTOL:
+            break
+        model = new
+        res = _fit_once(responses, at, cfg, tied, extra, model)
+    if verify and not extra:
+        res.warnings += _verify_gravity(params, res.c, res.d, model)
+    res.wall_s = time.perf_counter() - t_start
+    return res
+
+
+_RELIN_RTOL = 1e-7  # linearization moved by less than this (relative): converged
+
+
+def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
+    """One fit with one linearization (``model``), starting from ``params``' c and d."""
+    t_start = time.perf_counter()
+    if not responses:
+        raise InputError("fit: no measured responses")
+    for key in extra:
+        if key not in params_mod.SCHEMA or params_mod.SCHEMA[key].kind != "float":
+            raise InputError(f"fit: extra parameter {key!r} is not a scalar key of the set")
+    c0, d0 = model.c0.copy(), model.d0.copy()
+    A, b, names = _param_map(tied, model.M, len(extra))
+    k = A.shape[1]
+    names = names + list(extra)
+    notes: list[str] = []
+
+    G = [r.G for r in responses]
+    # a floor on the standard error: a spread over few periods can come out accidentally
+    # tiny (or zero on noise-free data) and one point would then rule the fit
+    w = [np.sqrt(2) / np.maximum(r.stderr, cfg["stderr_floor_rel"] * np.abs(r.G))
+         for r in responses]
+    for r in responses:
+        if not np.isfinite(r.stderr).all() or (r.stderr <= 0).any():
+            raise InputError(f"fit: actuator {r.actuator}: standard errors must be finite and "
+                             "> 0 (need >= 2 periods per step)")
+
+    peaks, pnotes = pick_peaks(responses, model, c0, d0, cfg["peak_search_rel"], w)
+    notes += pnotes
+    wc = cfg["constraint_weight"]
+
+    # stage 0: c from the picked natural frequencies alone (the modes matched by shape)
+    ref_shapes = [m.shape for m in model.modes(c0, d0)]
+    if len(peaks) >= 1:
+        def freq_res(lc):
+            ms = _match(model.modes(np.exp(lc), d0), ref_shapes)
+            return np.array([(ms[p.mode].f_hz - p.f_hz) / p.f_hz for p in peaks])
+        lc = optimize.least_squares(freq_res, np.log(c0), method="lm" if len(peaks) >= 3
+                                    else "trf").x
+    else:
+        lc = np.log(c0)
+    log_d0 = np.log(d0) + 0.5 * (lc - np.log(c0))  # keep zeta as the start guessed it
+    if tied is None:
+        theta0 = np.concatenate([lc, log_d0])
+    else:  # the damping law's one constant from the three starting dampings
+        theta0 = np.append(lc, np.mean(log_d0 - b[3:] - 0.5 * lc))
+    theta0 = np.concatenate([theta0, [np.log(params[key]) for key in extra]])
+
+    models_cache: dict = {}
+
+    def model_for(theta):
+        if not extra:
+            return model
+        key = tuple(np.round(theta[k:], 12))
+        if key not in models_cache:
+            upd = {kk: float(np.exp(v)) for kk, v in zip(extra, theta[k:], strict=True)}
+            models_cache.clear()
+            models_cache[key] = ResponseModel(params.replace(**upd))
+        return models_cache[key]
+
+    def evaluate(theta, jac):
+        lp = A @ theta[:k] + b
+        c, d = np.exp(lp[:3]), np.exp(lp[3:])
+        mdl = model_for(theta)
+        res, J = [], []
+        for r, g, ww in zip(responses, G, w, strict=True):
+            out = mdl.frf(c, d, r.f_hz, jac=jac)
+            H, dH = (out if jac else (out, None))
+            Ha = H[:, :, r.actuator - 1]
+            e = (Ha - g) * ww
+            res.append(np.concatenate([e.real.ravel(), e.imag.ravel()]))
+            if jac:
+                dHa = np.einsum("pfo,pq->qfo", dH[:, :, :, r.actuator - 1], A) * ww
+                J.append(np.concatenate([dHa.real.reshape(k, -1), dHa.imag.reshape(k, -1)],
+                                        axis=1).T)
+        rc, Jc = [], []
+        for p in peaks:
+            r = responses[[q.actuator for q in responses].index(p.actuator)]
+            idx = slice(p.index - 1, p.index + 2)
+            f3 = r.f_hz[idx]
+            out = mdl.frf(c, d, f3, jac=jac)
+            H3 = (out[0] if jac else out)[:, p.channel, p.actuator - 1]
+            L3 = np.log(np.abs(H3))
+            rc.append(wc * (_vertex(f3, L3) - p.f_hz) / p.sigma_hz)
+            if jac:
+                dH3 = out[1][:, :, p.channel, p.actuator - 1]          # (6, 3)
+                dL = (np.conj(H3) * dH3).real / np.abs(H3) ** 2
+                Jc.append(wc / p.sigma_hz * (_vertex_grad(f3, L3) @ (dL.T @ A)))
+        r_all = np.concatenate(res + [np.array(rc)])
+        if not jac:
+            return r_all
+        return r_all, np.vstack(J), np.array(Jc).reshape(len(peaks), k)
+
+    n_d = sum(2 * r.G.size for r in responses)
+    if extra:
+        sol = optimize.least_squares(lambda th: evaluate(th, False), theta0, method="trf",
+                                     x_scale=1.0, max_nfev=cfg["max_nfev"], diff_step=1e-6)
+    else:
+        def jac_fun(th):
+            _, Jd, Jc = evaluate(th, True)
+            return np.vstack([Jd, Jc])
+        sol = optimize.least_squares(lambda th: evaluate(th, False), theta0, jac=jac_fun,
+                                     method="lm", x_scale=1.0, max_nfev=cfg["max_nfev"] * 10)
+    theta = sol.x
+    r_all = sol.fun
+    if extra:
+        J = sol.jac
+        Jd, Jc = J[:n_d, :k + len(extra)], J[n_d:]
+    else:
+        _, Jd, Jc = evaluate(theta, True)
+    chi2 = float(np.sum(r_all[:n_d] ** 2))
+    p_total = len(theta)
+    dof = n_d - p_total
+    cov, scaled = _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg)
+    if scaled:
+        notes.append(f"chi2 {chi2:.4g} for {dof} degrees of freedom exceeds its "
+                     f"{cfg['chi2_quantile']:.0%} quantile: covariance scaled by "
+                     f"chi2/dof = {chi2 / dof:.3g} (model error or optimistic standard errors)")
+
+    lp = A @ theta[:k] + b
+    c, d = np.exp(lp[:3]), np.exp(lp[3:])
+    Ae = np.zeros((6 + len(extra), p_total))
+    Ae[:6, :k] = A
+    Ae[6:, k:] = np.eye(len(extra))
+    cov_out = Ae @ cov @ Ae.T
+    z = stats.norm.ppf(0.5 + cfg["ci_level"] / 2)
+    sd = np.sqrt(np.maximum(np.diag(cov_out), 0))
+    lp_all = np.concatenate([lp, theta[k:]])
+    out_names = list(PARAM_NAMES) + list(extra)
+    values = dict(zip(out_names, np.exp(lp_all).tolist(), strict=True))
+    ci = {nm: [float(np.exp(v - z * s)), float(np.exp(v + z * s))]
+          for nm, v, s in zip(out_names, lp_all, sd, strict=True)}
+    sdt = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    corr = cov / np.outer(sdt, sdt)
+    fmodel = model_for(theta)
+    modes = _match(fmodel.modes(c, d), ref_shapes)
+    notes += _warnings(out_names, values, ci, names, corr, cfg)
+    peaks_out = []
+    for p in peaks:
+        r = responses[[q.actuator for q in responses].index(p.actuator)]
+        idx = slice(p.index - 1, p.index + 2)
+        H3 = fmodel.frf(c, d, r.f_hz[idx])[:, p.channel, p.actuator - 1]
+        fm = _vertex(r.f_hz[idx], np.log(np.abs(H3)))
+        peaks_out.append({"mode": p.mode + 1, "actuator": p.actuator,
+                          "channel": CHANNELS[p.channel], "f_measured_hz": p.f_hz,
+                          "sigma_hz": p.sigma_hz, "f_model_hz": float(fm),
+                          "f_natural_hz": modes[p.mode].f_hz})
+        if abs(fm - p.f_hz) > 3 * p.sigma_hz:
+            notes.append(f"mode {p.mode + 1}: fitted peak {fm:.4g} Hz misses the measured "
+                         f"{p.f_hz:.4g} Hz by more than 3 sigma ({p.sigma_hz:.2g} Hz)")
+    residuals = []
+    pos = 0
+    for r in responses:
+        n = r.G.size
+        re = r_all[pos:pos + n].reshape(r.G.shape)
+        im = r_all[pos + n:pos + 2 * n].reshape(r.G.shape)
+        pos += 2 * n
+        for o, ch in enumerate(CHANNELS):
+            residuals.append({"actuator": r.actuator, "channel": ch, "f_hz": r.f_hz.tolist(),
+                              "normalized": (np.hypot(re[:, o], im[:, o]) / np.sqrt(2)).tolist()})
+    extra_vals = {kk: values.pop(kk) for kk in extra}
+    extra_ci = {kk: ci.pop(kk) for kk in extra}
+    if tied:
+        tv = float(np.exp(theta[3]))
+        extra_vals[names[3]] = tv
+        s3 = np.sqrt(max(cov[3, 3], 0))
+        extra_ci[names[3]] = [float(tv * np.exp(-z * s3)), float(tv * np.exp(z * s3))]
+    res = FitResult(values, ci, names, corr, modes, chi2, dof, scaled, peaks_out, residuals,
+                    notes, tied, extra_vals, 0.0, fmodel, c, d)
+    res.extra_ci = extra_ci
+    res.wall_s = time.perf_counter() - t_start
+    return res
+
+
+def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode]:
+    """Modes reordered to match reference shapes (largest MAC first), so a mode keeps its
+    identity when two frequencies cross."""
+    out: list[Mode | None] = [None] * len(ref_shapes)
+    free = list(range(len(modes)))
+    mac = np.array([[abs(r @ m.shape) ** 2 / ((r @ r) * (m.shape @ m.shape)) for m in modes]
+                    for r in ref_shapes])
+    for _ in range(len(ref_shapes)):
+        i, j = np.unravel_index(np.argmax(mac), mac.shape)
+        out[i] = modes[j]
+        mac[i, :] = -1
+        mac[:, j] = -1
+        free.remove(j)
+    return out  # type: ignore[return-value]
+
+
+def _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg):
+    """Sandwich covariance of the log parameters (see module doc) and whether it was scaled."""
+    T = np.zeros((len(peaks), n_d))
+    offsets, pos = {}, 0
+    for r in responses:
+        offsets[r.actuator] = (pos, r.G.shape)
+        pos += 2 * r.G.size
+    for row, p in enumerate(peaks):
+        r = responses[[q.actuator for q in responses].index(p.actuator)]
+        start, shape = offsets[p.actuator]
+        idx = slice(p.index - 1, p.index + 2)
+        g3 = r.G[idx, p.channel]
+        se3 = np.sqrt(2) / w[[q.actuator for q in responses].index(p.actuator)][idx, p.channel]
+        grad = _vertex_grad(r.f_hz[idx], np.log(np.abs(g3)))
+        for q, i in enumerate(range(p.index - 1, p.index + 2)):
+            flat = i * shape[1] + p.channel
+            # d log|G| / d(Re, Im) times the size of one unit of weighted residual (se/sqrt 2)
+            scale = grad[q] * se3[q] / np.sqrt(2) / abs(g3[q]) ** 2 * wc / p.sigma_hz
+            T[row, start + flat] = scale * g3[q].real
+            T[row, start + r.G.size + flat] = scale * g3[q].imag
+    J = np.vstack([Jd, Jc])
+    Ainv = linalg.pinvh(J.T @ J)
+    Je = Jd + T.T @ Jc
+    cov = Ainv @ (Je.T @ Je) @ Ainv
+    scaled = bool(dof > 0 and chi2 > stats.chi2.ppf(cfg["chi2_quantile"], dof))
+    if scaled:
+        cov = cov * chi2 / dof
+    return cov, scaled
+
+
+def _warnings(out_names, values, ci, names, corr, cfg) -> list[str]:
+    notes = []
+    for nm in out_names:
+        lo, hi = ci[nm]
+        half = (hi - lo) / 2 / values[nm]
+        if half > cfg["warn_rel_ci"]:
+            notes.append(f"{nm} poorly identified: 95 % interval +-{half:.0%}")
+    n = len(names)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(corr[i, j]) > cfg["warn_correlation"]:
+                notes.append(f"{names[i]} and {names[j]} poorly separated: correlation "
+                             f"{corr[i, j]:+.3f} (a direction in between is poorly identified)")
+    return notes
+
+
+def _verify_gravity(params, c, d, model: ResponseModel) -> list[str]:
+    """Linearize once more at the result; warn if the gravity terms moved noticeably."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        other = ResponseModel(params.replace(**{C_KEY: c.tolist(), D_KEY: d.tolist()}))
+    change = float(np.max(np.abs(other.K_g - model.K_g)) / np.min(c))
+    if change > 1e-4:
+        return [f"the gravity stiffness moved by {change:.2g} of c at the result: "
+                "re-run the fit from the fitted parameters"]
+    return []
