@@ -26,6 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="connect to the hub instead of being it")
     e.add_argument("--to-file", default=None, metavar="CSV",
                    help="write the scenario to a CSV file, no bus (needs --duration)")
+    e.add_argument("--wait", type=float, default=0.0, metavar="S",
+                   help="wait up to S s for subscribers on every sensor key (and for "
+                        "--peers) before the first sample (default 0: start at once)")
+    e.add_argument("--peers", type=int, default=0, metavar="N",
+                   help="with --wait: also wait until N peers are connected")
     add_bus_options(e)
     e.set_defaults(func=run_emulate)
     b = sub.add_parser("bridge", help="UDP sensor frames to zenoh, as the tower's bridge")
@@ -65,11 +70,29 @@ def run_emulate(args: argparse.Namespace) -> int:
           flush=True)
     stop = stop_event(None)
     try:
+        if args.wait > 0:
+            _wait_for_subscribers(session, em, args.wait, args.peers, stop)
         summary = em.run(args.duration, args.speed, stop)
     finally:
         em.close()
         session.close()
     return _report(args, summary)
+
+
+def _wait_for_subscribers(session, em, wait_s: float, peers: int, stop) -> None:
+    """Block until every publisher matches a subscriber and ``peers`` peers are
+    connected (or ``wait_s`` passed), then let late declarations settle briefly."""
+    import time
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline and not stop.is_set():
+        matched = all(p.pub.matching_status.matching for p in em.publishers.values())
+        if matched and len(list(session.info.peers_zid())) >= peers:
+            time.sleep(0.3)  # declarations of a just-connected peer follow its link
+            print("twin emulate: subscribers ready", file=sys.stderr, flush=True)
+            return
+        time.sleep(0.02)
+    print("twin emulate: waited in vain for subscribers, starting", file=sys.stderr,
+          flush=True)
 
 
 def run_bridge(args: argparse.Namespace) -> int:

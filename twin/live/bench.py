@@ -1,0 +1,319 @@
+"""``twin bench live``: the data path's latency and the twin's capacity, side by side.
+
+Three figures from one run, on this machine:
+
+1. **Raw zenoh one-way latency**: a publisher process (the hub) sends small messages
+   (32 bytes) at 1 kHz with its CLOCK_MONOTONIC time in the payload; a subscriber
+   process (another peer on loopback) takes the difference on arrival. Median and p99.
+2. **The twin's sample-to-residual latency**: the emulator (the hub, real time) ->
+   ``twin live`` -> an observer process. For each residual batch the observer takes
+   its arrival time minus the publish time of the last sensor message that batch needed
+   (the block holding its last sample plus the look-ahead, the latest of the five
+   streams). So it holds two bus hops, the queue, alignment, sledge-motion estimate,
+   model step and encoding; not the up to 10 ms a sample waits in its batch of 10 at the
+   tower (that is the bridge's batching). Also the twin's own in-process figure (batch
+   arrival in its callback to the residual's publication) from its health summary.
+3. **Cars per core at 1 kHz**: in-process, one thread, the time CarTwin takes for N s
+   of one car's sensor data (made beforehand by the emulator's plant, offline; not
+   timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (numba RK4)
+   and the residual; "with wire" adds decoding and checking every input batch
+   (StreamGuard) and encoding both output batches, as ``twin live`` does per car.
+   Cars per core = sensor seconds / wall seconds. Not included: zenoh's own threads.
+
+Aim (issue 5): p99 under 2 ms and at least 50 cars per core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+
+RAW_PUB = r"""
+import struct, sys, time
+from twin.bus.session import load_bus_config, open_session
+import zenoh
+hub, n = sys.argv[1], int(sys.argv[2])
+s = open_session(load_bus_config().with_hub(hub), is_hub=True)
+pub = s.declare_publisher("bench/raw", congestion_control=zenoh.CongestionControl.BLOCK,
+                          express=True)
+deadline = time.monotonic() + 30
+while not pub.matching_status.matching and time.monotonic() < deadline:
+    time.sleep(0.01)
+time.sleep(0.3)
+t0 = time.perf_counter()
+for k in range(n):
+    time.sleep(max(0.0, t0 + k * 1e-3 - time.perf_counter()))
+    pub.put(struct.pack("<qq", time.clock_gettime_ns(time.CLOCK_MONOTONIC), k) + bytes(16))
+time.sleep(0.3)
+s.close()
+"""
+
+RAW_SUB = r"""
+import json, struct, sys, threading, time
+from twin.bus.session import load_bus_config, open_session
+hub, n = sys.argv[1], int(sys.argv[2])
+lat, done = [], threading.Event()
+def on(sample):
+    now = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+    sent, k = struct.unpack_from("<qq", sample.payload.to_bytes())
+    lat.append(now - sent)
+    if len(lat) >= n:
+        done.set()
+s = open_session(load_bus_config().with_hub(hub), is_hub=False)
+sub = s.declare_subscriber("bench/raw", on)
+done.wait(60)
+print(json.dumps({"received": len(lat), "lat_ns": lat}))
+s.close()
+"""
+
+OBSERVER = r"""
+import bisect, json, sys, threading, time
+from twin.bus import wire
+from twin.bus.session import load_bus_config, open_session
+hub, car, twin_car, seconds = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+lock = threading.Lock()
+pub_of_block = {}   # sensor t0 -> latest publish time (ns, time.time_ns) of its streams
+lat = []
+def on_sensor(sample):
+    b = wire.decode(sample.payload.to_bytes())
+    with lock:
+        pub_of_block[b.t0_ns] = max(pub_of_block.get(b.t0_ns, 0), b.publish_ns)
+def on_resid(sample):
+    now = time.time_ns()
+    b = wire.decode(sample.payload.to_bytes())
+    need = b.t_end_ns + 2 * b.dt_ns   # the look-ahead of the sledge's differentiator
+    with lock:
+        t0s = sorted(pub_of_block)
+        i = bisect.bisect_right(t0s, need) - 1
+        if i >= 0:
+            lat.append(now - pub_of_block[t0s[i]])
+s = open_session(load_bus_config().with_hub(hub), is_hub=False)
+subs = [s.declare_subscriber(car + "/**", on_sensor),
+        s.declare_subscriber(twin_car + "/residual/imu/cabin", on_resid)]
+print("observing", file=sys.stderr, flush=True)
+time.sleep(seconds)
+with lock:
+    print(json.dumps({"lat_ns": lat[50:]}))   # the first half second: start-up
+s.close()
+"""
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _spawn(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_line(proc: subprocess.Popen, word: str, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if word in line:
+            return
+        if not line and proc.poll() is not None:
+            raise RuntimeError(f"process ended before {word!r}")
+    raise RuntimeError(f"no {word!r} within {timeout_s} s")
+
+
+def _cleanup(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5)
+
+
+def _stats_ms(lat_ns) -> dict:
+    a = np.asarray(lat_ns, dtype=float) * 1e-6
+    if a.size == 0:
+        return {"n": 0, "median_ms": float("nan"), "p99_ms": float("nan")}
+    return {"n": int(a.size), "median_ms": round(float(np.median(a)), 3),
+            "p99_ms": round(float(np.quantile(a, 0.99)), 3)}
+
+
+def raw_zenoh_latency(seconds: float) -> dict:
+    """One-way latency of 32-byte messages at 1 kHz between two peer processes."""
+    hub, n = f"tcp/127.0.0.1:{_free_port()}", int(seconds * 1000)
+    pub = _spawn(["-c", RAW_PUB, hub, str(n)])
+    time.sleep(0.5)
+    sub = _spawn(["-c", RAW_SUB, hub, str(n)])
+    try:
+        out, err = sub.communicate(timeout=seconds + 60)
+        pub.wait(timeout=30)
+    finally:
+        _cleanup([pub, sub])
+    d = json.loads(out)
+    return {**_stats_ms(d["lat_ns"][100:]), "sent": n, "received": d["received"]}
+
+
+def twin_latency(seconds: float) -> dict:
+    """Emulator (real time) -> twin live -> observer: sample-to-residual latency."""
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    car, twin_car = "multi/rottweil/car1", "twin/rottweil/car1"
+    em = _spawn(["-m", "twin.cli", "emulate", "--hub", hub, "--duration",
+                 str(seconds + 1.0), "--wait", "30", "--peers", "2", "--json"])
+    procs = [em]
+    try:
+        _wait_line(em, "twin emulate:")
+        live = _spawn(["-m", "twin.cli", "live", "--hub", hub, "--json"])
+        obs = _spawn(["-c", OBSERVER, hub, car, twin_car, str(seconds + 2.0)])
+        procs += [live, obs]
+        _wait_line(em, "subscribers ready")
+        em.wait(timeout=seconds + 60)
+        out, _ = obs.communicate(timeout=60)
+        live.send_signal(2)
+        live_out, _ = live.communicate(timeout=30)
+    finally:
+        _cleanup(procs)
+    health = json.loads(live_out)["cars"][car]
+    return {**_stats_ms(json.loads(out)["lat_ns"]),
+            "twin_in_process_median_ms": round(health["latency_median_s"] * 1e3, 3),
+            "twin_in_process_p99_ms": round(health["latency_p99_s"] * 1e3, 3),
+            "lag_ms": round(health["lag_s"] * 1e3, 3),
+            "bridged_samples": sum(health["bridged_samples"].values())}
+
+
+def cars_per_core(sim_seconds: float, params=None) -> dict:
+    """Wall time of one car's twin over ``sim_seconds`` of 1 kHz data, in-process."""
+    from twin import params as params_mod
+    from twin.bus import wire
+    from twin.bus.stream import DropLog, StreamGuard
+    from twin.live.car import CarTwin
+    from twin.tower.emulator import Emulator, block_streams, stream_kind
+    from twin.tower.scenario import load_scenario
+    if params is None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            params = params_mod.load()
+    em = Emulator(load_scenario(), params=params)
+    n_blocks = int(round(sim_seconds * em.plant.fs_hz / em.batch))
+    blocks = [em.step_block() for _ in range(n_blocks)]
+    warm = CarTwin(params, blocks[0].dt_ns)  # compile / load the numba cache first
+    for b in blocks[:5]:
+        for name, data in block_streams(b).items():
+            warm.add(name, b.t0_ns, data)
+        warm.process()
+    seqs = {}
+    payloads = []
+    for b in blocks:
+        row = []
+        for name, data in block_streams(b).items():
+            seq = seqs.get(name, 0)
+            seqs[name] = seq + 1
+            row.append((name, wire.encode(wire.Batch(stream_kind(name), seq, b.t0_ns,
+                                                     b.dt_ns, data))))
+        payloads.append(row)
+
+    def core() -> float:
+        twin = CarTwin(params, blocks[0].dt_ns)
+        t = time.perf_counter()
+        for b in blocks:
+            for name, data in block_streams(b).items():
+                twin.add(name, b.t0_ns, data)
+            twin.process()
+        return time.perf_counter() - t
+
+    def with_wire() -> float:
+        twin = CarTwin(params, blocks[0].dt_ns)
+        drops = DropLog()
+        guards = {name: StreamGuard(name, drops, stream_kind(name)) for name, _ in
+                  payloads[0]}
+        imu, res = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
+        t = time.perf_counter()
+        for row in payloads:
+            for name, payload in row:
+                batch = guards[name].check(payload)
+                twin.add(name, batch.t0_ns, batch.data)
+                out = twin.process()
+                if out is not None:
+                    wire.encode(wire.Batch(imu, 0, out.t0_ns, out.dt_ns, out.predicted))
+                    wire.encode(wire.Batch(res, 0, out.t0_ns, out.dt_ns, out.residual))
+        return time.perf_counter() - t
+
+    t_core = min(core() for _ in range(2))
+    t_wire = min(with_wire() for _ in range(2))
+    return {"sensor_s": sim_seconds, "core_wall_s": round(t_core, 4),
+            "cars_per_core": round(sim_seconds / t_core, 1),
+            "with_wire_wall_s": round(t_wire, 4),
+            "cars_per_core_with_wire": round(sim_seconds / t_wire, 1)}
+
+
+def run(bus_seconds: float = 5.0, sim_seconds: float = 20.0) -> dict:
+    return {"raw_zenoh": raw_zenoh_latency(bus_seconds),
+            "twin": twin_latency(bus_seconds),
+            "capacity": cars_per_core(sim_seconds),
+            "aim": {"p99_ms": 2.0, "cars_per_core": 50},
+            "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
+
+
+def format_report(r: dict) -> str:
+    raw, tw, cap = r["raw_zenoh"], r["twin"], r["capacity"]
+    lines = [
+        f"data-path latency on this machine ({r['machine']['cpus']} cpus), one-way:",
+        f"  {'':34s} {'median':>9s} {'p99':>9s} {'n':>7s}",
+        f"  {'raw zenoh, 32 B at 1 kHz':34s} {raw['median_ms']:7.3f}ms {raw['p99_ms']:7.3f}ms"
+        f" {raw['n']:7d}",
+        f"  {'twin sample-to-residual (bus)':34s} {tw['median_ms']:7.3f}ms {tw['p99_ms']:7.3f}ms"
+        f" {tw['n']:7d}",
+        f"  {'twin in-process (arrival->publish)':34s} {tw['twin_in_process_median_ms']:7.3f}"
+        f"ms {tw['twin_in_process_p99_ms']:7.3f}ms",
+        f"  (aim: p99 under {r['aim']['p99_ms']} ms; raw zenoh received {raw['received']}/"
+        f"{raw['sent']}; twin lag at the end {tw['lag_ms']} ms, bridged "
+        f"{tw['bridged_samples']} samples)",
+        f"capacity, one core, {cap['sensor_s']:g} s of one car's 1 kHz data:",
+        f"  twin core (align, sledge motion, model step, residual): {cap['core_wall_s']:.3f} s"
+        f" -> {cap['cars_per_core']:.0f} cars per core",
+        f"  with wire decode/check/encode:                         "
+        f"{cap['with_wire_wall_s']:.3f} s -> {cap['cars_per_core_with_wire']:.0f} cars per core",
+        f"  (aim: at least {r['aim']['cars_per_core']} cars per core)",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="twin bench live", description=__doc__.split("\n")[0])
+    add_arguments(p)
+    args = p.parse_args(argv)
+    return report(args)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--bus-seconds", type=float, default=5.0,
+                   help="seconds of 1 kHz traffic for each latency figure (default 5)")
+    p.add_argument("--sim-seconds", type=float, default=20.0,
+                   help="seconds of sensor data for the capacity figure (default 20)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def report(args: argparse.Namespace) -> int:
+    r = run(args.bus_seconds, args.sim_seconds)
+    print(json.dumps(r, indent=2) if args.json else format_report(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
