@@ -26,6 +26,7 @@ import numpy as np
 from test_path_helpers import Proc, cleanup, hub_endpoint, series, twin
 
 from twin.bus import wire
+from twin.live.sledge_motion import LOOKAHEAD
 from twin.record import mcap_io
 
 CAR2 = "multi/rottweil/car2"
@@ -158,7 +159,7 @@ def test_bad_input_counted_logged_once_twin_runs_on_nothing_recorded_lost(tmp_pa
     t, r = series(resid)
     assert np.isfinite(r).all() and (np.diff(t) > 0).all()
     assert np.diff(t).max() < 1.5 * resid[0].dt_ns
-    assert len(t) >= n_blocks * 10 - 2 - 40  # all but the look-ahead and the jitter wait
+    assert len(t) >= n_blocks * 10 - LOOKAHEAD - 40  # all but the look-ahead and jitter wait
     # the recorder lost nothing already recorded: every valid batch, in order, bytes equal
     sent = pickle.loads(sent_file.read_bytes())
     got = [(m.key, m.data) for m in rec_file.messages if m.key.startswith("multi/")]

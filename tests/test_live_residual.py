@@ -5,11 +5,15 @@ level; with one effect on (a cabin structural mode at 23 Hz in y) it is not.
 (emulator -> zenoh -> twin live -> zenoh -> recorder of twin/**) on a noise-only
 scenario, the demo with no excitation, no rides and smooth rails, so that only the
 sensors' noise, bias and quantization reach the twin. Residual rms per axis (the six
-cabin IMU channels, mean removed) after the first 5 s (the twin's start and its
-high-passes settling). Asserted: effects off <= 2.5 x the floor on every axis
-(measured here: 1.1-2.3 x, the worst ax and gz; the twin is a 3-DOF model of a 9-DOF
-plant); structural mode on >= 3 x the floor in y (measured here: 8.4 x; in the first
-20 s, while the car rides, only 2.9 x: the stepped sine at rest excites the mode).
+cabin IMU channels) in the vibration band, above 0.5 Hz (the comfort weightings start at
+0.4 Hz): an IMU cannot tell the sledge's static tilt from its bias, so the twin's
+prediction carries slow offsets that change with the car's place in the shaft; they are
+not vibration. After the first 5 s (the twin's start and its high-passes settling).
+Asserted: effects off <= 1.25 x the floor on the three accelerations (measured: 1.06 to
+1.09 x) and <= 2 x on the rates (1.35 to 1.53 x; the twin is a 3-DOF model of a 9-DOF
+plant fed with the sledge motion its IMU gives); structural mode on >= 3 x the floor in
+y (measured: 7.7 x) (in the first 20 s, while the car rides, less: the stepped sine at rest
+excites the mode).
 The emulator is seeded, so these figures repeat exactly, and they equal the offline
 pipeline's (CarTwin on the plant's blocks in-process).
 
@@ -21,6 +25,7 @@ result is the one of real time.
 import time
 
 import numpy as np
+from scipy import signal
 from test_path_helpers import (
     DEMO,
     STRUCTURAL,
@@ -34,6 +39,7 @@ from test_path_helpers import (
 )
 
 from twin.bus.wire import KIND_BY_NAME
+from twin.live.sledge_motion import LOOKAHEAD
 
 AXES = KIND_BY_NAME["residual"].channels
 SECONDS, SKIP_S = 30, 5.0
@@ -58,11 +64,14 @@ def residual_rms(tmp_path, scenario, tag):
     finally:
         cleanup(em, live, rec)
     car = summary["cars"]["multi/rottweil/car1"]
-    assert car["samples"] == SECONDS * 1000 - 2 and sum(car["bridged_samples"].values()) == 0
+    expected = SECONDS * 1000 - LOOKAHEAD
+    assert car["samples"] == expected and sum(car["bridged_samples"].values()) == 0
     t, r = series(batches(out)[f"{TWIN}/residual/imu/cabin"])
-    assert len(t) == SECONDS * 1000 - 2, "the recorder missed residual batches"
+    assert len(t) == expected, "the recorder missed residual batches"
+    vib = signal.sosfiltfilt(signal.butter(2, 0.5, "highpass", fs=1000.0, output="sos"), r,
+                             axis=0)
     keep = (t - t[0]) * 1e-9 >= SKIP_S
-    return np.std(r[keep], axis=0)
+    return np.std(vib[keep], axis=0)
 
 
 def wait_done(out, live, timeout_s=30):
@@ -80,5 +89,6 @@ def test_residual_at_noise_level_effects_off_not_with_structural_mode(tmp_path):
                      f"structural mode {m:.3g} ({rm:.2f} x)"
                      for a, f, o, m, ro, rm in table)
     print(f"\nresidual rms after {SKIP_S:.0f} s (of {SECONDS} s):\n{rows}")
-    assert (r_off <= 2.5).all(), f"effects off: {dict(zip(AXES, r_off.round(2), strict=True))}"
+    limit = np.array([1.25, 1.25, 1.25, 2.0, 2.0, 2.0])
+    assert (r_off <= limit).all(), f"effects off: {dict(zip(AXES, r_off.round(2), strict=True))}"
     assert r_mode[AXES.index("ay")] >= 3.0

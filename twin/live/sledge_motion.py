@@ -17,10 +17,12 @@ twin holds the sledge motion linearly inside a step (``Stepper(sledge_hold="line
 
 The angular acceleration is the one differentiated signal. A causal differentiator
 lags (a backward difference and a low-pass cost about 10 degrees at 11 Hz, and the
-frame's resonances amplify that error); the smoothed central difference
-(-w[k-2] - 2 w[k-1] + 2 w[k+1] + w[k+2]) / (8 dt) has no phase error, 0.2 % gain
-error at 11 Hz, a quarter of a backward difference's noise, and no gain at Nyquist.
-It needs two samples ahead: the twin runs ``LOOKAHEAD`` samples behind the newest.
+frame's resonances amplify that error), and a short smoothed central difference is
+0.2 % low at 11 Hz, which near resonance is already as large as the sensor noise. The
+7-tap central differentiator of :func:`central_derivative_taps` is exact up to third
+order (0.001 % at 11 Hz, no phase error) with the least noise gain such a filter can
+have. It needs three samples ahead: the twin runs ``LOOKAHEAD`` samples behind the
+newest.
 All filters run block by block with their state carried, so any split of a stream
 into blocks gives the same numbers.
 """
@@ -33,8 +35,24 @@ from scipy import signal
 from twin.model.layout import rpy_matrix
 from twin.params import Params
 
-LOOKAHEAD = 2
-DIFF_TAPS = np.array([-1.0, -2.0, 0.0, 2.0, 1.0]) / 8.0  # w[k-2] .. w[k+2]
+LOOKAHEAD = 3
+
+
+def central_derivative_taps(half_width: int = LOOKAHEAD) -> np.ndarray:
+    """Taps c_-m..c_m of the antisymmetric differentiator sum_k c_k x[n+k] / dt that is
+    exact for polynomials up to degree 3 and has the least noise gain sum c_k^2.
+
+    With c_k = l1 k + l3 k^3 (the Lagrange solution) the conditions
+    2 sum k c_k = 1 and 2 sum k^3 c_k = 0 fix l1 and l3.
+    """
+    k = np.arange(1, half_width + 1, dtype=float)
+    A = 2 * np.array([[np.sum(k ** 2), np.sum(k ** 4)], [np.sum(k ** 4), np.sum(k ** 6)]])
+    l1, l3 = np.linalg.solve(A, [1.0, 0.0])
+    c = l1 * k + l3 * k ** 3
+    return np.concatenate([-c[::-1], [0.0], c])
+
+
+DIFF_TAPS = central_derivative_taps()  # w[k-3] .. w[k+3]
 
 
 class SledgeMotionEstimator:
@@ -62,8 +80,8 @@ class SledgeMotionEstimator:
         self.w_past = None  # the last LOOKAHEAD raw rates before the block
 
     def _run(self, name: str, ba, x: np.ndarray) -> np.ndarray:
-        if self.z[name] is None:  # start the high-pass in its steady state on x[0]
-            self.z[name] = signal.lfilter_zi(*ba)[:, None] * x[:1]
+        if self.z[name] is None:  # start the high-pass in its steady state on the first block
+            self.z[name] = signal.lfilter_zi(*ba)[:, None] * x.mean(axis=0, keepdims=True)
         y, self.z[name] = signal.lfilter(ba[0], ba[1], x, axis=0, zi=self.z[name])
         return y
 
