@@ -55,6 +55,16 @@ def central_derivative_taps(half_width: int = LOOKAHEAD) -> np.ndarray:
 DIFF_TAPS = central_derivative_taps()  # w[k-3] .. w[k+3]
 
 
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays (np.cross costs ten times more on blocks
+    of ten samples, which is what the bus delivers)."""
+    out = np.empty(a.shape)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 class SledgeMotionEstimator:
     def __init__(self, params: Params, fs_hz: float, f_highpass_hz: float = 0.02,
                  f_leak_hz: float = 1.0):
@@ -105,11 +115,11 @@ class SledgeMotionEstimator:
         w = self._run("w_hp", self.hp, w_raw)
         ang = self._run("ang", self.integ_angle, w)
         # specific force to O axes with the estimated tilt: a = R f - g e_z (small angles)
-        a_su = f + np.cross(ang, f)
+        a_su = f + cross_rows(ang, f)
         a_su[:, 2] -= self.g + travel_acc_m_s2
         a_su = self._run("a_hp", self.hp, a_su)
-        r = self.r_su
-        a_cs = a_su - np.cross(wd, r) - np.cross(w, np.cross(w, r))
+        r = np.broadcast_to(self.r_su, a_su.shape)
+        a_cs = a_su - cross_rows(wd, r) - cross_rows(w, cross_rows(w, r))
         vel = self._run("vel", self.integ, a_cs)
         pos = self._run("pos", self.integ, vel)
         return np.hstack([pos, ang]), np.hstack([vel, w]), np.hstack([a_cs, wd])
