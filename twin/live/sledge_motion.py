@@ -30,6 +30,7 @@ into blocks gives the same numbers.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy import signal
 
 from twin.model.layout import rpy_matrix
@@ -53,6 +54,18 @@ def central_derivative_taps(half_width: int = LOOKAHEAD) -> np.ndarray:
 
 
 DIFF_TAPS = central_derivative_taps()  # w[k-3] .. w[k+3]
+
+
+@njit(cache=True, nogil=True)
+def first_order_rows(b0, b1, a1, x, z, y):
+    """y = (b0 + b1 q^-1) / (1 + a1 q^-1) x down the rows of ``x``, state ``z`` per column
+    (transposed direct form II, as scipy.signal.lfilter; a compiled loop because the bus
+    delivers blocks of ten samples, where lfilter's call costs more than its work)."""
+    for k in range(x.shape[0]):
+        for c in range(x.shape[1]):
+            out = b0 * x[k, c] + z[c]
+            z[c] = b1 * x[k, c] - a1 * out
+            y[k, c] = out
 
 
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -92,7 +105,9 @@ class SledgeMotionEstimator:
     def _run(self, name: str, ba, x: np.ndarray) -> np.ndarray:
         if self.z[name] is None:  # start the high-pass in its steady state on the first block
             self.z[name] = signal.lfilter_zi(*ba)[:, None] * x.mean(axis=0, keepdims=True)
-        y, self.z[name] = signal.lfilter(ba[0], ba[1], x, axis=0, zi=self.z[name])
+        b, a = ba
+        y = np.empty_like(x)
+        first_order_rows(b[0], b[1], a[1], np.ascontiguousarray(x), self.z[name][0], y)
         return y
 
     def estimate(self, sledge_imu: np.ndarray, travel_acc_m_s2: np.ndarray,
