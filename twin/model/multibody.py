@@ -251,9 +251,12 @@ def evaluate(free, x, U, P, J, G, Bw, M, rhs, qdd, xdot, Y, want_y, assemble_onl
                         v3(P, L.P_INERTIA + 3 * L.BODY_SLEDGE), a0_Cs, wd0_s, w_s, F, T)
 
     # sledge IMU point S_u
-    r_su = matvec(Rs, v3(P, L.P_CS_TO_SU))
-    a0_Su = add(add(a0_Cs, cross(wd0_s, r_su)), rigid(w_s, r_su))
-    point_jacobian(J, J_V_SU, J_V_CS, J_W_S, r_su, n)
+    # the output points are needed at output samples only, not at every RK stage
+    a0_Su = a0_P0 = a0_Pi = (0.0, 0.0, 0.0)
+    if want_y:
+        r_su = matvec(Rs, v3(P, L.P_CS_TO_SU))
+        a0_Su = add(add(a0_Cs, cross(wd0_s, r_su)), rigid(w_s, r_su))
+        point_jacobian(J, J_V_SU, J_V_CS, J_W_S, r_su, n)
 
     # ---- bearing B_s and frame + cabin ----------------------------------------------
     r_bs = matvec(Rs, v3(P, L.P_CS_TO_BS))
@@ -283,12 +286,13 @@ def evaluate(free, x, U, P, J, G, Bw, M, rhs, qdd, xdot, Y, want_y, assemble_onl
                     scale(g_eff, m_bc), (0.0, 0.0, 0.0))
     e_pot += m_bc * g * add(Bs, r_c)[2]
 
-    r_p0 = matvec(Rb, v3(P, L.P_BS_TO_P0))
-    a0_P0 = add(add(a0_Bs, cross(wd0_b, r_p0)), rigid(w_b, r_p0))
-    point_jacobian(J, J_V_P0, J_V_BS, J_W_B, r_p0, n)
-    r_pi = matvec(Rb, v3(P, L.P_BS_TO_PIMU))
-    a0_Pi = add(add(a0_Bs, cross(wd0_b, r_pi)), rigid(w_b, r_pi))
-    point_jacobian(J, J_V_PIMU, J_V_BS, J_W_B, r_pi, n)
+    if want_y:
+        r_p0 = matvec(Rb, v3(P, L.P_BS_TO_P0))
+        a0_P0 = add(add(a0_Bs, cross(wd0_b, r_p0)), rigid(w_b, r_p0))
+        point_jacobian(J, J_V_P0, J_V_BS, J_W_B, r_p0, n)
+        r_pi = matvec(Rb, v3(P, L.P_BS_TO_PIMU))
+        a0_Pi = add(add(a0_Bs, cross(wd0_b, r_pi)), rigid(w_b, r_pi))
+        point_jacobian(J, J_V_PIMU, J_V_BS, J_W_B, r_pi, n)
 
     for j in range(3):
         c = P[L.P_C + j]
