@@ -16,7 +16,7 @@ from twin.live.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.params import Params
-from twin.sim.stepper import Stepper
+from twin.sim.exponential import ExponentialStepper
 
 
 @dataclass
@@ -45,7 +45,7 @@ class CarTwin:
         self.model = CarModel(params, "twin")
         self.aligner = Aligner(dt_ns, max_wait)
         self.estimator = SledgeMotionEstimator(params, self.fs_hz)
-        self.stepper: Stepper | None = None
+        self.stepper: ExponentialStepper | None = None
         self.pending: dict[str, np.ndarray] | None = None
         self.pending_k0 = 0
         self.health = Health()
@@ -77,8 +77,8 @@ class CarTwin:
         U = self.model.input_sequence(n, f_N=forces, travel_acc_m_s2=travel_acc, sledge_q=q,
                                       sledge_qd=qd, sledge_qdd=qdd)
         if self.stepper is None:
-            self.stepper = Stepper(self.model, 1.0 / self.fs_hz, u0=U[0],
-                                   sledge_hold="linear")
+            # one model evaluation per sample (twin.sim.exponential), inputs held linearly
+            self.stepper = ExponentialStepper(self.model, 1.0 / self.fs_hz, u0=U[0])
             Y0 = self.model.evaluate(self.stepper.x, U[0])[1][None, :]
             Y = np.vstack([Y0, self.stepper.run(U[1:])]) if n > 1 else Y0
         else:

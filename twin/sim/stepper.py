@@ -77,6 +77,7 @@ class Stepper:
         self._useq = np.zeros((2, L.N_U))
         self._y1 = np.zeros((1, L.N_Y))
         self._no_states = np.zeros((0, 2 * nx))
+        self._useq_block = np.zeros((0, L.N_U))
 
     def _run(self, useq: np.ndarray, Y: np.ndarray, XX: np.ndarray | None = None) -> None:
         ws = self.model.ws
@@ -97,10 +98,12 @@ class Stepper:
     def run(self, U: np.ndarray, states: bool = False):
         """Advance over a block of samples (rows of ``U``); return their outputs (rows),
         and with ``states`` also ``[x, x']`` at each of them (rows)."""
-        U = np.ascontiguousarray(U, dtype=float)
+        U = np.asarray(U, dtype=float)
         if U.ndim != 2 or U.shape[1] != L.N_U:
             raise InputError(f"input block has shape {U.shape}, need (n, {L.N_U})")
-        useq = np.empty((len(U) + 1, L.N_U))
+        if self._useq_block.shape[0] != len(U) + 1:  # blocks keep their size on a stream
+            self._useq_block = np.empty((len(U) + 1, L.N_U))
+        useq = self._useq_block
         useq[0] = self.u_last
         useq[1:] = U
         Y = np.empty((len(U), L.N_Y))
