@@ -159,10 +159,10 @@ def test_config_unknown_key_and_wrong_type(tmp_path):
     text = DEFAULT_PATH.read_text()
     bad = tmp_path / "c.toml"
     bad.write_text(text.replace("lowpass_hz = 10.0", "lowpass_hz = 10.0\nlowpas_hz = 3"))
-    with pytest.raises(InputError, match="unknown key 'lowpas_hz'"):
+    with pytest.raises(InputError, match="unknown key 'motion.lowpas_hz'"):
         load_config(bad)
     bad.write_text(text.replace("lowpass_hz = 10.0", 'lowpass_hz = "ten"'))
-    with pytest.raises(InputError, match=r"\[motion\] lowpass_hz.*expected float"):
+    with pytest.raises(InputError, match=r"key 'motion.lowpass_hz' = 'ten': expected float"):
         load_config(bad)
 
 

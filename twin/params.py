@@ -15,7 +15,6 @@ from __future__ import annotations
 import copy
 import difflib
 import os
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from twin.errors import InputError
+from twin.tomlconfig import read_toml
 
 SCHEMA_NAME = "multi-twin.params.v1"
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -309,15 +309,7 @@ def derive_points(v: dict[str, Any]) -> dict[str, np.ndarray]:
 def load(path: str | Path | None = None) -> Params:
     """Load and validate a parameter set (default: ``config/multi_rottweil.toml``)."""
     path = Path(path) if path is not None else default_params_path()
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read parameter set ({exc.strerror})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
-    return Params(validate(raw, str(path)), str(path))
+    return Params(validate(read_toml(path), str(path)), str(path))
 
 
 def from_tree(tree: dict, where: str = "<parameters>") -> Params:

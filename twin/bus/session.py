@@ -6,12 +6,12 @@ Settings come from ``config/bus.toml``; command-line options override single val
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from twin.errors import InputError
 from twin.params import config_dir
+from twin.tomlconfig import read_toml
 
 BUS_SCHEMA = "multi-twin.bus.v1"
 
@@ -47,12 +47,7 @@ class BusConfig:
 
 def load_bus_config(path: str | Path | None = None) -> BusConfig:
     path = Path(path) if path is not None else config_dir() / "bus.toml"
-    try:
-        raw = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read bus settings ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path)
     if raw.get("schema") != BUS_SCHEMA:
         raise InputError(f"{path}: key 'schema': expected {BUS_SCHEMA!r}")
     known = {"session": {"mode", "hub", "listen", "connect", "multicast_scouting", "gossip"},

@@ -8,11 +8,11 @@ knows which keys exist and of which type, so a typo or a wrong type in the file 
 from __future__ import annotations
 
 import copy
-import tomllib
 from functools import lru_cache
 from pathlib import Path
 
 from twin.errors import InputError
+from twin.tomlconfig import read_toml, validate_sections
 
 DEFAULT_PATH = Path(__file__).resolve().parents[2] / "config" / "comfort.toml"
 
@@ -55,48 +55,15 @@ def load_config(path: str | Path | None = None) -> dict:
 
 @lru_cache(maxsize=8)
 def _load_cached(path: str) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
-    return validate_config(raw, path)
+    return validate_config(read_toml(path), path)
 
 
 def validate_config(raw: dict, where: str) -> dict:
     """Check sections, keys, types and ranges; return the validated dict."""
-    for section in raw:
-        if section not in SCHEMA:
-            raise InputError(f"{where}: unknown section [{section}] "
-                             f"(known: {', '.join(SCHEMA)})")
-    out: dict[str, dict] = {}
-    for section, keys in SCHEMA.items():
-        table = raw.get(section)
-        if not isinstance(table, dict):
-            raise InputError(f"{where}: missing section [{section}]")
-        for key in table:
-            if key not in keys:
-                raise InputError(f"{where}: [{section}] unknown key {key!r}")
-        out[section] = {}
-        for key, kind in keys.items():
-            if key not in table:
-                raise InputError(f"{where}: [{section}] missing key {key!r}")
-            out[section][key] = _checked(table[key], kind, f"{where}: [{section}] {key}")
+    out = validate_sections(raw, SCHEMA, where)
     for axis in "xyz":
         name = out["vibration"][f"window_{axis}"]
         if name not in WINDOWS:
-            raise InputError(f"{where}: [vibration] window_{axis} = {name!r}, "
+            raise InputError(f"{where}: key 'vibration.window_{axis}' = {name!r}, "
                              f"expected one of {', '.join(WINDOWS)}")
     return out
-
-
-def _checked(value, kind: type, where: str):
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kind) or isinstance(value, bool):
-        raise InputError(f"{where} = {value!r}: expected {kind.__name__}")
-    if kind in (int, float) and not value > 0:
-        raise InputError(f"{where} = {value!r}: must be positive")
-    return value

@@ -8,11 +8,11 @@ the key and the file, never a silent default.
 from __future__ import annotations
 
 import copy
-import tomllib
 from pathlib import Path
 
 from twin import params as params_mod
 from twin.errors import InputError
+from twin.tomlconfig import read_toml, validate_sections
 
 SCHEMA: dict[str, dict[str, type]] = {
     "plan": {"f_start_hz": float, "f_stop_hz": float, "f_step_hz": float,
@@ -47,49 +47,18 @@ def load_config(path: str | Path | None = None) -> dict:
         ``{section: {key: value}}`` with every key of :data:`SCHEMA`, a fresh copy.
     """
     path = Path(path) if path is not None else default_path()
-    try:
-        raw = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})") from None
-    return validate_config(raw, str(path))
+    return validate_config(read_toml(path), str(path))
 
 
 def validate_config(raw: dict, where: str) -> dict:
     """Check sections, keys, types and signs; return a validated copy."""
-    for section in raw:
-        if section not in SCHEMA:
-            raise InputError(f"{where}: unknown section [{section}] (known: {', '.join(SCHEMA)})")
-    out: dict[str, dict] = {}
-    for section, keys in SCHEMA.items():
-        table = raw.get(section)
-        if not isinstance(table, dict):
-            raise InputError(f"{where}: missing section [{section}]")
-        for key in table:
-            if key not in keys:
-                raise InputError(f"{where}: unknown key '{section}.{key}'")
-        out[section] = {}
-        for key, kind in keys.items():
-            if key not in table:
-                raise InputError(f"{where}: missing key '{section}.{key}'")
-            out[section][key] = _checked(table[key], kind, (section, key), where)
+    out = validate_sections(raw, SCHEMA, where, frozenset(NONNEGATIVE))
     if out["fit"]["tied_form"] not in TIED_FORMS:
         raise InputError(f"{where}: key 'fit.tied_form': {out['fit']['tied_form']!r}, "
                          f"expected one of {', '.join(TIED_FORMS)}")
     if not 0 < out["fit"]["ci_level"] < 1 or not 0 < out["fit"]["chi2_quantile"] < 1:
-        raise InputError(f"{where}: keys 'fit.ci_level' and 'fit.chi2_quantile' must lie in (0, 1)")
+        raise InputError(f"{where}: keys 'fit.ci_level' and 'fit.chi2_quantile' must lie "
+                         "in (0, 1)")
     if out["plan"]["f_stop_hz"] < out["plan"]["f_start_hz"]:
         raise InputError(f"{where}: key 'plan.f_stop_hz' is below 'plan.f_start_hz'")
     return copy.deepcopy(out)
-
-
-def _checked(value, kind: type, key: tuple[str, str], where: str):
-    name = f"{where}: key '{key[0]}.{key[1]}'"
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kind) or isinstance(value, bool):
-        raise InputError(f"{name} = {value!r}: expected {kind.__name__}")
-    if kind in (int, float) and not (value >= 0 if key in NONNEGATIVE else value > 0):
-        raise InputError(f"{name} = {value!r}: must be {'>= 0' if key in NONNEGATIVE else '> 0'}")
-    return value

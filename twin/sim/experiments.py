@@ -8,7 +8,6 @@ of architecture.md, so the result can be replayed, compared or rated like a reco
 from __future__ import annotations
 
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from twin.errors import InputError
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.sim.stepper import Stepper
+from twin.tomlconfig import read_toml
 
 EXPERIMENT_SCHEMA = "multi-twin.experiment.v1"
 
@@ -43,12 +43,7 @@ def default_experiment_path() -> Path:
 def load_experiment(path: str | Path | None = None) -> Experiment:
     """Load and check an experiment file; errors name the file and the key."""
     path = Path(path) if path is not None else default_experiment_path()
-    try:
-        raw = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read experiment ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path)
     expected = {"schema", "name", "excitation", "run"}
     for key in raw:
         if key not in expected:

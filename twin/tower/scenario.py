@@ -8,13 +8,13 @@ gets an :class:`~twin.errors.InputError` naming the file and the key.
 from __future__ import annotations
 
 import copy
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from twin.errors import InputError
 from twin.params import config_dir
+from twin.tomlconfig import read_toml
 
 SCENARIO_SCHEMA = "multi-twin.scenario.v1"
 
@@ -73,15 +73,6 @@ def default_scenario_path() -> Path:
     return config_dir() / "scenarios" / "demo.toml"
 
 
-def _read(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read scenario ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML: {exc}") from None
-
-
 def _merge(base: dict, over: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in over.items():
@@ -94,14 +85,14 @@ def _merge(base: dict, over: dict) -> dict:
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
     path = Path(path) if path is not None else default_scenario_path()
-    raw = _read(path)
+    raw = read_toml(path)
     seen = {path.resolve()}
     while "base" in raw:
         base_path = path.parent / raw.pop("base")
         if base_path.resolve() in seen:
             raise InputError(f"{path}: key 'base': scenarios include each other")
         seen.add(base_path.resolve())
-        raw = _merge(_read(base_path), raw)
+        raw = _merge(read_toml(base_path), raw)
     return _validate(raw, str(path))
 
 
