@@ -38,20 +38,29 @@ def validate_sections(raw: dict, schema: dict[str, dict[str, type]], where: str,
                              f"(known: {', '.join(schema)})")
     out: dict[str, dict] = {}
     for section, keys in schema.items():
-        table = raw.get(section)
-        if not isinstance(table, dict):
-            raise InputError(f"{where}: missing section [{section}]")
-        for key in table:
-            if key not in keys:
-                raise InputError(f"{where}: unknown key '{section}.{key}'")
-        out[section] = {}
-        for key, kind in keys.items():
-            if key not in table:
-                raise InputError(f"{where}: missing key '{section}.{key}'")
-            out[section][key] = checked_value(table[key], kind, f"{where}: key "
-                                              f"'{section}.{key}'",
-                                              (section, key) in non_negative)
+        table = section_table(raw, section, keys, where)
+        out[section] = {key: checked_value(table[key], kind, f"{where}: key '{section}.{key}'",
+                                           (section, key) in non_negative)
+                        for key, kind in keys.items()}
     return out
+
+
+def section_table(raw: dict, section: str, keys, where: str) -> dict:
+    """``raw[section]``, which must exist and hold exactly ``keys`` (dotted names in the
+    errors, so ``section`` may itself be dotted, like ``effects.delay``)."""
+    parent = raw
+    for part in section.split(".")[:-1]:
+        parent = parent.get(part, {})
+    table = parent.get(section.split(".")[-1])
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: missing section [{section}]")
+    for key in table:
+        if key not in keys:
+            raise InputError(f"{where}: unknown key '{section}.{key}'")
+    for key in keys:
+        if key not in table:
+            raise InputError(f"{where}: missing key '{section}.{key}'")
+    return table
 
 
 def checked_value(value, kind: type, name: str, non_negative: bool = False):

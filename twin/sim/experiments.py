@@ -18,7 +18,7 @@ from twin.errors import InputError
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.sim.stepper import Stepper
-from twin.tomlconfig import read_toml
+from twin.tomlconfig import read_toml, section_table
 
 EXPERIMENT_SCHEMA = "multi-twin.experiment.v1"
 
@@ -50,28 +50,15 @@ def load_experiment(path: str | Path | None = None) -> Experiment:
             raise InputError(f"{path}: unknown key '{key}'")
     if raw.get("schema") != EXPERIMENT_SCHEMA:
         raise InputError(f"{path}: key 'schema': expected {EXPERIMENT_SCHEMA!r}")
-    exc_ = _section(raw, "excitation", path, {"actuator", "amplitude_N", "frequencies_hz",
-                                                "step_duration_s", "ramp_s"})
-    run = _section(raw, "run", path, {"fs_hz", "sledge"})
+    exc_ = section_table(raw, "excitation", {"actuator", "amplitude_N", "frequencies_hz",
+                                              "step_duration_s", "ramp_s"}, str(path))
+    run = section_table(raw, "run", {"fs_hz", "sledge"}, str(path))
     exp = Experiment(str(raw.get("name", path.stem)), exc_["actuator"],
                      float(exc_["amplitude_N"]), [float(f) for f in exc_["frequencies_hz"]],
                      float(exc_["step_duration_s"]), float(exc_["ramp_s"]),
                      float(run["fs_hz"]), run["sledge"], str(path))
     _check(exp, path)
     return exp
-
-
-def _section(raw: dict, name: str, path: Path, keys: set[str]) -> dict:
-    sec = raw.get(name)
-    if not isinstance(sec, dict):
-        raise InputError(f"{path}: missing section [{name}]")
-    for key in sec:
-        if key not in keys:
-            raise InputError(f"{path}: unknown key '{name}.{key}'")
-    for key in keys:
-        if key not in sec:
-            raise InputError(f"{path}: missing key '{name}.{key}'")
-    return sec
 
 
 def _check(exp: Experiment, path: Path) -> None:

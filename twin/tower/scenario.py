@@ -14,7 +14,7 @@ from typing import Any
 
 from twin.errors import InputError
 from twin.params import config_dir
-from twin.tomlconfig import read_toml
+from twin.tomlconfig import read_toml, section_table
 
 SCENARIO_SCHEMA = "multi-twin.scenario.v1"
 
@@ -136,15 +136,7 @@ def _validate(raw: dict, where: str) -> Scenario:
                          f"got {raw.get('schema')!r}")
     values: dict[str, dict[str, Any]] = {}
     for section, keys in SCHEMA.items():
-        sec = raw.get(section)
-        if not isinstance(sec, dict):
-            raise InputError(f"{where}: missing section [{section}]")
-        for key in sec:
-            if key not in keys:
-                raise InputError(f"{where}: unknown key '{section}.{key}'")
-        for key in keys:
-            if key not in sec:
-                raise InputError(f"{where}: missing key '{section}.{key}'")
+        sec = section_table(raw, section, keys, where)
         values[section] = {k: _check(where, f"{section}.{k}", kind, sec[k])
                            for k, kind in keys.items()}
     effects: dict[str, dict[str, Any]] = {}
@@ -152,12 +144,7 @@ def _validate(raw: dict, where: str) -> Scenario:
         if name not in EFFECTS:
             raise InputError(f"{where}: unknown effect 'effects.{name}' "
                              f"(known: {', '.join(EFFECTS)})")
-        for key in eff:
-            if key not in EFFECTS[name]:
-                raise InputError(f"{where}: unknown key 'effects.{name}.{key}'")
-        for key in EFFECTS[name]:
-            if key not in eff:
-                raise InputError(f"{where}: missing key 'effects.{name}.{key}'")
+        section_table(raw, f"effects.{name}", EFFECTS[name], where)
         effects[name] = {k: _check(where, f"effects.{name}.{k}", kind, eff[k])
                          for k, kind in EFFECTS[name].items()}
     for key in raw:
