@@ -1,5 +1,5 @@
 """Nothing lost or reordered at 1 kHz: emulator -> zenoh -> recorder, and through the
-hardware path (emulator -> UDP frames -> bridge -> zenoh -> recorder).
+hardware path (emulator -> UDP frames -> bridge -> zenoh -> live twin -> recorder).
 
 Separate processes over real zenoh sessions on loopback (see test_path_helpers).
 """
@@ -11,11 +11,24 @@ import time
 
 import numpy as np
 import pytest
-from test_path_helpers import CAR, SENSOR_KEYS, batches, cleanup, free_udp_port, hub_endpoint, twin
+from scipy import signal
+from test_path_helpers import (
+    CAR,
+    SENSOR_KEYS,
+    TWIN,
+    batches,
+    cleanup,
+    free_udp_port,
+    hub_endpoint,
+    series,
+    twin,
+)
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys
+from twin.live.sledge_motion import LOOKAHEAD
 from twin.tower import udp
+from twin.tower.scenario import load_scenario
 
 
 def check_contiguous(by_key, n_batches, n_samples=10):
@@ -68,35 +81,55 @@ def test_nothing_lost_or_reordered_60s_at_1khz_5_streams(tmp_path):
           f"boundary rounding {worst} ns)")
 
 
-def test_hardware_path_udp_bridge_nothing_lost(tmp_path):
-    """emulator --udp -> twin bridge (the hub) -> zenoh -> recorder, 10 s of data at
-    --speed 2: the bridge reports 0 lost and 0 reordered datagrams on loopback and
-    every frame arrives as a batch."""
+def test_whole_hardware_path_with_the_live_twin(tmp_path):
+    """emulator --udp -> twin bridge (the hub) -> zenoh -> twin live -> zenoh -> recorder,
+    10 s of data at --speed 2: the bridge reports 0 lost and 0 reordered datagrams on
+    loopback, every frame arrives as a batch, and the twin's prediction follows the
+    emulator's cabin IMU: in the vibration band (above 0.5 Hz, after the first 3 s, while
+    the car rides) the residual stays within three times the IMU's noise on every axis,
+    and on z, where the ride shakes the car most, under half the measured vibration."""
     hub, out, port = hub_endpoint(), tmp_path / "hw.mcap", free_udp_port()
-    br = rec = em = None
+    br = rec = em = live = None
     try:
         br = twin("bridge", "--udp-port", port, "--hub", hub, "--json")
         br.wait_line("twin bridge:")
-        rec = twin("record", out, "--hub", hub, "--keys", "multi/**", "--json")
+        live = twin("live", "--hub", hub, "--json")
+        live.wait_line("twin live:")
+        rec = twin("record", out, "--hub", hub, "--keys", "multi/**", "twin/*/*/residual/**",
+                   "--json")
         rec.wait_line("recording")
-        time.sleep(1.0)  # the subscription reaches the bridge (no wait for UDP frames)
+        time.sleep(1.0)  # the subscriptions reach the bridge (no wait for UDP frames)
         em = twin("emulate", "--hub", hub, "--udp", port, "--join", "--duration", "10",
                   "--speed", "2", "--json")
         summary = em.json(timeout_s=60)
-        time.sleep(0.5)
+        time.sleep(1.0)
         br.interrupt()
         bsum = br.json()
+        live.interrupt()
+        live.json()
         rec.interrupt()
         rsum = rec.json()
     finally:
-        cleanup(em, br, rec)
+        cleanup(em, br, rec, live)
     print(f"\nhardware path: bridge published {bsum['published']}, lost {bsum['lost']}, "
           f"reordered {bsum['reordered']}, malformed {bsum['malformed']}")
     assert summary["blocks"] == 1000
     assert bsum["published"] == 5000 and bsum["malformed"] == 0
     assert sum(bsum["lost"].values()) == 0 and sum(bsum["reordered"].values()) == 0
-    assert rsum["messages"] == {k: 1000 for k in SENSOR_KEYS}
-    check_contiguous(batches(out), 1000)
+    assert {k: rsum["messages"][k] for k in SENSOR_KEYS} == {k: 1000 for k in SENSOR_KEYS}
+    recorded = batches(out)
+    check_contiguous({k: v for k, v in recorded.items() if k in SENSOR_KEYS}, 1000)
+    t_m, measured = series(recorded[f"{CAR}/imu/cabin"])
+    t_r, residual = series(recorded[f"{TWIN}/residual/imu/cabin"])
+    assert len(t_r) == 10_000 - LOOKAHEAD
+    band = signal.butter(2, 0.5, "highpass", fs=1000.0, output="sos")
+    keep = slice(3000, len(t_r))
+    meas = signal.sosfiltfilt(band, measured[:len(t_r), :3], axis=0)[keep].std(axis=0)
+    resid = signal.sosfiltfilt(band, residual[:, :3], axis=0)[keep].std(axis=0)
+    print(f"  vibration band rms: measured {meas.round(4)}, residual {resid.round(4)} m/s^2")
+    noise = load_scenario()["sensors"]["accel_noise_m_s2"]
+    assert np.array_equal(t_m[:len(t_r)], t_r)
+    assert (resid < 3 * noise).all() and resid[2] < 0.5 * meas[2]
 
 
 class FakeSession:

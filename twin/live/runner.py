@@ -114,6 +114,7 @@ class LiveTwin:
                 item = None
             if item is not None:
                 self.handle(*item)
+                self.queue.task_done()
             now = time.perf_counter()
             if now >= next_health:
                 self.publish_health()
@@ -174,8 +175,13 @@ class LiveTwin:
         for rt in list(self.cars.values()):
             rt.pub_health.put(json.dumps(self.health(rt)).encode())
 
-    def close(self) -> None:
-        self.stop_event.set()
-        self.worker.join(timeout=2)
+    def close(self, drain_s: float = 60.0) -> None:
+        """Stop listening, work off what is queued (up to ``drain_s``), then stop: the
+        summary of a run covers every message that arrived."""
         with contextlib.suppress(Exception):  # the session may already be closed
             self._sub.undeclare()
+        deadline = time.perf_counter() + drain_s
+        while self.queue.unfinished_tasks and time.perf_counter() < deadline:
+            time.sleep(0.01)
+        self.stop_event.set()
+        self.worker.join(timeout=2)
