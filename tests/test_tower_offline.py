@@ -67,3 +67,31 @@ def test_commands_refused_limited_and_ramped_down():
     reasons = {r for (_, r) in drops.counts}
     assert {"refused: force limit", "refused: frequency limit", "refused: car travels",
             "refused: aborted"} <= reasons
+
+
+def test_scenario_to_file_is_a_recording_comfort_can_rate(tmp_path, capsys):
+    """`twin emulate --to-file` writes the interchange CSV; `twin comfort` rates it and
+    finds the ride the scenario drives (20 m up at up to 1.5 m/s, 0.5 m/s^2). The
+    cabin floor also vibrates, so its peak acceleration exceeds the profile's; the A95
+    acceleration is the travel's."""
+    import json
+
+    from twin.cli import main
+    out = tmp_path / "ride.csv"
+    assert main(["emulate", "--to-file", str(out), "--duration", "25", "--json"]) == 0
+    capsys.readouterr()
+    assert main(["comfort", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    trip = load_scenario()["ride"]["trips"][0]
+    motion = report["motion"]
+    assert motion["travel_distance_m"] == pytest.approx(trip[1], rel=0.02)
+    assert motion["max_velocity_mps"] == pytest.approx(trip[2], rel=0.02)
+    assert motion["a95_acceleration_mps2"] == pytest.approx(trip[3], rel=0.05)
+    assert motion["max_acceleration_mps2"] >= motion["a95_acceleration_mps2"]
+    assert report["fs_hz"] == pytest.approx(1000.0, rel=1e-4)
+
+
+def test_to_file_needs_a_duration(capsys):
+    from twin.cli import main
+    assert main(["emulate", "--to-file", "x.csv"]) == 2
+    assert "--duration" in capsys.readouterr().err
