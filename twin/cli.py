@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "twin.commands.bench",
     "twin.record.cli",
     "twin.tower.cli",
+    "twin.bus.cli",
     "twin.live.cli",
     "twin.ident.cli",
 )

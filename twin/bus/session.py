@@ -45,6 +45,13 @@ class BusConfig:
         return json.dumps(cfg)
 
 
+def router_json(listen: str, multicast_scouting: bool = False) -> str:
+    """A zenoh router that listens on ``listen`` (for clients on several machines)."""
+    return json.dumps({"mode": "router", "listen": {"endpoints": [listen]},
+                       "scouting": {"multicast": {"enabled": multicast_scouting},
+                                    "gossip": {"enabled": True}}})
+
+
 def load_bus_config(path: str | Path | None = None) -> BusConfig:
     path = Path(path) if path is not None else config_dir() / "bus.toml"
     raw = read_toml(path)

@@ -1,0 +1,36 @@
+"""Client mode through a router: the configuration for several machines works."""
+
+import time
+
+from test_path_helpers import TWIN, batches, cleanup, free_port, twin
+
+
+def test_emulator_twin_and_recorder_as_clients_of_a_router(tmp_path):
+    """A `twin router`, and the emulator, the live twin and a recorder in client mode
+    (a bus file with mode = "client"): the twin's residual reaches the recorder."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = tmp_path / "bus.toml"
+    bus.write_text('schema = "multi-twin.bus.v1"\n[session]\nmode = "client"\n'
+                   f'hub = "{endpoint}"\nmulticast_scouting = false\n')
+    out = tmp_path / "client.mcap"
+    router = em = live = rec = None
+    try:
+        router = twin("router", "--listen", endpoint)
+        router.wait_line("twin router:")
+        live = twin("live", "--bus", bus, "--json")
+        live.wait_line("twin live:")
+        rec = twin("record", out, "--bus", bus, "--keys", "twin/*/*/residual/**", "--json")
+        rec.wait_line("recording")
+        time.sleep(1.0)
+        em = twin("emulate", "--bus", bus, "--join", "--duration", "3", "--speed", "2",
+                  "--json")
+        em.json(timeout_s=60)
+        time.sleep(1.0)
+        live.interrupt()
+        live.json()
+        rec.interrupt()
+        rsum = rec.json()
+    finally:
+        cleanup(em, live, rec, router)
+    assert rsum["messages"].get(f"{TWIN}/residual/imu/cabin", 0) >= 250
+    assert len(batches(out)[f"{TWIN}/residual/imu/cabin"]) >= 250
