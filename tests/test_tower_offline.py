@@ -95,3 +95,28 @@ def test_to_file_needs_a_duration(capsys):
     from twin.cli import main
     assert main(["emulate", "--to-file", "x.csv"]) == 2
     assert "--duration" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["structural_mode", "sensor_misalignment", "delay",
+                                  "force_ripple", "actuator_lag"])
+def test_each_effect_file_changes_what_the_tower_reports(name):
+    """Each scenario file switches its effect on over the demo: with the same seed, the
+    cabin IMU (or, for the actuator lag, the force reported against the force applied)
+    differs from the effect-free plant's while the actuators excite the car."""
+    from pathlib import Path
+    path = Path(load_scenario().source).parent / f"{name}.toml"
+    with_effect = load_scenario(path)
+    assert list(with_effect.effects) == [name]
+    plain = with_effect.with_effects({})
+    a, b = Emulator(with_effect), Emulator(plain)
+    blocks = [(a.step_block(), b.step_block()) for _ in range(80)]
+    if name == "actuator_lag":
+        gap = max(np.abs(x.actuator[:, 0, 0] - x.force_applied[:, 0]).max() for x, _ in blocks)
+        plain_gap = max(np.abs(y.actuator[:, 0, 0] - y.force_applied[:, 0]).max()
+                        for _, y in blocks)
+        assert gap > 10 * plain_gap
+        return
+    diff = max(np.abs(x.truth_cabin - y.truth_cabin).max() for x, y in blocks[40:])
+    if name == "delay":  # it moves the samples, not the motion
+        diff = max(np.abs(x.cabin - y.cabin).max() for x, y in blocks[40:])
+    assert diff > 3 * with_effect["sensors"]["accel_noise_m_s2"]

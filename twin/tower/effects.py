@@ -66,14 +66,18 @@ class StreamDelay:
 
 
 class ForceRipple:
-    """The PMLSM's force ripple, periodic in the stroke: f (1 + a sin(2 pi l / period))."""
+    """The PMLSM's force ripple, periodic in the stroke:
+    f (1 + a sin(2 pi l / period + phase)); the phase is where the mover sits on the pole
+    grid at zero stroke (strokes are sub-millimetre, so it sets most of the effect)."""
 
-    def __init__(self, amplitude, period_m):
+    def __init__(self, amplitude, period_m, phase_rad):
         self.amplitude = amplitude
         self.period_m = period_m
+        self.phase_rad = phase_rad
 
     def applied(self, force: float, stroke_m: float) -> float:
-        return force * (1.0 + self.amplitude * np.sin(2 * np.pi * stroke_m / self.period_m))
+        return force * (1.0 + self.amplitude * np.sin(2 * np.pi * stroke_m / self.period_m
+                                                      + self.phase_rad))
 
 
 class ActuatorLag:
@@ -99,7 +103,7 @@ def build_effects(effects: dict, fs_hz: float) -> dict:
         elif name == "delay":
             out[name] = StreamDelay(p["stream"], p["delay_s"], fs_hz, 6)
         elif name == "force_ripple":
-            out[name] = ForceRipple(p["amplitude"], p["period_m"])
+            out[name] = ForceRipple(p["amplitude"], p["period_m"], p["phase_rad"])
         elif name == "actuator_lag":
             out[name] = ActuatorLag(p["bandwidth_hz"], fs_hz)
     return out

@@ -39,12 +39,12 @@ EFFECTS: dict[str, dict[str, str]] = {
     "structural_mode": {"f_hz": NUM, "zeta": NUM, "gain": NUM, "direction": VEC3},
     "sensor_misalignment": {"rpy_rad": VEC3},
     "delay": {"stream": STR, "delay_s": NUM},
-    "force_ripple": {"amplitude": NUM, "period_m": NUM},
+    "force_ripple": {"amplitude": NUM, "period_m": NUM, "phase_rad": NUM},
     "actuator_lag": {"bandwidth_hz": NUM},
 }
 NON_NEGATIVE = {"accel_noise_m_s2", "gyro_noise_rad_s", "accel_lsb_m_s2", "gyro_lsb_rad_s",
                 "force_noise_N", "jitter_ms", "dropout_probability", "roughness_m",
-                "amplitude_N", "start_s", "zeta", "delay_s", "amplitude"}
+                "amplitude_N", "start_s", "zeta", "delay_s", "amplitude", "phase_rad"}
 
 
 @dataclass
