@@ -69,12 +69,14 @@ def input_jacobian(model: CarModel, x_eq: np.ndarray, U_eq: np.ndarray, columns:
 
 
 @njit(**JIT)
-def exponential_run(x, Useq, P, J, G, Bw, M, rhs, qdd, xdot, Y, x_eq, U_eq, cols, D):
+def exponential_run(x, Useq, P, J, G, Bw, M, rhs, qdd, xdot, Y, x_eq, U_eq, cols, D,
+                    xdot_valid):
     """Advance ``x`` over ``len(Useq) - 1`` steps; ``Y[k]`` gets the outputs at sample k+1.
 
     With r_k = x'_k - A dx_k - B du_k folded in: dx_{k+1} = (Phi - Gr A) dx_k + Gr x'_k
     + (G0 - Gr B) du_k + G1 (u_{k+1} - u_k); ``D`` = [Phi - Gr A, Gr, G0 - Gr B, G1]
-    side by side (one argument: each array argument costs a call its unboxing).
+    side by side (one argument: each array argument costs a call its unboxing). With
+    ``xdot_valid`` the caller vouches that ``xdot`` holds x' at (x, Useq[0]).
     """
     nx = x.shape[0]
     m = cols.shape[0]
@@ -83,7 +85,8 @@ def exponential_run(x, Useq, P, J, G, Bw, M, rhs, qdd, xdot, Y, x_eq, U_eq, cols
     du0 = np.empty(m)
     du1 = np.empty(m)
     ydummy = np.empty(Y.shape[1])
-    evaluate(False, x, Useq[0], P, J, G, Bw, M, rhs, qdd, xdot, ydummy, False, False)
+    if not xdot_valid:
+        evaluate(False, x, Useq[0], P, J, G, Bw, M, rhs, qdd, xdot, ydummy, False, False)
     for s in range(nsteps):
         for i in range(nx):
             dx[i] = x[i] - x_eq[i]
@@ -128,4 +131,6 @@ class ExponentialStepper(Stepper):
             raise InputError("the exponential stepper does not return states")
         ws = self.model.ws
         exponential_run(self.x, useq, self.model.P, ws.J, ws.G, ws.Bw, ws.M, ws.rhs, ws.qdd,
-                        self._k[0], Y, self.x_eq, self.U_eq, self.cols, self.D)
+                        self._k[0], Y, self.x_eq, self.U_eq, self.cols, self.D,
+                        self._derivative_valid)
+        self._derivative_valid = True

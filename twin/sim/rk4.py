@@ -74,18 +74,21 @@ def interpolate_inputs(U0, U1, th, h, out, hermite):
 
 @njit(**JIT)
 def rk4_run(free, x, Useq, h, P, J, G, Bw, M, rhs, qdd, k1, k2, k3, k4, xs, us, ydummy, Y,
-            XX, hermite):
+            XX, hermite, k1_valid):
     """Advance ``x`` over ``len(Useq) - 1`` steps of size ``h`` (classic Runge-Kutta 4).
 
     ``Useq[k]`` is the input at t_0 + k h; ``Y[k]`` receives the outputs at t_0 + (k+1) h
     (the first row of outputs belongs to the end of the first step). ``x`` is updated in
     place. The evaluation that gives the outputs at a sample is the first stage of the
     next step, so a step costs four evaluations. If ``XX`` has rows, ``XX[k]`` receives
-    the state and its derivative ``[x, x']`` at the same samples as ``Y``.
+    the state and its derivative ``[x, x']`` at the same samples as ``Y``. With
+    ``k1_valid`` the caller vouches that ``k1`` already holds x' at (x, Useq[0]), as the
+    previous call left it, and the first evaluation is skipped.
     """
     nx = x.shape[0]
     nsteps = Useq.shape[0] - 1
-    evaluate(free, x, Useq[0], P, J, G, Bw, M, rhs, qdd, k1, ydummy, False, False)
+    if not k1_valid:
+        evaluate(free, x, Useq[0], P, J, G, Bw, M, rhs, qdd, k1, ydummy, False, False)
     for s in range(nsteps):
         U0 = Useq[s]
         U1 = Useq[s + 1]

@@ -78,13 +78,16 @@ class Stepper:
         self._y1 = np.zeros((1, L.N_Y))
         self._no_states = np.zeros((0, 2 * nx))
         self._useq_block = np.zeros((0, L.N_U))
+        # x' at (x, u_last) is left in self._k[0] by every run: the next run starts from it
+        self._derivative_valid = False
 
     def _run(self, useq: np.ndarray, Y: np.ndarray, XX: np.ndarray | None = None) -> None:
         ws = self.model.ws
         k1, k2, k3, k4 = self._k
         rk4_run(ws.free, self.x, useq, self.dt_s, self.model.P, ws.J, ws.G, ws.Bw, ws.M,
                 ws.rhs, ws.qdd, k1, k2, k3, k4, self._xs, self._us, self._ydummy, Y,
-                self._no_states if XX is None else XX, self.hermite)
+                self._no_states if XX is None else XX, self.hermite, self._derivative_valid)
+        self._derivative_valid = True
 
     def step(self, u: np.ndarray) -> np.ndarray:
         """Advance one sample to ``u`` (the input at t + dt); return the outputs there."""
@@ -126,3 +129,4 @@ class Stepper:
         if state.x.shape != self.x.shape:
             raise InputError(f"saved state has {state.x.size} entries, model needs {self.x.size}")
         self.t_s, self.x[:], self.u_last[:] = state.t_s, state.x, state.u_last
+        self._derivative_valid = False
