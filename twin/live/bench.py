@@ -15,8 +15,9 @@ Three figures from one run, on this machine:
    arrival in its callback to the residual's publication) from its health summary.
 3. **Cars per core at 1 kHz**: in-process, one thread, the time CarTwin takes for N s
    of one car's sensor data (made beforehand by the emulator's plant, offline; not
-   timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (numba RK4)
-   and the residual; "with wire" adds decoding and checking every input batch
+   timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (exponential
+   integrator, compiled) and the residual; "with wire" adds decoding and checking every
+   input batch
    (StreamGuard) and encoding both output batches, as ``twin live`` does per car.
    Cars per core = sensor seconds / wall seconds. Not included: zenoh's own threads.
 
