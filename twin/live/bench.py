@@ -17,8 +17,7 @@ Three figures from one run, on this machine:
    of one car's sensor data (made beforehand by the emulator's plant, offline; not
    timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (exponential
    integrator, compiled) and the residual; "with wire" adds decoding and checking every
-   input batch
-   (StreamGuard) and encoding both output batches, as ``twin live`` does per car.
+   input batch (StreamGuard) and encoding both output batches, as ``twin live`` does.
    Cars per core = sensor seconds / wall seconds. Not included: zenoh's own threads.
 
 Aim (issue 5): p99 under 2 ms and at least 50 cars per core.
