@@ -22,7 +22,6 @@ the stepped sine at rest): the twin follows by sample order, not by arrival time
 result is the one of real time.
 """
 
-import time
 
 import numpy as np
 from scipy import signal
@@ -31,11 +30,9 @@ from test_path_helpers import (
     STRUCTURAL,
     TWIN,
     batches,
-    cleanup,
-    hub_endpoint,
+    live_run,
     noise_only_scenario,
     series,
-    twin,
 )
 
 from twin.bus.wire import KIND_BY_NAME
@@ -46,23 +43,7 @@ SECONDS, SKIP_S = 30, 5.0
 
 
 def residual_rms(tmp_path, scenario, tag):
-    hub, out = hub_endpoint(), tmp_path / f"{tag}.mcap"
-    em = live = rec = None
-    try:
-        em = twin("emulate", "--scenario", scenario, "--hub", hub, "--duration", SECONDS,
-                  "--speed", "0", "--wait", "30", "--peers", "2", "--json")
-        em.wait_line("twin emulate:")
-        live = twin("live", "--hub", hub, "--json")
-        rec = twin("record", out, "--hub", hub, "--keys", "twin/*/*/residual/**", "--json")
-        em.wait_line("subscribers ready")
-        em.json(timeout_s=60)
-        wait_done(out, live)
-        live.interrupt()
-        summary = live.json()
-        rec.interrupt()
-        rec.json()
-    finally:
-        cleanup(em, live, rec)
+    out, summary = live_run(tmp_path, SECONDS, 0, scenario, ["twin/*/*/residual/**"], tag)
     car = summary["cars"]["multi/rottweil/car1"]
     expected = SECONDS * 1000 - LOOKAHEAD
     assert car["samples"] == expected and sum(car["bridged_samples"].values()) == 0
@@ -72,11 +53,6 @@ def residual_rms(tmp_path, scenario, tag):
                              axis=0)
     keep = (t - t[0]) * 1e-9 >= SKIP_S
     return np.std(vib[keep], axis=0)
-
-
-def wait_done(out, live, timeout_s=30):
-    """The twin works off its queue; wait until its stderr is quiet a moment."""
-    time.sleep(2.0)
 
 
 def test_residual_at_noise_level_effects_off_not_with_structural_mode(tmp_path):

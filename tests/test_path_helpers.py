@@ -152,3 +152,28 @@ def noise_only_scenario(tmp_path) -> Path:
                  '\n[rail]\nroughness_m = 0.0\n\n[ride]\n'
                  'trips = [[1.0e6, 20.0, 1.5, 0.5, 1.0]]\nperiod_s = 2.0e6\n')
     return p
+
+
+def live_run(tmp_path, seconds, speed, scenario=None, record_keys=None, tag="live"):
+    """emulator (the hub) -> twin live -> recorder, for ``seconds`` of data at ``speed``;
+    returns the recording's path and the twin's summary. The emulator waits until the
+    twin and the recorder subscribe; the twin works off its queue before it reports."""
+    hub, out = hub_endpoint(), tmp_path / f"{tag}.mcap"
+    em = live = rec = None
+    scenario_args = ["--scenario", scenario] if scenario is not None else []
+    keys_args = ["--keys", *record_keys] if record_keys else []
+    try:
+        em = twin("emulate", *scenario_args, "--hub", hub, "--duration", seconds, "--speed",
+                  speed, "--wait", "30", "--peers", "2", "--json")
+        em.wait_line("twin emulate:")
+        live = twin("live", "--hub", hub, "--json")
+        rec = twin("record", out, "--hub", hub, *keys_args, "--json")
+        em.wait_line("subscribers ready")
+        em.json(timeout_s=60)
+        live.interrupt()
+        summary = live.json()
+        rec.interrupt()
+        rec.json()
+    finally:
+        cleanup(em, live, rec)
+    return out, summary

@@ -12,35 +12,18 @@ too (both twins start at 0 and publish every output) but are not what is compare
 import time
 
 import numpy as np
-from test_path_helpers import CAR, SENSOR_KEYS, TWIN, batches, cleanup, hub_endpoint, twin
+from test_path_helpers import (
+    CAR,
+    SENSOR_KEYS,
+    TWIN,
+    batches,
+    cleanup,
+    hub_endpoint,
+    live_run,
+    twin,
+)
 
 OUT_KEYS = [f"{TWIN}/predicted/imu/cabin", f"{TWIN}/residual/imu/cabin"]
-
-
-def live_run(tmp_path, seconds=10, speed=4):
-    hub, out = hub_endpoint(), tmp_path / "live.mcap"
-    em = live = rec = None
-    try:
-        em = twin("emulate", "--hub", hub, "--duration", seconds, "--speed", speed,
-                  "--wait", "30", "--peers", "2", "--json")
-        em.wait_line("twin emulate:")
-        live = twin("live", "--hub", hub, "--json")
-        rec = twin("record", out, "--hub", hub, "--json")
-        em.wait_line("subscribers ready")
-        em.json(timeout_s=60)
-        wait_idle(live)
-        live.interrupt()
-        summary = live.json()
-        rec.interrupt()
-        rec.json()
-    finally:
-        cleanup(em, live, rec)
-    return out, summary
-
-
-def wait_idle(live, settle_s=1.5):
-    """Give a lagging twin time to finish its queue (it follows by order, not time)."""
-    time.sleep(settle_s)
 
 
 def replay_run(tmp_path, live_file, speed=4):
@@ -54,7 +37,6 @@ def replay_run(tmp_path, live_file, speed=4):
         rec.wait_line("recording")  # before the twin: the replay starts when it subscribes
         live = twin("live", "--hub", hub, "--json")
         rsum = rep.json(timeout_s=90)
-        wait_idle(live)
         live.interrupt()
         summary = live.json()
         rec.interrupt()
@@ -65,7 +47,7 @@ def replay_run(tmp_path, live_file, speed=4):
 
 
 def test_replay_reproduces_twin_output_bit_for_bit(tmp_path):
-    live_file, live_sum = live_run(tmp_path)
+    live_file, live_sum = live_run(tmp_path, seconds=10, speed=4)
     first = batches(live_file)
     for key in SENSOR_KEYS:  # the recording has the tower's stream from its first batch
         assert first[key][0].seq == 0 and len(first[key]) == 1000, key
