@@ -132,3 +132,19 @@ def test_input_matrix_levers(twin_linear, params):
     B = twin_linear.B
     assert B[2, 0] == pytest.approx(be[1], rel=0.1) and B[2, 1] == pytest.approx(-be[1], rel=0.1)
     assert B[1, 0] == pytest.approx(-be[2], rel=0.1) and B[1, 1] == pytest.approx(-be[2], rel=0.1)
+
+
+def test_second_order_frf_matches_state_space(twin_linear):
+    """The output matrices in second-order form (what identification fits with) give the
+    state-space response again, for the kinematic P0 output and the cabin IMU (whose
+    C_q carries the g-tilt terms)."""
+    from twin.model.linear import frf_second_order
+    f = np.arange(1.0, 30.5, 0.5)
+    lin = twin_linear
+    for point in ("P0", "cabin_imu"):
+        C_q, C_qd, C_qdd = lin.output_second_order(point)
+        H2 = frf_second_order(lin.M, lin.K, lin.D, lin.B, C_q, C_qd, C_qdd, f)
+        for j, name in enumerate(("f1", "f2")):
+            H1 = lin.frf(f, name, point)
+            assert np.max(np.abs(H2[:, :, j] - H1)) < 1e-9 * np.max(np.abs(H1))
+    assert abs(abs(lin.output_second_order("cabin_imu")[0]).max() - lin.model.params.g) < 0.1

@@ -71,11 +71,6 @@ class CarKeys:
     def health(self) -> str:
         return f"{self.twin_base}/health"
 
-    def sensor_keys(self) -> list[str]:
-        """The streams the twin subscribes to."""
-        return [self.imu("cabin"), self.imu("sledge"), self.actuator_state(1),
-                self.actuator_state(2), self.travel]
-
 
 def _actuator(i: int) -> int:
     if i not in (1, 2):

@@ -6,8 +6,7 @@ Plain numpy: it takes decoded batches and returns output batches; the zenoh side
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,7 +29,6 @@ class TwinOutput:
 
 @dataclass
 class Health:
-    latencies_s: list = field(default_factory=list)
     samples: int = 0
     resets: int = 0
 
@@ -92,6 +90,3 @@ class CarTwin:
         self.health.samples += n
         return TwinOutput(self.aligner.time_ns(k0), self.dt_ns, predicted.copy(),
                           measured - predicted, measured)
-
-    def stamp_latency(self, arrival_s: float) -> None:
-        self.health.latencies_s.append(time.perf_counter() - arrival_s)

@@ -349,8 +349,3 @@ def _torn_messages(raw: bytes, pos: int) -> int:
         return n
     except struct.error:
         return 0
-
-
-def decode_message(msg: Message) -> wire.Batch:
-    """Decode a recorded message with the bus wire format."""
-    return wire.decode(msg.data)

@@ -10,7 +10,6 @@ whole hardware path, sensors, bridge, zenoh, twin.
 from __future__ import annotations
 
 import logging
-import signal
 import socket
 import threading
 import time
@@ -167,8 +166,3 @@ class Emulator:
             sub.undeclare()
         for pub in self.publishers.values():
             pub.undeclare()
-
-
-def install_stop_handlers(stop: threading.Event) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
