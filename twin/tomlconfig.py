@@ -65,6 +65,10 @@ def section_table(raw: dict, section: str, keys, where: str) -> dict:
 
 def checked_value(value, kind: type, name: str, non_negative: bool = False):
     """``value`` as ``kind``; numbers > 0 (or >= 0)."""
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise InputError(f"{name} = {value!r}: expected true or false")
+        return value
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     if not isinstance(value, kind) or isinstance(value, bool):

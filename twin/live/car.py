@@ -25,6 +25,11 @@ class TwinOutput:
     predicted: np.ndarray  # (n, 6) cabin IMU as the twin predicts it
     residual: np.ndarray  # (n, 6) measured minus predicted
     measured: np.ndarray  # (n, 6)
+    x_end: np.ndarray  # twin state after the last sample: frame q (3, rad), q' (3, rad/s)
+    sledge_q_end: np.ndarray  # sledge x, y, z (m), alpha, beta, gamma (rad), last sample
+    forces_end_N: np.ndarray  # f1, f2 at the last sample
+    stroke_end_m: np.ndarray  # l1, l2 at the last sample
+    travel_end: np.ndarray  # travel position s (m), speed (m/s), acceleration (m/s^2)
 
 
 @dataclass
@@ -89,4 +94,6 @@ class CarTwin:
         measured = rows["cabin"]
         self.health.samples += n
         return TwinOutput(self.aligner.time_ns(k0), self.dt_ns, predicted.copy(),
-                          measured - predicted, measured)
+                          measured - predicted, measured, self.stepper.x.copy(), q[-1].copy(),
+                          forces[-1].copy(), Y[-1, L.Y_STROKE:L.Y_STROKE + 2].copy(),
+                          rows["travel"][-1].copy())

@@ -59,8 +59,10 @@ class LiveTwin:
     """Follows the cars matched by ``selector`` (``multi/<tower>/<car>`` with wildcards)."""
 
     def __init__(self, session, selector: str = "multi/*/*", params=None,
-                 max_wait_samples: int = 40, health_period_s: float = 1.0):
+                 max_wait_samples: int = 40, health_period_s: float = 1.0,
+                 on_output=None):
         self.session = session
+        self.on_output = on_output  # called as on_output(car_base, TwinOutput, travel rows)
         self.selector = selector.rstrip("/")
         self.params = params if params is not None else params_mod.load()
         self.max_wait = max_wait_samples
@@ -113,7 +115,10 @@ class LiveTwin:
             except queue.Empty:
                 item = None
             if item is not None:
-                self.handle(*item)
+                if callable(item):
+                    item()
+                else:
+                    self.handle(*item)
                 self.queue.task_done()
             now = time.perf_counter()
             if now >= next_health:
@@ -154,6 +159,17 @@ class LiveTwin:
             rt.latencies_s.append(time.perf_counter() - arrival_s)
             rt.processed_ns = out.t0_ns + out.dt_ns * (len(out.residual) - 1)
             rt.outputs += 1
+            if self.on_output is not None:
+                self.on_output(base, out)
+
+    def set_params(self, params) -> None:
+        """Put another parameter set in force: every car's twin restarts from it (on the
+        worker thread, between two batches, so no step sees a half-changed model)."""
+        def swap():
+            self.params = params
+            for rt in self.cars.values():
+                rt.twin = CarTwin(params, rt.twin.dt_ns, self.max_wait)
+        self.queue.put(swap)
 
     def health(self, rt: CarRuntime) -> dict:
         lat = np.array(rt.latencies_s[-2000:]) if rt.latencies_s else np.zeros(1)

@@ -83,8 +83,20 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def scenario_path(name_or_path: str | Path | None) -> Path:
+    """A scenario file: a path, or the name of one in ``config/scenarios`` ("demo")."""
+    if name_or_path is None:
+        return default_scenario_path()
+    path = Path(name_or_path)
+    named = default_scenario_path().parent / f"{name_or_path}.toml"
+    if not path.exists() and path.suffix == "" and named.exists():
+        return named
+    return path
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
-    path = Path(path) if path is not None else default_scenario_path()
+    """A scenario by path or by name (see :func:`scenario_path`), its bases merged."""
+    path = scenario_path(path)
     raw = read_toml(path)
     seen = {path.resolve()}
     while "base" in raw:

@@ -1,0 +1,64 @@
+"""A real ``twin serve`` for the API and browser tests: its own process, free loopback
+ports, its own data directory and token, the embedded emulator on a private hub."""
+
+from __future__ import annotations
+
+import contextlib
+import re
+
+import httpx
+
+from test_path_helpers import cleanup, free_port, hub_endpoint, twin
+
+TOKEN = "test-token-0123456789"
+
+
+class ServedTwin:
+    """``with ServedTwin(tmp_path) as s:`` then ``s.url``, ``s.client`` (token sent)."""
+
+    def __init__(self, data_dir, scenario: str = "standstill", speed: float = 1.0,
+                 extra: tuple = (), viser: bool = True, ready_timeout_s: float = 90.0):
+        self.port, self.viser_port = free_port(), free_port()
+        self.hub = hub_endpoint()
+        args = ["serve", "--port", self.port, "--token", TOKEN, "--data-dir", data_dir,
+                "--scenario", scenario, "--emulator-speed", speed, "--hub", self.hub,
+                "--viser-port", self.viser_port, *extra]
+        if not viser:
+            args.append("--no-viser")
+        self.proc = twin(*args, name="twin serve")
+        try:
+            line = self.proc.wait_line("dashboard:", ready_timeout_s)
+        except BaseException:
+            cleanup(self.proc)
+            raise
+        text = next(ln for t, ln in self.proc.lines if t == line and "dashboard:" in ln)
+        self.dashboard_url = re.search(r"http://\S+", text).group(0)
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.client = httpx.Client(base_url=self.url, timeout=60.0,
+                                   headers={"Authorization": f"Bearer {TOKEN}"})
+        self.anonymous = httpx.Client(base_url=self.url, timeout=60.0)
+
+    def __enter__(self) -> ServedTwin:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for c in (self.client, self.anonymous):
+            with contextlib.suppress(Exception):
+                c.close()
+        cleanup(self.proc)
+
+    def wait_for_car(self, car: str = "rottweil/car1", samples: int = 1000,
+                     timeout_s: float = 60.0) -> dict:
+        """Until the twin has buffered ``samples`` of the car; its /api/cars entry."""
+        import time
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for entry in self.client.get("/api/cars").json():
+                if entry["car"] == car and entry["samples_buffered"] >= samples:
+                    return entry
+            time.sleep(0.2)
+        raise AssertionError(f"car {car} did not reach {samples} samples in {timeout_s} s:"
+                             f"\n{self.proc.stderr}")

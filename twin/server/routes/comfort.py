@@ -1,0 +1,117 @@
+"""``/api/comfort``: ISO 18738-1 / VDI 2057 ride quality of a live car or a recording."""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException, Query, Request
+from starlette.concurrency import run_in_threadpool
+
+from twin.comfort.config import load_config
+from twin.comfort.report import analyse
+from twin.comfort.sources import CabinSignals, read_cabin
+from twin.errors import InputError
+from twin.server.live_hub import car_name
+from twin.server.routes.common import INVALID, NOT_FOUND, UNAUTHORIZED, Authorized, State, not_found
+from twin.server.routes.uploads import check_declared_size, copy_limited
+
+router = APIRouter(prefix="/api/comfort", tags=["comfort"])
+
+_CONFIG = load_config()
+
+TOO_LARGE = {413: {"description": "upload larger than [http] max_upload_bytes"}}
+
+COMFORT_BODY = {"requestBody": {"required": True, "content": {
+    "multipart/form-data": {"schema": {
+        "type": "object", "required": ["file"],
+        "properties": {"file": {"type": "string", "format": "binary",
+                                "description": "CSV interchange, EVA-625 EVIMP1 export, "
+                                               "or plain t,ax,ay,az"}}}},
+    "application/json": {"schema": {
+        "type": "object", "required": ["recording"],
+        "properties": {"recording": {"type": "string",
+                                     "description": "name of a stored recording"}}}}}}}
+
+
+def live_signals(state, car: str, window_s: float) -> CabinSignals:
+    """The last ``window_s`` of a car's measured cabin acceleration, gravity off z."""
+    try:
+        buf = state.hub.car(car)
+    except KeyError:
+        raise not_found("car", car) from None
+    t, measured, _ = buf.last_seconds(window_s)
+    need = _CONFIG["input"]["min_samples"]
+    if len(t) < need:
+        raise InputError(f"car {car}: {len(t)} sample(s) so far, need {need}")
+    a = measured.astype(float)
+    g = _CONFIG["input"]["standard_gravity_mps2"]
+    return CabinSignals(a[:, 0], a[:, 1], a[:, 2] - g, buf.fs_hz, float(t[0]),
+                        f"live {car_name(car)}", "live")
+
+
+def report(signals: CabinSignals) -> dict:
+    return analyse(signals, _CONFIG, "auto").to_dict()
+
+
+@router.get("", responses=NOT_FOUND | INVALID, summary="comfort of a live car")
+def live_comfort(car: str = Query(..., examples=["rottweil/car1"]),
+                 window_s: float = Query(30.0, gt=0, le=3600), state=State) -> dict:
+    """The ``twin comfort --json`` object over the car's last ``window_s`` seconds."""
+    return report(live_signals(state, car, window_s))
+
+
+@router.post("", dependencies=[Authorized], openapi_extra=COMFORT_BODY,
+             responses=UNAUTHORIZED | NOT_FOUND | INVALID | TOO_LARGE,
+             summary="comfort of an uploaded file or a stored recording")
+async def file_comfort(request: Request, state=State) -> dict:
+    kind = request.headers.get("content-type", "")
+    if kind.startswith("application/json"):
+        try:
+            body = json.loads(await request.body())
+            name = body["recording"]
+        except (ValueError, KeyError, TypeError):
+            raise InputError("body: expected {\"recording\": \"<name>\"}") from None
+        if not isinstance(name, str):
+            raise InputError("recording: expected a name (string)")
+        try:
+            path = state.recordings.path(name)
+        except KeyError:
+            raise not_found("recording", name) from None
+        return await run_in_threadpool(recording_report, path, name)
+    if not kind.startswith("multipart/form-data"):
+        raise HTTPException(415, "send multipart/form-data with a 'file' field, or JSON "
+                                 "{\"recording\": name}")
+    check_declared_size(request, state.recordings.max_upload_bytes)
+    form = await request.form()
+    upload = form.get("file")
+    if upload is None or isinstance(upload, str):
+        raise InputError("form: missing the 'file' field (a file upload)")
+    with tempfile.TemporaryDirectory() as tmp:
+        # errors name the file as the user knows it
+        path = Path(tmp) / (Path(upload.filename or "upload").name or "upload")
+        await copy_limited(upload, path, state.recordings.max_upload_bytes, upload.filename)
+        return await run_in_threadpool(file_report, path, upload.filename or "upload")
+
+
+def file_report(path: Path, name: str) -> dict:
+    try:
+        signals = read_cabin(path, _CONFIG["input"])
+    except InputError as exc:  # say the name the user knows, not our temporary path
+        raise InputError(str(exc).replace(str(path), name)) from None
+    out = report(signals)
+    out["source"] = name
+    return out
+
+
+def recording_report(path: Path, name: str) -> dict:
+    from twin.server.recordings import sniff_format
+    if sniff_format(path) != "mcap":
+        return file_report(path, name)
+    from twin.record.csv_io import export_csv
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "export.csv"
+        export_csv(path, csv)
+        return file_report(csv, name)
+

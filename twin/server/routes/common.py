@@ -1,0 +1,41 @@
+"""What every route module needs: the server state and the token check."""
+
+from __future__ import annotations
+
+import secrets
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from twin.server.state import ServerState
+
+_bearer = HTTPBearer(auto_error=False, description="the token `twin serve` printed at start")
+
+UNAUTHORIZED = {401: {"description": "missing or wrong bearer token"}}
+INVALID = {422: {"description": "invalid input; `detail` says what and where"}}
+NOT_FOUND = {404: {"description": "no such item"}}
+CONFLICT = {409: {"description": "the request does not fit the current state"}}
+
+
+def get_state(request: Request) -> ServerState:
+    return request.app.state.twin
+
+
+def require_token(request: Request, credentials: Annotated[
+        HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
+    """Mutating endpoints: ``Authorization: Bearer <token>`` or 401."""
+    token = get_state(request).token
+    given = credentials.credentials if credentials else ""
+    if not secrets.compare_digest(given.encode(), token.encode()):
+        raise HTTPException(401, "missing or wrong token: send 'Authorization: Bearer "
+                                 "<token>' (printed by twin serve at start)",
+                            headers={"WWW-Authenticate": "Bearer"})
+
+
+Authorized = Depends(require_token)
+State = Depends(get_state)
+
+
+def not_found(what: str, name) -> HTTPException:
+    return HTTPException(404, f"no {what} {name!r}")

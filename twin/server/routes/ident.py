@@ -1,0 +1,88 @@
+"""``/api/ident/runs``: stepped-sine identification runs and adopting their result."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, Field
+
+from twin.server.routes.common import CONFLICT, INVALID, NOT_FOUND, UNAUTHORIZED, Authorized, State
+
+router = APIRouter(prefix="/api/ident/runs", tags=["identification"])
+
+
+class PlanRange(BaseModel):
+    f_start_hz: float = Field(gt=0, le=200)
+    f_stop_hz: float = Field(gt=0, le=200)
+    f_step_hz: float = Field(gt=0, le=200)
+
+
+class RunRequest(BaseModel):
+    """A stepped sine on the actuator(s) of a car, or the analysis of a recording."""
+
+    car: str = Field("rottweil/car1", description="tower/car")
+    actuator: Literal["1", "2", "both"] = "1"
+    frequencies_hz: list[float] | None = Field(
+        None, min_length=1, max_length=200, description="the steps (or give plan)")
+    plan: PlanRange | None = None
+    amplitude_N: float = Field(200.0, gt=0, le=5000)
+    source: Literal["live", "recording"] = "live"
+    recording: str | None = Field(None, description="stored recording (source recording)")
+
+
+def manager(state):
+    if state.ident is None:
+        raise HTTPException(409, "identification runs need the bus: the server has none")
+    return state.ident
+
+
+def _run(state, run_id: str) -> dict:
+    try:
+        return manager(state).get(run_id)
+    except KeyError:
+        raise HTTPException(404, f"no identification run {run_id!r}") from None
+
+
+@router.post("", status_code=202, dependencies=[Authorized],
+             responses=UNAUTHORIZED | INVALID | CONFLICT, summary="start a run")
+def start_run(request: RunRequest, state=State) -> dict:
+    """Returns at once with the run's id; poll ``GET /api/ident/runs/{id}``. A live run
+    commands the actuators over the bus, within the tower's safety limits."""
+    from twin.server.ident_runs import RunConflict
+    body = request.model_dump(exclude_none=True)
+    if request.plan is not None:
+        body["plan"] = request.plan.model_dump()
+    try:
+        return manager(state).start(body)
+    except RunConflict as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+@router.get("", summary="every run, without the measured data")
+def list_runs(state=State) -> list[dict]:
+    return [] if state.ident is None else state.ident.list()
+
+
+@router.get("/{run_id}", responses=NOT_FOUND, summary="status, progress and result")
+def get_run(run_id: str, state=State) -> dict:
+    return _run(state, run_id)
+
+
+@router.delete("/{run_id}", dependencies=[Authorized], responses=UNAUTHORIZED | NOT_FOUND,
+               summary="abort a run: the actuators ramp to zero")
+def abort_run(run_id: str, state=State) -> dict:
+    _run(state, run_id)
+    return manager(state).abort(run_id)
+
+
+@router.post("/{run_id}/adopt", status_code=201, dependencies=[Authorized],
+             responses=UNAUTHORIZED | NOT_FOUND | CONFLICT,
+             summary="the fitted values as a new parameter version")
+def adopt_run(run_id: str, state=State) -> dict:
+    run = _run(state, run_id)
+    if run["status"] != "done":
+        raise HTTPException(409, f"run {run_id} is {run['status']}: only a finished run "
+                                 f"can be adopted")
+    values = manager(state).adoptable_values(run_id)
+    return state.params.update(values, f"adopted from identification run {run_id}").to_dict()

@@ -1,0 +1,119 @@
+"""``/api/health``, ``/api/cars``, ``/api/scene`` and the WebSocket ``/api/stream``."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query, WebSocket, WebSocketDisconnect
+from pydantic import BaseModel, Field
+
+from twin.server.live_hub import block_means, car_name
+from twin.server.routes.common import NOT_FOUND, UNAUTHORIZED, Authorized, State
+
+router = APIRouter(tags=["live"])
+
+AXES = ("ax", "ay", "az")
+STREAM_BACKLOG_S = 2.0  # a new browser stream starts with this much history
+
+
+@router.get("/api/health", summary="is the server up")
+def health(state=State) -> dict:
+    from twin import __version__
+    return {"status": "ok", "version": __version__, "uptime_s": round(state.uptime_s, 3),
+            "viser_url": state.viser_url, "bus": state.session is not None,
+            "emulator": state.emulator_status,
+            "cars": len(state.hub.cars)}
+
+
+@router.get("/api/cars", summary="cars on the bus and the twin's health for each")
+def cars(state=State) -> list[dict]:
+    """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops."""
+    if state.live is None:
+        return []
+    out = []
+    for base, rt in list(state.live.cars.items()):
+        h = state.live.health(rt)
+        buf = state.hub.cars.get(base)
+        out.append({"car": car_name(base), "health": h, "stale_s": h["stale_s"],
+                    "samples_buffered": 0 if buf is None else min(buf.total,
+                                                                  buf.t_s.capacity),
+                    "fs_hz": None if buf is None else buf.fs_hz})
+    return out
+
+
+class SceneChoice(BaseModel):
+    car: str | None = Field(None, description="tower/car shown in the 3D view")
+    deflection_scale: float | None = Field(None, gt=0, le=1e5,
+                                           description="drawn deflection / true deflection")
+
+
+def scene_dict(state) -> dict:
+    return {"viser_url": state.viser_url, "car": state.scene_car,
+            "deflection_scale": state.deflection_scale}
+
+
+@router.get("/api/scene", summary="where the 3D view is, and what it shows")
+def scene(state=State) -> dict:
+    return scene_dict(state)
+
+
+@router.post("/api/scene", dependencies=[Authorized], responses=UNAUTHORIZED | NOT_FOUND,
+             summary="choose the car and the deflection scale of the 3D view")
+def set_scene(choice: SceneChoice, state=State) -> dict:
+    if choice.car is not None:
+        try:
+            state.hub.car(choice.car)
+        except KeyError:
+            raise HTTPException(404, f"no car {choice.car!r} on the bus") from None
+        state.scene_car = choice.car.removeprefix("multi/")
+    if choice.deflection_scale is not None:
+        state.deflection_scale = choice.deflection_scale
+    return scene_dict(state)
+
+
+@router.websocket("/api/stream")
+async def stream(ws: WebSocket, car: str = Query(...),
+                 rate_hz: float = Query(50.0, gt=0, le=1000)) -> None:
+    """Measured and predicted cabin IMU specific force and the residual of one car,
+    block means of ``decimation`` samples, about every ``[live] stream_period_s``."""
+    state = ws.app.state.twin
+    await ws.accept()
+    period_s = state.config["live"]["stream_period_s"]
+    buf = None
+    for _ in range(int(10.0 / period_s)):  # the car may appear on the bus a bit later
+        try:
+            buf = state.hub.car(car)
+            break
+        except KeyError:
+            await asyncio.sleep(period_s)
+    if buf is None:
+        await ws.close(code=4404, reason=f"no car {car!r} on the bus")
+        return
+    decimation = max(1, int(round(buf.fs_hz / rate_hz)))
+    cursor = max(0, buf.total - int(STREAM_BACKLOG_S * buf.fs_hz))
+    dropped = 0
+    try:
+        while True:
+            begin, t, measured, predicted = buf.window(cursor)
+            dropped += begin - cursor  # the ring moved past what this browser had read
+            n = len(t) // decimation * decimation
+            cursor = begin + n
+            if n:
+                await ws.send_json(stream_message(car, t[:n], measured[:n], predicted[:n],
+                                                  decimation, dropped))
+            await asyncio.sleep(period_s)
+    except (WebSocketDisconnect, RuntimeError):
+        return
+
+
+def stream_message(car: str, t, measured, predicted, decimation: int, dropped: int) -> dict:
+    m = block_means(measured.astype(float), decimation)
+    p = block_means(predicted.astype(float), decimation)
+    r = m - p
+    return {"car": car.removeprefix("multi/"),
+            "t_s": np.round(block_means(t, decimation), 6).tolist(),
+            "measured_mps2": {a: m[:, k].round(6).tolist() for k, a in enumerate(AXES)},
+            "predicted_mps2": {a: p[:, k].round(6).tolist() for k, a in enumerate(AXES)},
+            "residual_mps2": {a: r[:, k].round(6).tolist() for k, a in enumerate(AXES)},
+            "decimation": decimation, "dropped": dropped}

@@ -1,0 +1,59 @@
+"""Feeds the 3D view: the newest pose of the chosen car, ``[scene] update_hz`` times a
+second, on a thread of its own (a viser update never waits on the twin, nor the twin
+on the browser)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+log = logging.getLogger("twin.server.scene")
+
+
+class SceneDriver:
+    def __init__(self, server, state, scene_cfg: dict):
+        from twin.server.scene import CarScene
+        self.server = server
+        self.state = state
+        self.scene = CarScene(server, state.params.params, scene_cfg)
+        state.params.on_change(self.scene.set_params)
+        self.period_s = 1.0 / scene_cfg.get("update_hz", 30.0)
+        self.stop_event = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="twin-scene", daemon=True)
+        self.thread.start()
+
+    def _chosen_buffer(self):
+        hub, state = self.state.hub, self.state
+        if state.scene_car is None and hub.cars:
+            state.scene_car = next(iter(hub.cars)).removeprefix("multi/")
+        if state.scene_car is None:
+            return None
+        try:
+            return hub.car(state.scene_car)
+        except KeyError:
+            return None
+
+    def _run(self) -> None:
+        from twin.server.scene_geometry import ScenePose
+        last_t, applied_scale = None, None
+        while not self.stop_event.wait(self.period_s):
+            buf = self._chosen_buffer()
+            pose = None if buf is None else buf.pose
+            if pose is None or pose.t_s == last_t:
+                continue
+            last_t = pose.t_s
+            try:
+                if self.state.deflection_scale != applied_scale:  # an API request changed it
+                    applied_scale = self.state.deflection_scale
+                    self.scene.set_deflection_scale(applied_scale)
+                self.scene.show(ScenePose(t_s=pose.t_s, travel_m=float(pose.travel[0]),
+                                          sledge_q=pose.sledge_q, frame_q=pose.x[:3],
+                                          forces_N=pose.forces_N,
+                                          residual_mps2=pose.residual_mps2))
+            except Exception:  # a drawing error must not stop the live view for good
+                log.exception("3D view update failed")
+
+    def close(self) -> None:
+        self.stop_event.set()
+        self.thread.join(timeout=2)
+        self.server.stop()

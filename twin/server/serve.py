@@ -1,0 +1,201 @@
+"""``twin serve``: the twin server in one process.
+
+It starts (unless ``--no-emulator``) the tower emulator as its own process, joins the
+bus, runs the live twin of every car it sees, the identification runs, the 3D view
+(viser, its own port) and the FastAPI app (uvicorn) with the REST API and the dashboard.
+The line ``dashboard: http://HOST:PORT/?token=TOKEN`` on stderr says it is ready.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import subprocess
+import sys
+import threading
+import time
+import warnings
+from pathlib import Path
+
+from twin.bus.session import load_bus_config, open_session
+from twin.errors import InputError
+
+log = logging.getLogger("twin.server")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("serve", help="the twin server: REST API, dashboard, 3D view, live twin")
+    p.add_argument("--config", metavar="TOML", help="server settings (config/server.toml)")
+    p.add_argument("--host", help="HTTP bind address (default 127.0.0.1: loopback only)")
+    p.add_argument("--port", type=int, help="HTTP port (default 8000)")
+    p.add_argument("--viser-host", help="3D view bind address (default 127.0.0.1)")
+    p.add_argument("--viser-port", type=int, help="3D view port (default 8080)")
+    p.add_argument("--no-viser", action="store_true", help="no 3D view")
+    p.add_argument("--token", help="API token (default: [http] token, $TWIN_TOKEN, or new)")
+    p.add_argument("--data-dir", help="recordings and parameter versions (default twin-data)")
+    p.add_argument("--max-upload-bytes", type=int, metavar="B",
+                   help="largest upload accepted (default [http] max_upload_bytes)")
+    p.add_argument("--params", metavar="TOML", help="parameter set to start from")
+    p.add_argument("--scenario", help="embedded emulator's scenario (default demo)")
+    p.add_argument("--emulator-speed", type=float, metavar="X",
+                   help="embedded emulator's speed, times real time (default 1)")
+    p.add_argument("--emulator-cars", type=int, default=1, metavar="N",
+                   help="cars the embedded emulator plays (default 1)")
+    p.add_argument("--no-emulator", action="store_true",
+                   help="do not start the emulator: follow a tower (or emulator) on the bus")
+    p.add_argument("--no-bus", action="store_true", help="no zenoh session at all")
+    p.add_argument("--cars", metavar="KEYEXPR", help="cars to follow (default multi/*/*)")
+    p.add_argument("--bus", metavar="TOML", help="bus settings (default config/bus.toml)")
+    p.add_argument("--hub", metavar="ENDPOINT", help="hub endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--log-level", default="warning",
+                   choices=("debug", "info", "warning", "error"))
+    p.set_defaults(func=run)
+
+
+def settings(args: argparse.Namespace) -> dict:
+    """config/server.toml with the command line's overrides."""
+    from twin.server.config import load_config
+    cfg = load_config(args.config)
+    overrides = {("http", "host"): args.host, ("http", "port"): args.port,
+                 ("viser", "host"): args.viser_host, ("viser", "port"): args.viser_port,
+                 ("http", "token"): args.token, ("storage", "data_dir"): args.data_dir,
+                 ("embedded", "scenario"): args.scenario,
+                 ("embedded", "emulator_speed"): args.emulator_speed,
+                 ("live", "cars"): args.cars,
+                 ("http", "max_upload_bytes"): args.max_upload_bytes}
+    for (section, key), value in overrides.items():
+        if value is not None:
+            cfg[section][key] = value
+    if args.no_emulator or args.no_bus:
+        cfg["embedded"]["emulator"] = False
+    for section, key in (("http", "port"), ("viser", "port")):
+        if not 0 <= cfg[section][key] <= 65535:
+            raise InputError(f"--{key if section == 'http' else 'viser-port'} "
+                             f"{cfg[section][key]}: not a TCP port")
+    if cfg["http"]["max_upload_bytes"] <= 0:
+        raise InputError("--max-upload-bytes must be > 0")
+    if cfg["embedded"]["emulator_speed"] <= 0:
+        raise InputError("--emulator-speed must be > 0")
+    return cfg
+
+
+def start_emulator(cfg: dict, hub: str, bus_toml: str | None, cars: int) -> subprocess.Popen:
+    """The tower emulator in its own process; it is the hub the server connects to."""
+    cmd = [sys.executable, "-m", "twin.cli", "emulate", "--scenario",
+           cfg["embedded"]["scenario"], "--speed", str(cfg["embedded"]["emulator_speed"]),
+           "--hub", hub]
+    if cars != 1:
+        cmd += ["--cars", str(cars)]
+    if bus_toml:
+        cmd += ["--bus", bus_toml]
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the server dies, even by SIGKILL (Linux prctl)."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:  # not Linux: the finally block of run() still stops it
+        pass
+
+
+def start_viser(state, cfg: dict, no_viser: bool) -> None:
+    if no_viser:
+        return
+    import viser
+
+    from twin.server.scene_driver import SceneDriver
+    server = viser.ViserServer(host=cfg["viser"]["host"], port=cfg["viser"]["port"],
+                               verbose=False)
+    host = cfg["viser"]["host"]
+    state.viser_url = f"http://{'127.0.0.1' if host == '0.0.0.0' else host}:{server.get_port()}"
+    state.deflection_scale = cfg["scene"].get("deflection_scale", 1.0)
+    state.scene = SceneDriver(server, state, cfg["scene"])
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from twin import params as params_mod
+    from twin.ident.config import load_config as load_ident_config
+    from twin.server.app import create_app
+    from twin.server.state import build_state, resolve_token
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
+    cfg = settings(args)
+    token, fresh = resolve_token(cfg["http"]["token"], os.environ.get("TWIN_TOKEN"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
+        initial = params_mod.load(args.params)
+    state = build_state(cfg, token, Path(cfg["storage"]["data_dir"]), initial)
+    bus = load_bus_config(args.bus).with_hub(args.hub)
+    emulator = None
+    try:
+        if cfg["embedded"]["emulator"]:
+            emulator = start_emulator(cfg, bus.hub, args.bus, args.emulator_cars)
+            state.emulator_status = "running"
+            threading.Thread(target=watch_emulator, args=(emulator, state),
+                             daemon=True).start()
+        if not args.no_bus:
+            attach_bus(state, bus, cfg, load_ident_config())
+        start_viser(state, cfg, args.no_viser)
+        app = create_app(state)
+        server = uvicorn.Server(uvicorn.Config(app, host=cfg["http"]["host"],
+                                               port=cfg["http"]["port"],
+                                               log_level=args.log_level, ws="websockets-sansio"))
+        threading.Thread(target=announce, args=(server, cfg, token, fresh, state),
+                         daemon=True).start()
+        server.run()
+    finally:
+        state.emulator_status = "stopped"
+        state.close()
+        if state.scene is not None:
+            state.scene.close()
+        if state.session is not None:
+            state.session.close()
+        if emulator is not None:
+            emulator.terminate()
+            try:
+                emulator.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                emulator.kill()
+    return 0
+
+
+def watch_emulator(proc: subprocess.Popen, state) -> None:
+    """Say so, loudly, when the embedded emulator ends while the server runs."""
+    code = proc.wait()
+    if state.emulator_status == "running":
+        state.emulator_status = f"exited with code {code}"
+        log.error("the embedded emulator exited with code %s: no live data", code)
+
+
+def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
+    from twin.live.runner import LiveTwin
+    from twin.server.ident_runs import IdentRunManager
+    state.session = open_session(bus, is_hub=False)
+    state.live = LiveTwin(state.session, cfg["live"]["cars"], state.params.params,
+                          on_output=state.hub.on_output)
+    state.params.on_change(state.live.set_params)
+    state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
+                                  state.recordings.dir)
+
+
+def announce(server, cfg: dict, token: str, fresh: bool, state) -> None:
+    """Print the dashboard's address once uvicorn listens (the port may have been 0)."""
+    while not server.started:
+        if server.should_exit:
+            return
+        time.sleep(0.02)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    host = cfg["http"]["host"]
+    shown = "127.0.0.1" if host == "0.0.0.0" else host
+    if fresh:
+        print("twin serve: a fresh API token (set [http] token or TWIN_TOKEN to keep one)",
+              file=sys.stderr)
+    print(f"twin serve: API http://{shown}:{port}/docs, 3D view {state.viser_url or 'off'}",
+          file=sys.stderr)
+    print(f"dashboard: http://{shown}:{port}/?token={token}", file=sys.stderr, flush=True)
