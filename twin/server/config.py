@@ -14,7 +14,7 @@ SCHEMA: dict[str, dict[str, type]] = {
              "stream_period_s": float, "stream_queue": int},
     "storage": {"data_dir": str},
     "embedded": {"emulator": bool, "scenario": str, "emulator_speed": float},
-    "scene": {"deflection_scale": float, "update_hz": float},
+    "scene": {},
 }
 
 
@@ -28,9 +28,9 @@ def load_config(path: str | Path | None = None) -> dict:
     raw = read_toml(path)
     raw.pop("schema", None)
     schema = dict(SCHEMA)
-    # the 3D view owns its section's keys (twin.server.scene_geometry); only check it exists
-    scene = raw.get("scene")
+    # the 3D view's section has many keys of its own: twin.server.scene_geometry checks it
+    from twin.server.scene_geometry import check_scene_config
     out = validate_sections({k: v for k, v in raw.items() if k != "scene"},
                             {k: v for k, v in schema.items() if k != "scene"}, str(path))
-    out["scene"] = dict(scene) if isinstance(scene, dict) else {}
+    out["scene"] = check_scene_config(raw.get("scene", {}), f"{path}: [scene]")
     return out

@@ -17,7 +17,8 @@ class SceneDriver:
         self.state = state
         self.scene = CarScene(server, state.params.params, scene_cfg)
         state.params.on_change(self.scene.set_params)
-        self.period_s = 1.0 / scene_cfg.get("update_hz", 30.0)
+        self.period_s = 1.0 / scene_cfg["update_hz"]
+        self.scene_label = None
         self.stop_event = threading.Event()
         self.thread = threading.Thread(target=self._run, name="twin-scene", daemon=True)
         self.thread.start()
@@ -44,8 +45,12 @@ class SceneDriver:
             last_t = pose.t_s
             try:
                 if self.state.deflection_scale != applied_scale:  # an API request changed it
-                    applied_scale = self.state.deflection_scale
-                    self.scene.set_deflection_scale(applied_scale)
+                    applied_scale = self.scene.set_deflection_scale(self.state.deflection_scale)
+                else:  # or the slider in the 3D view did: the API reports what is drawn
+                    applied_scale = self.state.deflection_scale = self.scene.deflection_scale
+                if self.scene_label != self.state.scene_car:
+                    self.scene_label = self.state.scene_car
+                    self.scene.set_car_label(self.scene_label)
                 self.scene.show(ScenePose(t_s=pose.t_s, travel_m=float(pose.travel[0]),
                                           sledge_q=pose.sledge_q, frame_q=pose.x[:3],
                                           forces_N=pose.forces_N,
@@ -56,4 +61,5 @@ class SceneDriver:
     def close(self) -> None:
         self.stop_event.set()
         self.thread.join(timeout=2)
+        self.scene.close()
         self.server.stop()

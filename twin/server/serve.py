@@ -112,7 +112,7 @@ def start_viser(state, cfg: dict, no_viser: bool) -> None:
                                verbose=False)
     host = cfg["viser"]["host"]
     state.viser_url = f"http://{'127.0.0.1' if host == '0.0.0.0' else host}:{server.get_port()}"
-    state.deflection_scale = cfg["scene"].get("deflection_scale", 1.0)
+    state.deflection_scale = cfg["scene"]["deflection_scale"]
     state.scene = SceneDriver(server, state, cfg["scene"])
 
 
