@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from server_helpers import ServedTwin
 from websockets.sync.client import connect
 
-from server_helpers import ServedTwin
 from twin import params as params_mod
 from twin.comfort.config import load_config as comfort_config
 from twin.comfort.report import analyse
@@ -31,7 +31,7 @@ C_KEY = "bearing.c_Nm_per_rad"
 def served(tmp_path_factory):
     data = tmp_path_factory.mktemp("serve")
     with ServedTwin(data, scenario="standstill", speed=2.0,
-                    extra=("--max-upload-bytes", 400_000), viser=False) as s:
+                    extra=("--max-upload-bytes", 400_000)) as s:
         s.wait_for_car(CAR, samples=3000)
         yield s
 
@@ -261,6 +261,20 @@ def test_recording_the_bus(served, tmp_path):
     r = served.client.post("/api/recordings/start", json={"keys": ["multi//x"]})
     assert r.status_code == 422 and "multi//x" in r.json()["detail"]
     assert served.anonymous.get("/api/recordings/active").json() == {"active": False}
+
+
+def test_scene_plays_back_a_recording(served):
+    """After test_recording_the_bus: the twin runs over bus.mcap, the 3D view plays it."""
+    r = served.client.post("/api/scene", json={"recording": "bus.mcap"})
+    assert r.status_code == 200, r.text
+    assert r.json()["mode"] == "playback" and r.json()["recording"] == "bus.mcap"
+    assert r.json()["car"] == CAR
+    r = served.client.post("/api/scene", json={"mode": "live"})
+    assert r.json()["mode"] == "live"
+    assert served.client.post("/api/scene", json={"recording": "keep.csv"}).status_code \
+        == 422
+    assert served.client.post("/api/scene", json={"recording": "gone.mcap"}).status_code \
+        == 404
 
 
 # ---- identification runs -------------------------------------------------------------------

@@ -36,6 +36,7 @@ class ServerState:
     emulator_status: str | None = None  # None: not embedded; "running"; "exited with code N"
     scene_car: str | None = None  # tower/car shown in the 3D view (None: the first seen)
     deflection_scale: float = 1.0
+    scene_recording: str | None = None  # the recording the 3D view plays back
     started_s: float = field(default_factory=time.monotonic)
 
     @property

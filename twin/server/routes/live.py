@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import asyncio
+from typing import Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, WebSocket, WebSocketDisconnect
 from pydantic import BaseModel, Field
 
 from twin.server.live_hub import block_means, car_name
-from twin.server.routes.common import NOT_FOUND, UNAUTHORIZED, Authorized, State
+from twin.server.routes.common import (
+    CONFLICT,
+    INVALID,
+    NOT_FOUND,
+    UNAUTHORIZED,
+    Authorized,
+    State,
+)
 
 router = APIRouter(tags=["live"])
 
@@ -46,11 +54,17 @@ class SceneChoice(BaseModel):
     car: str | None = Field(None, description="tower/car shown in the 3D view")
     deflection_scale: float | None = Field(None, gt=0, le=1e5,
                                            description="drawn deflection / true deflection")
+    recording: str | None = Field(None, description="an MCAP recording to play back: the "
+                                                    "twin runs over it first")
+    mode: Literal["live", "playback"] | None = Field(None, description="live or playback")
 
 
 def scene_dict(state) -> dict:
+    scene = state.scene.scene if state.scene is not None else None
     return {"viser_url": state.viser_url, "car": state.scene_car,
-            "deflection_scale": state.deflection_scale}
+            "deflection_scale": state.deflection_scale,
+            "mode": scene.mode if scene is not None else None,
+            "recording": state.scene_recording}
 
 
 @router.get("/api/scene", summary="where the 3D view is, and what it shows")
@@ -58,10 +72,13 @@ def scene(state=State) -> dict:
     return scene_dict(state)
 
 
-@router.post("/api/scene", dependencies=[Authorized], responses=UNAUTHORIZED | NOT_FOUND,
-             summary="choose the car and the deflection scale of the 3D view")
+@router.post("/api/scene", dependencies=[Authorized],
+             responses=UNAUTHORIZED | NOT_FOUND | INVALID | CONFLICT,
+             summary="choose what the 3D view shows: a live car or a recording, the scale")
 def set_scene(choice: SceneChoice, state=State) -> dict:
-    if choice.car is not None:
+    if choice.recording is not None:
+        load_recording(state, choice.recording, choice.car)
+    elif choice.car is not None:
         try:
             state.hub.car(choice.car)
         except KeyError:
@@ -69,7 +86,32 @@ def set_scene(choice: SceneChoice, state=State) -> dict:
         state.scene_car = choice.car.removeprefix("multi/")
     if choice.deflection_scale is not None:
         state.deflection_scale = choice.deflection_scale
+    if choice.mode is not None:
+        if state.scene is None:
+            raise HTTPException(409, "the server runs without a 3D view (--no-viser)")
+        state.scene.scene.mode = choice.mode  # InputError (422) without a recording
     return scene_dict(state)
+
+
+def load_recording(state, name: str, car: str | None) -> None:
+    """Run the twin over a stored MCAP recording and hand the 3D view its track."""
+    from twin.live.offline import run_recording
+    from twin.server.recordings import sniff_format
+    from twin.server.scene_geometry import SceneTrack
+    if state.scene is None:
+        raise HTTPException(409, "the server runs without a 3D view (--no-viser)")
+    try:
+        path = state.recordings.path(name)
+    except KeyError:
+        raise HTTPException(404, f"no recording {name!r}") from None
+    if sniff_format(path) != "mcap":
+        raise HTTPException(422, f"{name}: playback needs an MCAP recording of the bus")
+    run = run_recording(path, state.params.params, car)
+    state.scene.scene.load_track(SceneTrack(run.t_s, run.sledge_q, run.frame_x[:, :3],
+                                            run.forces_N, run.residual_rms_mps2,
+                                            run.travel[:, 0]))
+    state.scene_recording = name
+    state.scene_car = run.car
 
 
 @router.websocket("/api/stream")
