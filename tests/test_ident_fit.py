@@ -121,3 +121,22 @@ def test_cli_fit_json_and_bad_file(tmp_path, record, truth):
     flat = tmp_path / "flat.csv"
     write_csv(flat, {**cols, "f1": 0 * cols["f1"], "f2": 0 * cols["f2"]})
     assert main(["ident", "fit", str(flat), "--json"]) == 2
+
+
+@pytest.mark.parametrize("f_hz", [(4.5, 4.7, 4.9), (5.0, 5.5, 6.0), (5.0, 5.5)])
+def test_short_plans_fit_or_warn_but_never_crash(params, cfg, start_model, f_hz):
+    """Few steps near one mode (an identification run from the dashboard): the fit may be
+    poor, and says so, but it returns (found by the live runs: overdamped trial modes,
+    no degrees of freedom)."""
+    from twin.ident.correlation import Response
+    c = np.array(params["bearing.c_Nm_per_rad"]) * 0.75
+    d = np.array(params["bearing.d_Nms_per_rad"]) * 3.0
+    f = np.array(f_hz)
+    H = start_model.frf(c, d, f)[:, :, 0]  # actuator 1 -> cabin ax, ay, az
+    n = len(f)
+    resp = Response(1, f, H, np.abs(H) * 1e-3 + 1e-9, np.full((n, 3), 60.0),
+                    np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.full(n, 8))
+    res = fit([resp], params, cfg["fit"])
+    out = res.to_dict()
+    assert set(out["params"]) == set(PARAM_NAMES)
+    assert all(np.isfinite(v) and v > 0 for v in out["params"].values())

@@ -326,7 +326,9 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     if len(peaks) >= 1:
         def freq_res(lc):
             ms = _match(model.modes(np.exp(lc), d0), ref_shapes)
-            return np.array([(ms[p.mode].f_hz - p.f_hz) / p.f_hz for p in peaks])
+            # a mode gone overdamped at this trial c: as far off as a 100 % error
+            return np.array([1.0 if ms[p.mode] is None else (ms[p.mode].f_hz - p.f_hz) / p.f_hz
+                             for p in peaks])
         lc = optimize.least_squares(freq_res, np.log(c0), method="lm" if len(peaks) >= 3
                                     else "trf").x
     else:
@@ -408,6 +410,9 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         notes.append(f"chi2 {chi2:.4g} for {dof} degrees of freedom exceeds its "
                      f"{cfg['chi2_quantile']:.0%} quantile: covariance scaled by "
                      f"chi2/dof = {chi2 / dof:.3g} (model error or optimistic standard errors)")
+    if dof <= 0:
+        notes.append(f"{n_d} data for {p_total} parameters: no degrees of freedom left, the "
+                     f"intervals rest on the standard errors alone")
 
     lp = A @ theta[:k] + b
     c, d = np.exp(lp[:3]), np.exp(lp[3:])
@@ -425,7 +430,10 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     sdt = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     corr = cov / np.outer(sdt, sdt)
     fmodel = model_for(theta)
-    modes = _match(fmodel.modes(c, d), ref_shapes)
+    matched = _match(fmodel.modes(c, d), ref_shapes)
+    modes = [m for m in matched if m is not None]
+    if len(modes) < len(matched):
+        notes.append(f"{len(matched) - len(modes)} mode(s) overdamped at the fitted values")
     notes += _warnings(out_names, values, ci, names, corr, cfg)
     peaks_out = []
     for p in peaks:
@@ -436,7 +444,8 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         peaks_out.append({"mode": p.mode + 1, "actuator": p.actuator,
                           "channel": CHANNELS[p.channel], "f_measured_hz": p.f_hz,
                           "sigma_hz": p.sigma_hz, "f_model_hz": float(fm),
-                          "f_natural_hz": modes[p.mode].f_hz})
+                          "f_natural_hz": None if matched[p.mode] is None
+                          else matched[p.mode].f_hz})
         if abs(fm - p.f_hz) > 3 * p.sigma_hz:
             notes.append(f"mode {p.mode + 1}: fitted peak {fm:.4g} Hz misses the measured "
                          f"{p.f_hz:.4g} Hz by more than 3 sigma ({p.sigma_hz:.2g} Hz)")
@@ -464,20 +473,22 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     return res
 
 
-def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode]:
+def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode | None]:
     """Modes reordered to match reference shapes (largest MAC first), so a mode keeps its
-    identity when two frequencies cross."""
+    identity when two frequencies cross. None where no oscillating mode is left for a
+    reference (a trial damping can make a mode overdamped)."""
     out: list[Mode | None] = [None] * len(ref_shapes)
-    free = list(range(len(modes)))
+    if not modes:
+        return out
     mac = np.array([[abs(r @ m.shape) ** 2 / ((r @ r) * (m.shape @ m.shape)) for m in modes]
                     for r in ref_shapes])
-    for _ in range(len(ref_shapes)):
+    mac = np.nan_to_num(mac, nan=0.0)
+    for _ in range(min(len(ref_shapes), len(modes))):
         i, j = np.unravel_index(np.argmax(mac), mac.shape)
         out[i] = modes[j]
         mac[i, :] = -1
         mac[:, j] = -1
-        free.remove(j)
-    return out  # type: ignore[return-value]
+    return out
 
 
 def _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg):
@@ -514,6 +525,9 @@ def _warnings(out_names, values, ci, names, corr, cfg) -> list[str]:
     notes = []
     for nm in out_names:
         lo, hi = ci[nm]
+        if not (values[nm] > 0 and np.isfinite(lo) and np.isfinite(hi)):
+            notes.append(f"{nm} not identified: 95 % interval [{lo:.3g}, {hi:.3g}]")
+            continue
         half = (hi - lo) / 2 / values[nm]
         if half > cfg["warn_rel_ci"]:
             notes.append(f"{nm} poorly identified: 95 % interval +-{half:.0%}")

@@ -30,7 +30,10 @@ def load_config(path: str | Path | None = None) -> dict:
     schema = dict(SCHEMA)
     # the 3D view's section has many keys of its own: twin.server.scene_geometry checks it
     from twin.server.scene_geometry import check_scene_config
-    out = validate_sections({k: v for k, v in raw.items() if k != "scene"},
-                            {k: v for k, v in schema.items() if k != "scene"}, str(path))
+    own = ("scene", "ident_runs")  # sections whose modules check them
+    out = validate_sections({k: v for k, v in raw.items() if k not in own},
+                            {k: v for k, v in schema.items() if k not in own}, str(path))
     out["scene"] = check_scene_config(raw.get("scene", {}), f"{path}: [scene]")
+    from twin.server.ident_runs import run_settings
+    out["ident_runs"] = run_settings(raw.get("ident_runs", {}))
     return out

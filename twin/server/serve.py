@@ -181,7 +181,7 @@ def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
                           on_output=state.hub.on_output)
     state.params.on_change(state.live.set_params)
     state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
-                                  state.recordings.dir)
+                                  state.recordings.dir, cfg["ident_runs"])
 
 
 def announce(server, cfg: dict, token: str, fresh: bool, state) -> None:

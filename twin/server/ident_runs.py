@@ -1,0 +1,1234 @@
+"""Identification runs of ``twin serve``: stepped sines played on a car over the bus, or
+a stored recording, then the frequency responses and the gray-box fit (``twin.ident``).
+
+A plain module (no web framework): the routes of ``POST/GET/DELETE /api/ident/runs``
+call :class:`IdentRunManager`. Every run works in its own thread; :meth:`~IdentRunManager.start`
+returns the run object at once (status ``queued``), then the status goes
+``running -> fitting -> done``, or ends ``failed`` (with ``error``) or ``aborted``.
+
+Live runs
+---------
+The stepped-sine plan (:mod:`twin.ident.plan`: the requested frequencies and amplitude,
+the ramps, periods and guard of ``config/ident.toml`` [plan], a settle time of
+``settle_time_constants`` decay times of the slowest mode of the parameter set in force,
+at least the detector's ``settle_s``, as ``twin ident synth`` does) is streamed as
+actuator command batches (wire kind ``actuator_command``) on
+``multi/<tower>/<car>/actuator/<i>/command``: actuator 1's plan, then actuator 2's for
+``"both"`` (then both keys carry the timeline, the idle actuator zeros, so both queues of
+the tower advance in step). The tower plays one setpoint per sample of its own clock and
+ignores the batches' times, so the run is paced by the car's sensor clock, never by the
+wall clock: the run subscribes to the car's actuator states, cabin IMU, travel and abort
+keys, and keeps the commands ``lead_s`` of sensor time ahead of the newest sensor sample
+(more when the car's clock runs fast against the wall, see ``min_lead_wall_s``). It works
+the same with the emulator at ``--speed 1`` or 5, and with a real tower.
+
+The measured forces (actuator state, force column) and the cabin IMU's ax, ay, az are
+aligned by sample time (sample index = (t0_ns - first t0_ns) / dt_ns, counted on per
+stream so that the header's rounded interval cannot drift), then
+:func:`twin.ident.correlation.estimate` finds the steps in the data and
+:func:`twin.ident.fit.fit` fits c and d. Progress is the plan position of the newest
+sample measured (a step played again shows its own number; ``replays`` counts them).
+
+The tower acknowledges nothing, so where it plays the timeline is estimated: from the
+newest sample at the start, then at every step from the measured force's ramp in. A busy
+machine can still let the tower's queue run dry (it holds the last setpoint, then its
+watchdog ramps): a step whose measured hold is not the commanded steady sine is left out
+of the estimate (its forces zeroed, so the detection skips it) and played again at the
+end, up to ``max_replays`` times.
+
+Commands the tower refuses (car travelling, force or slew limit, an abort by someone
+else) never hang a run: it fails when the car travels (travel stream above
+``standstill_speed_m_s``), when the measured force does not follow the commanded one
+(RMS over ``follow_window_s`` below ``follow_ratio`` of the commanded RMS for
+``follow_persist_s``, at once when someone aborted the car), when the sensor data stop
+for ``stall_timeout_s``, or at the run's wall-clock deadline. A run that fails while it
+streams clears the tower's queue as an abort does (unless someone else aborted the car).
+
+Abort: the run stops streaming and publishes on the car's abort key (the tower ramps the
+forces to zero and refuses commands until a reset); once ``abort_ramp_s`` +
+``abort_margin_s`` of sensor time have passed (the tower's ramp from its force limit) and
+the measured forces are below ``abort_quiet_N``, the run publishes ``reset`` so later
+runs are accepted again.
+
+Recording runs
+--------------
+A stored recording in ``recordings_dir`` (an MCAP of this project, exported through
+:func:`twin.record.csv_io.export_csv`, or a CSV interchange file) goes through the same
+estimate and fit in the run's thread.
+
+Results
+-------
+``result`` of a done run: ``responses`` (the ``twin ident frf --json`` object per
+actuator), ``fit`` (the ``twin ident fit --json`` object), ``fitted`` (the fitted model's
+response at the measured frequencies per actuator, ``{"actuator", "f_hz", "ax": [[re, im],
+...], "ay", "az"}``, from the fit's own linearization), ``adoptable_values`` (what
+:meth:`IdentRunManager.adoptable_values` returns: the fitted c and d under their
+parameter keys) and ``adopt_url``. NaN and infinities become None (strict JSON). When
+the fit itself fails the run is ``failed`` and ``result`` keeps the responses with
+``fit``, ``fitted`` and ``adoptable_values`` None.
+
+Run settings (``cfg`` of :class:`IdentRunManager`; every key has a default in
+:data:`DEFAULTS`, meant for ``config/server.toml`` [ident_runs]). Times are sensor time
+unless they say wall:
+
+================================  ========  =================================================
+key                               default   meaning
+================================  ========  =================================================
+``lead_s``                        0.1       commands kept this far ahead of the newest sensor
+                                            sample, at least. Small: what is queued at the
+                                            tower still plays when the car starts to travel
+                                            (the tower checks a batch on arrival) or when
+                                            this server dies (then the watchdog holds 0.2 s
+                                            and ramps); an abort clears the queue. 0.1 s is
+                                            10 bus batches, far above the bus latency
+                                            (0.2 ms) and the sensor batching (10 ms); it is
+                                            the floor on an idle machine at real time.
+``min_lead_wall_s``               0.5       and at least this much wall time (at --speed 5:
+                                            2.5 s of sensor time), so a process stalled by a
+                                            busy machine does not let the tower's queue run
+                                            dry (an underrun holds the last setpoint, then
+                                            the watchdog ramps: counted in ``underruns``,
+                                            the step is played again). Measured on the
+                                            shared 2-core VM at load 5 to 9: the emulator's
+                                            batches arrived with gaps of 0.25 s to 0.76 s
+                                            (--speed 5) and 0.33 s (--speed 1)
+``command_batch_samples``         10        setpoints per command batch
+``data_timeout_s``                5.0       wall: wait for the car's first sensor samples
+``stall_timeout_s``               3.0       wall: fail when no new sensor sample arrives
+``deadline_factor``               2.0       wall deadline: factor x plan duration ...
+``deadline_margin_s``             30.0      ... + margin (the plan at real time fits twice)
+``follow_window_s``               0.5       window of the force-follows check; the commanded
+                                            RMS is the least over the window shifted by
+                                            +-half of it (the tower's start is estimated)
+``follow_ratio``                  0.5       measured RMS below this x commanded RMS: refused
+``follow_min_fraction``           0.3       check only windows whose commanded RMS exceeds
+                                            this fraction of the amplitude's RMS (not ramps)
+``follow_persist_s``              1.0       wall: a refusal counts when it lasts this long (a
+                                            stalled command stream recovers; an abort seen
+                                            on the abort key counts at once)
+``align_search_s``                3.0       where the tower played a step is looked for this
+                                            far either side of the estimate (at most 0.4 of
+                                            the shortest step)
+``disturbance_rtol``              0.05      a step's measured hold that leaves more than this
+                                            fraction of the amplitude off a steady sine (or
+                                            whose amplitude is off by a fifth) is disturbed:
+                                            left out and played again at the end
+``max_replays``                   5         disturbed steps played again per run, at most
+``standstill_speed_m_s``          0.01      the tower refuses commands above this speed
+``tail_s``                        0.3       measured after the last command (ramped to zero)
+``pre_s``                         0.2       kept before the first command
+``abort_ramp_s``                  0.5       the tower's ramp to zero from its force limit
+``abort_margin_s``                0.2       waited on top of it before the reset (sensor
+                                            time from the newest sample seen at the abort)
+``abort_quiet_N``                 5.0       and until the measured forces (last 50 ms) are
+                                            below this
+``abort_timeout_s``               5.0       wall: reset after this at the latest
+``max_gap_fraction``              0.02      missing samples (bridged linearly) allowed
+``max_steps``                     400       steps per actuator a request may ask for
+``max_amplitude_N``               800.0     larger amplitudes are refused at the request: the
+                                            tower's force limit (the scenarios' safety
+                                            ``force_limit_N``); it would refuse them anyway
+``max_runs_kept``                 100       finished runs kept (oldest forgotten first)
+================================  ========  =================================================
+"""
+
+from __future__ import annotations
+
+import bisect
+import contextlib
+import copy
+import itertools
+import logging
+import math
+import tempfile
+import threading
+import time
+import traceback
+import warnings
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from twin.bus import wire
+from twin.bus.keys import CarKeys
+from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
+from twin.errors import InputError
+
+log = logging.getLogger("twin.server.ident_runs")
+
+DEFAULTS: dict[str, float | int] = {
+    "lead_s": 0.1, "min_lead_wall_s": 0.5, "command_batch_samples": 10,
+    "data_timeout_s": 5.0, "stall_timeout_s": 3.0, "deadline_factor": 2.0,
+    "deadline_margin_s": 30.0, "follow_window_s": 0.5, "follow_ratio": 0.5,
+    "follow_min_fraction": 0.3, "standstill_speed_m_s": 0.01, "tail_s": 0.3, "pre_s": 0.2,
+    "abort_ramp_s": 0.5, "abort_margin_s": 0.2, "abort_timeout_s": 5.0, "abort_quiet_N": 5.0,
+    "max_gap_fraction": 0.02, "max_steps": 400, "max_runs_kept": 100,
+    "follow_persist_s": 1.0, "align_search_s": 3.0, "disturbance_rtol": 0.05, "max_replays": 5,
+    "max_amplitude_N": 800.0,
+}
+_INT_KEYS = {"command_batch_samples", "max_steps", "max_runs_kept", "max_replays"}
+_ZERO_OK = {"min_lead_wall_s", "tail_s", "pre_s", "abort_margin_s", "max_gap_fraction",
+            "follow_min_fraction", "follow_persist_s", "max_replays"}
+
+ACTIVE = ("queued", "running")
+FINAL = ("done", "failed", "aborted")
+REQUEST_FIELDS = ("car", "actuator", "frequencies_hz", "plan", "amplitude_N", "source",
+                  "recording")
+PLAN_FIELDS = ("f_start_hz", "f_stop_hz", "f_step_hz")
+CHANNELS = ("ax", "ay", "az")
+
+_STATE = wire.KIND_BY_NAME["actuator_state"]
+_IMU = wire.KIND_BY_NAME["imu"]
+_TRAVEL = wire.KIND_BY_NAME["travel"]
+_COMMAND = wire.KIND_BY_NAME["actuator_command"]
+
+
+class RunConflict(Exception):  # noqa: N818 (the name the server uses)
+    """A live run is already active on that car, or the run is not in the state asked
+    for (e.g. adopting a run that is not done). The API answers 409."""
+
+
+class UnknownRunError(KeyError):
+    """No run with that id (the API answers 404)."""
+
+    def __str__(self) -> str:
+        return f"no identification run {self.args[0]!r}"
+
+
+class _RunFailedError(Exception):
+    """A run ends ``failed`` with this message."""
+
+
+class _RunAbortedError(Exception):
+    """A run ends ``aborted``."""
+
+
+def run_settings(cfg: dict | None) -> dict:
+    """:data:`DEFAULTS` with ``cfg`` over them, checked (unknown keys, types, signs)."""
+    out = dict(DEFAULTS)
+    for key, value in (cfg or {}).items():
+        if key not in DEFAULTS:
+            raise InputError(f"ident_runs: unknown key {key!r} (known: {', '.join(DEFAULTS)})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"ident_runs: key {key!r} must be a number, got {value!r}")
+        if key in _INT_KEYS and int(value) != value:
+            raise InputError(f"ident_runs: key {key!r} must be an integer, got {value!r}")
+        if not math.isfinite(value) or value < 0 or (value == 0 and key not in _ZERO_OK):
+            raise InputError(f"ident_runs: key {key!r} must be "
+                             f"{'>= 0' if key in _ZERO_OK else '> 0'}, got {value!r}")
+        out[key] = int(value) if key in _INT_KEYS else float(value)
+    return out
+
+
+def _json_safe(obj):
+    """A copy with plain floats and ints, and None for NaN and infinities (a poorly
+    identified parameter's interval can overflow), so strict JSON can carry it."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def _utc_now() -> str:
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+
+
+# ---- requests ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunRequest:
+    """A checked request."""
+
+    source: str                          # "live" | "recording"
+    car: str | None                      # "tower/car"
+    actuators: tuple[int, ...]           # (1,), (2,) or (1, 2)
+    actuator: str                        # as asked: "1" | "2" | "both"
+    frequencies_hz: tuple[float, ...]    # live: the steps in order
+    amplitude_N: float
+    recording: str | None = None         # file name in recordings_dir
+    recording_path: Path | None = None
+
+    def to_dict(self) -> dict:
+        return {"source": self.source, "car": self.car, "actuator": self.actuator,
+                "frequencies_hz": list(self.frequencies_hz), "amplitude_N": self.amplitude_N,
+                "recording": self.recording}
+
+
+def _number(value, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value):
+        raise InputError(f"{name}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_request(request, ident_cfg: dict, recordings_dir: Path | None, settings: dict,
+                  live_ok: bool = True) -> RunRequest:
+    """Check a request body; an :class:`InputError` names the field that is wrong."""
+    if not isinstance(request, dict):
+        raise InputError(f"request: must be a JSON object, got {type(request).__name__}")
+    unknown = [k for k in request if k not in REQUEST_FIELDS]
+    if unknown:
+        raise InputError(f"{unknown[0]}: unknown field (known: {', '.join(REQUEST_FIELDS)})")
+    source = request.get("source", "live")
+    if source not in ("live", "recording"):
+        raise InputError(f"source: 'live' or 'recording', got {source!r}")
+    actuator = request.get("actuator", "both")
+    if isinstance(actuator, int) and not isinstance(actuator, bool):
+        actuator = str(actuator)
+    if actuator not in ("1", "2", "both"):
+        raise InputError(f"actuator: '1', '2' or 'both', got {actuator!r}")
+    actuators = (1, 2) if actuator == "both" else (int(actuator),)
+    car = request.get("car")
+    if car is not None or source == "live":
+        if not isinstance(car, str) or car.count("/") != 1:
+            raise InputError(f"car: 'tower/car' (e.g. 'rottweil/car1'), got {car!r}")
+        try:
+            CarKeys(*car.split("/"))
+        except InputError as exc:
+            raise InputError(f"car: {exc}") from None
+    plan_cfg = ident_cfg["plan"]
+    amplitude = request.get("amplitude_N", plan_cfg["amplitude_N"])
+    amplitude = _number(amplitude, "amplitude_N")
+    if amplitude <= 0:
+        raise InputError(f"amplitude_N: must be > 0, got {amplitude!r}")
+    if source == "live" and amplitude > settings["max_amplitude_N"]:
+        raise InputError(f"amplitude_N: {amplitude:g} N is above the tower's force limit "
+                         f"{settings['max_amplitude_N']:g} N")
+    if source == "recording":
+        for k in ("frequencies_hz", "plan"):
+            if request.get(k) is not None:
+                raise InputError(f"{k}: only for source 'live' (a recording brings its steps)")
+        name = request.get("recording")
+        if not isinstance(name, str) or not name.strip():
+            raise InputError("recording: the name of a stored recording is needed for "
+                             "source 'recording'")
+        if recordings_dir is None:
+            raise InputError("recording: this server keeps no recordings")
+        if Path(name).name != name or name in (".", ".."):
+            raise InputError(f"recording: a plain file name, got {name!r}")
+        path = Path(recordings_dir) / name
+        if not path.is_file():
+            raise InputError(f"recording: no recording {name!r}")
+        return RunRequest("recording", car, actuators, actuator, (), amplitude, name, path)
+    if request.get("recording") is not None:
+        raise InputError("recording: only for source 'recording'")
+    if not live_ok:
+        raise InputError("source: 'live' needs the bus, and this server runs without a "
+                         "bus session (use source 'recording')")
+    freqs = _frequencies(request, plan_cfg, settings)
+    return RunRequest("live", car, actuators, actuator, freqs, amplitude)
+
+
+def _frequencies(request: dict, plan_cfg: dict, settings: dict) -> tuple[float, ...]:
+    given, plan = request.get("frequencies_hz"), request.get("plan")
+    if given is not None and plan is not None:
+        raise InputError("frequencies_hz: give frequencies_hz or plan, not both")
+    f_max = plan_cfg["fs_hz"] / 4
+    if given is not None:
+        if not isinstance(given, list) or not given:
+            raise InputError(f"frequencies_hz: a non-empty list of frequencies in Hz, "
+                             f"got {given!r}")
+        freqs = [_number(f, f"frequencies_hz[{k}]") for k, f in enumerate(given)]
+        name = "frequencies_hz"
+    else:
+        if plan is None:
+            plan = {k: plan_cfg[k] for k in PLAN_FIELDS}
+        if not isinstance(plan, dict):
+            raise InputError(f"plan: an object with {', '.join(PLAN_FIELDS)}, got {plan!r}")
+        for k in plan:
+            if k not in PLAN_FIELDS:
+                raise InputError(f"plan.{k}: unknown field (known: {', '.join(PLAN_FIELDS)})")
+        for k in PLAN_FIELDS:
+            if k not in plan:
+                raise InputError(f"plan.{k}: missing")
+        f0, f1, df = (_number(plan[k], f"plan.{k}") for k in PLAN_FIELDS)
+        if df <= 0:
+            raise InputError(f"plan.f_step_hz: must be > 0, got {df!r}")
+        if f1 < f0:
+            raise InputError(f"plan.f_stop_hz: {f1} is below plan.f_start_hz {f0}")
+        n = int(math.floor((f1 - f0) / df + 1e-9)) + 1
+        if n > settings["max_steps"]:
+            raise InputError(f"plan: {n} steps, at most {settings['max_steps']}")
+        freqs = [f0 + df * k for k in range(n)]
+        name = "plan"
+    if len(freqs) > settings["max_steps"]:
+        raise InputError(f"{name}: {len(freqs)} steps, at most {settings['max_steps']}")
+    for k, f in enumerate(freqs):
+        if not 0 < f < f_max:
+            where = f"frequencies_hz[{k}]" if name == "frequencies_hz" else "plan"
+            raise InputError(f"{where}: {f} Hz must lie in (0, {f_max}) Hz (below fs/4 of "
+                             "the plan)")
+    if len(set(freqs)) != len(freqs):
+        raise InputError(f"{name}: a frequency appears twice")
+    return tuple(float(f) for f in freqs)
+
+
+# ---- runs --------------------------------------------------------------------------------
+@dataclass
+class Run:
+    """One identification run; :meth:`to_dict` is the API's run object."""
+
+    id: str
+    request: RunRequest
+    status: str = "queued"
+    progress: dict = field(default_factory=dict)
+    created_utc: str = field(default_factory=_utc_now)
+    started_utc: str | None = None
+    finished_utc: str | None = None
+    error: str | None = None
+    result: dict | None = None
+    info: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    adoptable: dict | None = None
+    abort_event: threading.Event = field(default_factory=threading.Event)
+    send_lock: threading.Lock = field(default_factory=threading.Lock)
+    state_lock: threading.Lock = field(default_factory=threading.Lock)
+    thread: threading.Thread | None = None
+    streaming: bool = False          # commands may reach the tower (set under send_lock)
+    abort_published: bool = False
+    reset_done: bool = False
+
+    def note(self, **values) -> None:
+        """Add to ``info`` (rebound, never changed in place: readers copy it freely)."""
+        self.info = {**self.info, **values}
+
+    def set_status(self, status: str) -> None:
+        """A working status (running, fitting); never over a final one."""
+        with self.state_lock:
+            if self.status not in FINAL:
+                self.status = status
+
+    def finish(self, status: str, error: str | None = None) -> None:
+        """The final status, once: the first of the thread and an abort wins."""
+        with self.state_lock:
+            if self.status in FINAL:
+                return
+            self.status = status
+            self.error = error
+            self.finished_utc = _utc_now()
+
+    def to_dict(self, full: bool = True) -> dict:
+        r = self.request
+        out = {"id": self.id, "car": r.car, "source": r.source, "actuator": r.actuator,
+               "status": self.status, "progress": dict(self.progress),
+               "created_utc": self.created_utc, "started_utc": self.started_utc,
+               "finished_utc": self.finished_utc, "error": self.error,
+               "request": r.to_dict(), "info": copy.deepcopy(self.info),
+               "warnings": list(self.warnings)}
+        if self.result is None:
+            out["result"] = None
+        elif full:
+            out["result"] = self.result
+        else:  # the list: the fitted values, not the arrays
+            fit = self.result["fit"] or {}
+            out["result"] = {"params": fit.get("params"), "modes": fit.get("modes"),
+                             "adopt_url": self.result["adopt_url"]}
+        return out
+
+
+class IdentRunManager:
+    """Identification runs: live on a car over the bus, or on a stored recording.
+
+    Parameters
+    ----------
+    session : zenoh session or None
+        An open session on the bus of the cars; None: recording runs only.
+    params_provider : callable
+        ``params_provider()`` returns the :class:`twin.params.Params` in force; a run takes
+        it when it is requested (geometry, masses and the fit's start).
+    ident_cfg : dict
+        ``twin.ident.load_config()`` (sections plan, detect, fit), maybe with sections
+        changed (e.g. a shorter detect/plan settle time).
+    recordings_dir : path or None
+        Where stored recordings live (``recording`` names a file in it).
+    cfg : dict or None
+        Run settings over :data:`DEFAULTS` (see the module docstring).
+    """
+
+    def __init__(self, session, params_provider, ident_cfg: dict,
+                 recordings_dir: str | Path | None, cfg: dict | None = None):
+        self.session = session
+        self.params_provider = params_provider
+        self.ident_cfg = copy.deepcopy(ident_cfg)
+        self.recordings_dir = Path(recordings_dir) if recordings_dir is not None else None
+        self.settings = run_settings(cfg)
+        self._runs: dict[str, Run] = {}
+        self._lock = threading.Lock()
+        self._ids = itertools.count(1)
+        self._closed = False
+
+    # -- the API -------------------------------------------------------------------------
+    def start(self, request: dict) -> dict:
+        """Check ``request`` and start the run; its object (status ``queued``) at once.
+
+        Raises :class:`InputError` (bad request, 422) or :class:`RunConflict` (a live run
+        is active on that car, 409).
+        """
+        req = parse_request(request, self.ident_cfg, self.recordings_dir, self.settings,
+                            live_ok=self.session is not None)
+        with self._lock:
+            if self._closed:
+                raise RunConflict("the identification runs are shut down")
+            if req.source == "live":
+                for other in self._runs.values():
+                    if (other.request.source == "live" and other.request.car == req.car
+                            and other.status in ACTIVE):
+                        raise RunConflict(f"car {req.car}: run {other.id} is {other.status}; "
+                                          "abort it or wait until it ends")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                params = self.params_provider()
+            run = Run(f"r{next(self._ids)}", req)
+            n = len(req.frequencies_hz) * len(req.actuators) if req.source == "live" else 3
+            run.progress = {"step": 0, "of": n, "f_hz": None}
+            self._runs[run.id] = run
+            self._forget_old()
+            target = self._live if req.source == "live" else self._recording
+            run.thread = threading.Thread(target=self._work, args=(run, target, params),
+                                          name=f"ident-run-{run.id}", daemon=True)
+            out = run.to_dict()
+            run.thread.start()
+        return out
+
+    def get(self, run_id: str) -> dict:
+        """The run object (with the result's arrays, shared: read only);
+        :class:`UnknownRunError` if none."""
+        return self._run(run_id).to_dict()
+
+    def list(self) -> list[dict]:
+        """All kept runs, oldest first, without the big arrays."""
+        with self._lock:
+            runs = list(self._runs.values())
+        return [r.to_dict(full=False) for r in runs]
+
+    def abort(self, run_id: str, timeout_s: float | None = None) -> dict:
+        """Abort a run; the run object afterwards (status ``aborted``).
+
+        A live run that may have commanded the tower stops streaming and publishes on the
+        car's abort key at once; the call returns once the run has waited the tower's ramp
+        and published ``reset`` (at most ``timeout_s``, default abort_timeout_s + 5 s). A
+        queued or fitting run, or a recording run, is marked aborted at once (a fit in
+        progress finishes in the background and is thrown away). A finished run is left
+        as it is.
+        """
+        run = self._run(run_id)
+        with run.send_lock:
+            if run.status in FINAL:
+                return run.to_dict()
+            run.abort_event.set()
+            if run.streaming and not run.abort_published:
+                self._publish_abort(run)
+            if not run.streaming:
+                run.finish("aborted")
+        if run.thread is not None and run.thread is not threading.current_thread():
+            limit = timeout_s if timeout_s is not None else \
+                self.settings["abort_timeout_s"] + 5.0
+            run.thread.join(limit)
+        return run.to_dict()
+
+    def adoptable_values(self, run_id: str) -> dict:
+        """The fitted values as parameter-key updates, ``{"bearing.c_Nm_per_rad": [..],
+        "bearing.d_Nms_per_rad": [..]}``; :class:`RunConflict` unless the run is done."""
+        run = self._run(run_id)
+        if run.status != "done" or run.adoptable is None:
+            raise RunConflict(f"run {run_id} is {run.status}, not done: nothing to adopt")
+        return copy.deepcopy(run.adoptable)
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Abort the runs still at work and wait for their threads (at most ``timeout_s``)."""
+        with self._lock:
+            self._closed = True
+            runs = list(self._runs.values())
+        for run in runs:
+            if run.status not in FINAL:
+                self.abort(run.id, timeout_s=timeout_s)
+
+    # -- internals -----------------------------------------------------------------------
+    def _run(self, run_id: str) -> Run:
+        with self._lock:
+            run = self._runs.get(run_id)
+        if run is None:
+            raise UnknownRunError(run_id)
+        return run
+
+    def _forget_old(self) -> None:
+        done = [r for r in self._runs.values() if r.status in FINAL]
+        excess = len(self._runs) - self.settings["max_runs_kept"]
+        for r in done[:max(excess, 0)]:
+            del self._runs[r.id]
+
+    def _work(self, run: Run, target, params) -> None:
+        t0 = time.monotonic()
+        try:
+            if run.abort_event.is_set():
+                raise _RunAbortedError
+            run.started_utc = _utc_now()
+            run.set_status("running")
+            target(run, params)
+            run.finish("done")
+        except _RunAbortedError:
+            run.finish("aborted")
+        except (_RunFailedError, InputError) as exc:
+            log.warning("identification run %s failed: %s", run.id, exc)
+            run.finish("failed", str(exc))
+        except Exception as exc:  # a bug: keep the server up, say what happened
+            log.error("identification run %s: %s", run.id, traceback.format_exc())
+            run.finish("failed", f"internal error: {type(exc).__name__}: {exc}")
+        finally:
+            run.note(wall_s=round(time.monotonic() - t0, 3))
+
+    def _publish_abort(self, run: Run) -> None:
+        keys = CarKeys(*run.request.car.split("/"))
+        self.session.put(keys.abort, b"abort")
+        run.abort_published = True
+
+    # -- estimate and fit ----------------------------------------------------------------
+    def _analyse(self, run: Run, params, f1, f2, Y, fs_hz: float, where: str) -> None:
+        from twin.ident.correlation import estimate
+        from twin.ident.fit import C_KEY, D_KEY, fit
+
+        responses = estimate(f1, f2, Y, fs_hz, self.ident_cfg["detect"], where)
+        responses = [r for r in responses if r.actuator in run.request.actuators]
+        if not responses:
+            raise _RunFailedError(f"{where}: no steps of actuator {run.request.actuator} found")
+        if run.abort_event.is_set():
+            raise _RunAbortedError
+        run.set_status("fitting")
+        if run.request.source == "recording":
+            run.progress = {"step": 3, "of": 3, "f_hz": None, "stage": "fitting"}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                result = fit(responses, params, self.ident_cfg["fit"])
+        except Exception as exc:
+            # keep what was measured: a fit can be tried again on it (twin ident fit)
+            run.result = _json_safe({"responses": [r.to_dict() for r in responses],
+                                     "fit": None, "fitted": None, "adoptable_values": None,
+                                     "adopt_url": None})
+            steps = ", ".join(f"{f:.4g}" for r in responses for f in r.f_hz)
+            if not isinstance(exc, InputError):
+                log.error("identification run %s: the fit: %s", run.id,
+                          traceback.format_exc())
+            raise _RunFailedError(f"{where}: the fit failed on the responses at {steps} Hz "
+                                  f"({type(exc).__name__}: {exc}); the responses are in "
+                                  "the result") from None
+        if run.abort_event.is_set():
+            raise _RunAbortedError
+        fitted = []
+        for r in responses:
+            H = result.model.frf(result.c, result.d, r.f_hz)[:, :, r.actuator - 1]
+            item = {"actuator": r.actuator, "f_hz": r.f_hz.tolist()}
+            for k, ch in enumerate(CHANNELS):
+                item[ch] = np.column_stack([H[:, k].real, H[:, k].imag]).tolist()
+            fitted.append(item)
+        run.adoptable = {C_KEY: [float(v) for v in result.c],
+                         D_KEY: [float(v) for v in result.d]}
+        run.warnings = run.warnings + list(result.warnings)
+        run.result = _json_safe({
+            "responses": [r.to_dict() for r in responses], "fit": result.to_dict(),
+            "fitted": fitted, "adoptable_values": copy.deepcopy(run.adoptable),
+            "adopt_url": f"/api/ident/runs/{run.id}/adopt"})
+
+    # -- recording runs --------------------------------------------------------------------
+    def _recording(self, run: Run, params) -> None:
+        from twin.ident.records import read
+
+        req = run.request
+        run.progress = {"step": 1, "of": 3, "f_hz": None, "stage": "reading"}
+        path = req.recording_path
+        if path.suffix.lower() == ".mcap":
+            from twin.record.csv_io import export_csv
+            with tempfile.TemporaryDirectory(prefix="twin-ident-") as tmp:
+                export_csv(path, Path(tmp) / "export.csv", req.car)
+                data = read(Path(tmp) / "export.csv")
+        else:
+            data = read(path)
+        if run.abort_event.is_set():
+            raise _RunAbortedError
+        run.note(samples=int(len(data.f1)), fs_hz=data.fs_hz,
+                 duration_s=round(len(data.f1) / data.fs_hz, 3))
+        run.progress = {"step": 2, "of": 3, "f_hz": None, "stage": "estimating"}
+        self._analyse(run, params, data.f1, data.f2, data.Y, data.fs_hz, req.recording)
+
+    # -- live runs -----------------------------------------------------------------------
+    def _live(self, run: Run, params) -> None:
+        s = self.settings
+        req = run.request
+        keys = CarKeys(*req.car.split("/"))
+        drops = DropLog()
+        coll = _Collector(self.session, keys, drops)
+        pubs: dict[int, BatchPublisher] = {}
+        try:
+            first = coll.wait_first(s["data_timeout_s"], run.abort_event)
+            if run.abort_event.is_set():
+                raise _RunAbortedError
+            if first is None:
+                raise _RunFailedError(
+                    f"car {req.car}: no sensor data within {s['data_timeout_s']} s "
+                    f"(missing: {', '.join(coll.missing())}); is the car on the "
+                    "bus?")
+            fs = 1e9 / coll.dt_ns
+            run.note(fs_hz=fs)
+            self._check_travel(coll, req.car, "travels")
+            if max(req.frequencies_hz) >= fs / 4:
+                raise _RunFailedError(
+                    f"car {req.car}: samples at {fs:.6g} Hz: frequencies must stay "
+                    f"below fs/4 = {fs / 4:.6g} Hz")
+            plan = self._plan(req, params)
+            if run.abort_event.is_set():
+                raise _RunAbortedError
+            tl = _Timeline(plan, req.actuators, fs)
+            import scipy.ndimage  # noqa: F401 (now: an import while streaming stalls it)
+            run.note(plan={"steps": len(tl.steps), "duration_s": round(len(tl.cmd) / fs, 3),
+                           "settle_s": plan.steps[0].settle_s})
+            for a in req.actuators:
+                pubs[a] = BatchPublisher(self.session, keys.actuator_command(a), _COMMAND)
+            try:
+                self._stream(run, coll, pubs, tl, keys)
+            except _RunFailedError:
+                # clear what the tower still has queued (up to the lead), unless someone
+                # else aborted the car: their abort is theirs to reset
+                with run.send_lock:
+                    if run.streaming and not run.abort_published and not coll.abort_seen:
+                        self._publish_abort(run)
+                raise
+            finally:
+                with run.send_lock:
+                    run.streaming = False
+                    published = run.abort_published
+                if published:  # by abort(), maybe just as the stream ended
+                    self._abort_sequence(run, coll)
+            if run.abort_event.is_set():
+                raise _RunAbortedError
+            f1, f2, Y = self._measured(run, coll, tl)
+        finally:
+            for p in pubs.values():
+                p.undeclare()
+            coll.close()
+            run.note(drops={f"{k}: {r}": n for (k, r), n in drops.counts.items()})
+        self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}")
+
+    def _plan(self, req: RunRequest, params):
+        from twin.ident.plan import Plan, make_plan, slowest_time_constant_s
+        from twin.model.car import CarModel
+        from twin.model.linear import linearize
+
+        plan_cfg = dict(self.ident_cfg["plan"], amplitude_N=req.amplitude_N)
+        tau = slowest_time_constant_s(linearize(CarModel(params)).modes())
+        settle = max(plan_cfg["settle_time_constants"] * tau,
+                     self.ident_cfg["detect"]["settle_s"])
+        settle = math.ceil(settle * 10) / 10
+        steps = []
+        for f in req.frequencies_hz:  # make_plan's rules, one frequency at a time
+            one = dict(plan_cfg, f_start_hz=f, f_stop_hz=f, f_step_hz=1.0)
+            steps.extend(make_plan(one, settle).steps)
+        return Plan(tuple(steps))
+
+    def _check_travel(self, coll: _Collector, car: str, verb: str) -> None:
+        v = coll.speed_m_s
+        if v is not None and abs(v) > self.settings["standstill_speed_m_s"]:
+            raise _RunFailedError(
+                f"car {car}: the car {verb} (speed {v:.3g} m/s > "
+                f"{self.settings['standstill_speed_m_s']} m/s); the tower refuses "
+                "actuator commands while it travels: start the run at standstill")
+
+    def _stream(self, run: Run, coll: _Collector, pubs, tl: _Timeline, keys) -> None:
+        """Play the timeline paced by the sensor clock.
+
+        The tower acknowledges nothing, so where it plays is estimated: at first from the
+        newest sample, then at every step from the measured force's ramp in (the
+        ``k0`` of each entry: the sensor index of timeline position 0). A step whose
+        measured force is not the commanded steady sine (the tower's queue ran dry: it
+        held the last setpoint, then ramped) is played again at the end, up to
+        ``max_replays`` times, and left out of the estimate.
+        """
+        s = self.settings
+        req = run.request
+        fs = tl.fs
+        batch = s["command_batch_samples"]
+        lead_min = int(round(s["lead_s"] * fs))
+        tail = int(round(s["tail_s"] * fs))
+        win = max(int(round(s["follow_window_s"] * fs)), 2)
+        check_every = max(win // 2, 1)
+        amp_rms = req.amplitude_N / math.sqrt(2)
+        shortest = min(st.duration_s for _, st in tl.steps)
+        search = max(int(round(min(s["align_search_s"], 0.4 * shortest) * fs)), 1)
+        deadline = time.monotonic() + s["deadline_factor"] * len(tl.cmd) / fs \
+            + s["deadline_margin_s"]
+        k0 = None
+        sent = 0
+        underruns = 0
+        replays = 0
+        dry = False
+        last_check = 0
+        last_glitch = -10 * win
+        refused_since = None
+        next_align = 0
+        newest, last_new = coll.newest(), time.monotonic()
+        max_gap = 0.0
+        run.note(underruns=0, replays=0, lead_s=s["lead_s"])
+        while True:
+            cur = coll.wait_newer(newest, 0.05)
+            now = time.monotonic()
+            if run.abort_event.is_set():
+                raise _RunAbortedError  # the caller waits the tower's ramp and resets
+            if cur != newest:
+                if now - last_new > max_gap:
+                    max_gap = now - last_new
+                    run.note(max_data_gap_wall_s=round(max_gap, 4))
+                newest, last_new = cur, now
+            elif now - last_new > s["stall_timeout_s"]:
+                raise _RunFailedError(
+                    f"car {req.car}: the sensor data stopped (nothing new for "
+                    f"{s['stall_timeout_s']} s)")
+            if now > deadline:
+                raise _RunFailedError(
+                    f"car {req.car}: the run passed its deadline "
+                    f"({s['deadline_factor']} x the plan's {len(tl.cmd) / fs:.1f} s + "
+                    f"{s['deadline_margin_s']} s)")
+            self._check_travel(coll, req.car, "started to travel" if sent else "travels")
+            if k0 is None:
+                # the tower plays our first setpoint in its next block but one (the block
+                # after the newest may be computed already); aligned below
+                k0 = newest + coll.last_batch_n
+                tl.entries[0].k0 = k0
+                t_first = coll.ref_t0 + k0 * coll.dt_ns
+            played = newest - k0
+            n_total = len(tl.cmd)
+            if sent < n_total and played > sent:
+                # the tower's queue ran dry (seen from here): it held the last setpoint
+                hit = tl.entry_at(sent)
+                if not hit.checked:  # (a checked one ran dry in its ramp out: harmless)
+                    hit.disturbed = hit.disturbed or "the command stream ran dry"
+                k0 += played - sent
+                played = sent
+                last_glitch = played
+                if not dry:
+                    underruns += 1
+                    run.note(underruns=underruns)
+                dry = True
+            else:
+                dry = False
+            while next_align < len(tl.entries) and \
+                    played >= tl.entries[next_align].loud + search:
+                k0 = self._align(run, coll, tl, next_align, k0, search)
+                played = newest - k0
+                next_align += 1
+            lead = max(lead_min, int(s["min_lead_wall_s"] * coll.speed_estimate() * fs))
+            if lead != run.info.get("lead_samples"):
+                run.note(lead_samples=lead)
+            while sent < n_total and sent < played + lead:
+                n = min(batch, n_total - sent)
+                with run.send_lock:
+                    if run.abort_event.is_set():
+                        break
+                    run.streaming = True
+                    # the intended sensor time; strictly increasing whatever the estimate
+                    # of k0 does (the tower drops a batch that goes back in time)
+                    t0 = t_first + sent * coll.dt_ns
+                    for a, pub in pubs.items():
+                        pub.publish(t0, coll.dt_ns, tl.cmd[sent:sent + n, a - 1:a])
+                sent += n
+            entry = tl.entry_at(min(max(played, 0), n_total - 1))
+            a, st = tl.steps[entry.step]
+            run.progress = {"step": entry.step + 1, "of": len(tl.steps), "f_hz": st.f_hz,
+                            "actuator": a, "replays": replays}
+            for e in tl.entries:
+                if e.checked or e.k0 is None or newest < e.k0 + e.hold[1]:
+                    continue
+                e.checked = True
+                why = e.disturbed or self._disturbance(coll, tl, e)
+                if why is None:
+                    continue
+                e.disturbed = why
+                replays += 1
+                f_e = tl.steps[e.step][1].f_hz
+                times = sum(1 for x in tl.entries if x.step == e.step and x.disturbed)
+                if times >= 2:
+                    raise _RunFailedError(
+                        f"car {req.car}: the step at {f_e:.4g} Hz of actuator "
+                        f"{tl.steps[e.step][0]} was disturbed twice ({why}): the tower does "
+                        "not play the commands as sent (some refused: force or frequency "
+                        "limit? see the tower's log), or the command stream keeps stalling")
+                if replays > s["max_replays"]:
+                    raise _RunFailedError(
+                        f"car {req.car}: {replays} steps disturbed, the last at {f_e:.4g} Hz "
+                        f"({why}); at most {s['max_replays']} replays: is the machine too "
+                        "busy or the bus too slow?")
+                tl.replay(e.step)
+                run.note(replays=replays, disturbed=run.info.get("disturbed", []) + [
+                    {"f_hz": f_e, "actuator": tl.steps[e.step][0], "why": why}])
+                run.warnings = run.warnings + [f"step {f_e:.4g} Hz of actuator "
+                                               f"{tl.steps[e.step][0]} disturbed ({why}): "
+                                               "played again"]
+            if (played >= win and played - last_check >= check_every
+                    and played - last_glitch > 2 * win):
+                last_check = played
+                refusal = self._check_follows(run, coll, tl.cmd, k0, played, win, amp_rms)
+                if refusal is None:
+                    refused_since = None
+                elif coll.abort_seen:
+                    raise _RunFailedError(
+                        f"{refusal}: the car was aborted on {keys.abort} during the run "
+                        "(publish 'reset' there to clear it)")
+                elif refused_since is None:
+                    refused_since = now
+                elif now - refused_since >= s["follow_persist_s"]:
+                    raise _RunFailedError(
+                        f"{refusal}: the tower refuses them (force or frequency limit, the "
+                        "car travelling, or an abort)")
+            if played >= len(tl.cmd) + tail and all(e.checked for e in tl.entries):
+                a, st = tl.steps[-1]
+                run.progress = {"step": len(tl.steps), "of": len(tl.steps), "f_hz": st.f_hz,
+                                "actuator": a, "replays": replays}
+                return
+
+    def _align(self, run, coll, tl: _Timeline, i: int, k0: int, search: int) -> int:
+        """Where the tower played entry ``i``: the first measured sample above a tenth of
+        the amplitude after the envelope's low between the steps (unambiguous, unlike
+        the sine's phase), against the same sample of the setpoints. Sets the entry's
+        ``k0``; returns the ``k0`` to go on with."""
+        e = tl.entries[i]
+        a, st = tl.steps[e.step]
+        f_low = st.f_hz if i == 0 else min(st.f_hz, tl.steps[tl.entries[i - 1].step][1].f_hz)
+        lo = max(k0 + e.start - search, coll.first_index())
+        f = np.nan_to_num(coll.window(f"f{a}", lo, k0 + e.loud + search)[:, 0])
+        e.k0 = k0
+        if f.size == 0:
+            return k0
+        from scipy.ndimage import maximum_filter1d  # imported before the stream began
+        env = maximum_filter1d(np.abs(f), size=max(int(math.ceil(tl.fs / f_low)), 1))
+        bottom = int(np.argmin(env))
+        loud = np.flatnonzero(np.abs(f[bottom:]) > 0.1 * st.amplitude_N)
+        if loud.size == 0:
+            e.disturbed = e.disturbed or "no force measured at its start"
+            return k0
+        e.k0 = lo + bottom + int(loud[0]) - e.loud
+        if i == 0:
+            run.note(start_correction_samples=e.k0 - k0)
+        return e.k0
+
+    def _disturbance(self, coll, tl: _Timeline, e: _Entry) -> str | None:
+        """Why the measured force of an entry's hold is not the commanded steady sine
+        (a least-squares sine of its frequency leaves more than ``disturbance_rtol`` of
+        the amplitude, or the amplitude is off by more than a fifth), or None."""
+        a, st = tl.steps[e.step]
+        f = coll.window(f"f{a}", e.k0 + e.hold[0], e.k0 + e.hold[1])[:, 0]
+        good = np.isfinite(f)
+        if good.sum() < 0.9 * len(f):
+            return f"{int((~good).sum())} of its {len(f)} force samples missing"
+        t = np.flatnonzero(good) / tl.fs
+        X = np.column_stack([np.ones_like(t), np.cos(2 * np.pi * st.f_hz * t),
+                             np.sin(2 * np.pi * st.f_hz * t)])
+        coef, *_ = np.linalg.lstsq(X, f[good], rcond=None)
+        resid = float(np.sqrt(np.mean((f[good] - X @ coef) ** 2)))
+        amp = float(np.hypot(coef[1], coef[2]))
+        limit = self.settings["disturbance_rtol"]
+        if resid > limit * st.amplitude_N:
+            return (f"the measured force leaves {resid:.3g} N RMS off a steady sine, more "
+                    f"than {limit:.0%} of {st.amplitude_N:.4g} N")
+        if abs(amp / st.amplitude_N - 1) > 0.2:
+            return f"measured amplitude {amp:.4g} N against {st.amplitude_N:.4g} N"
+        return None
+
+    def _check_follows(self, run, coll, cmd, k0, played, win, amp_rms) -> str | None:
+        """A refusal's description when the measured force of the last ``win`` samples
+        stays below ``follow_ratio`` of the commanded, else None."""
+        s = self.settings
+        lo, hi = played - win, min(played, len(cmd))
+        shift = win // 2
+        if hi - lo < win // 2 or lo - shift < 0 or hi + shift > len(cmd):
+            return None
+        for a in run.request.actuators:
+            # the least commanded RMS of the window shifted by up to half its width: the
+            # tower's position is an estimate, and ramps must not look like refusals
+            want = min(float(np.sqrt(np.mean(cmd[lo + d:hi + d, a - 1] ** 2)))
+                       for d in (-shift, 0, shift))
+            if want < s["follow_min_fraction"] * amp_rms:
+                continue
+            got = coll.window(f"f{a}", k0 + lo, k0 + hi)[:, 0]
+            got = got[np.isfinite(got)]
+            if got.size < (hi - lo) // 2:
+                continue
+            rms = float(np.sqrt(np.mean(got ** 2)))
+            if rms < s["follow_ratio"] * want:
+                return (f"car {run.request.car}: the measured force of actuator {a} does not "
+                        f"follow the commands ({rms:.3g} N RMS measured against "
+                        f"{want:.3g} N commanded over the last {win / coll.fs:.2g} s)")
+        return None
+
+    def _abort_sequence(self, run: Run, coll: _Collector) -> None:
+        """Abort published (by :meth:`abort`): wait the tower's ramp, then reset."""
+        s = self.settings
+        if run.reset_done:
+            return
+        start = coll.newest()
+        wait = int(round((s["abort_ramp_s"] + s["abort_margin_s"]) * coll.fs))
+        last = max(int(round(0.05 * coll.fs)), 1)
+        limit = time.monotonic() + s["abort_timeout_s"]
+        cur = start
+
+        def forces():
+            out = {}
+            for a in run.request.actuators:
+                w = coll.window(f"f{a}", cur - last, cur)[:, 0]
+                if np.isfinite(w).any():
+                    out[f"f{a}_N"] = float(np.nanmax(np.abs(w)))
+            return out
+
+        # the tower's ramp has passed by its own clock (our view of it may lag) and the
+        # measured forces are down; or the wall-clock limit
+        while time.monotonic() < limit:
+            if cur is not None and start is not None and cur >= start + wait \
+                    and all(v < s["abort_quiet_N"] for v in forces().values()):
+                break
+            cur = coll.wait_newer(cur, 0.05)
+        keys = CarKeys(*run.request.car.split("/"))
+        self.session.put(keys.abort, b"reset")
+        run.reset_done = True
+        run.note(abort={"waited_s": round((cur - start) / coll.fs, 3)
+                        if cur is not None and start is not None else None,
+                        "force_at_reset_N": forces() if cur is not None else {}})
+
+    def _measured(self, run: Run, coll: _Collector, tl: _Timeline):
+        """Forces and cabin IMU over the run, aligned; disturbed entries' forces zeroed
+        (the detection then skips them); gaps bridged linearly."""
+        s = self.settings
+        fs = tl.fs
+        ends = [e.k0 + e.end for e in tl.entries if e.k0 is not None]
+        i0 = max(tl.entries[0].k0 - int(round(s["pre_s"] * fs)), coll.first_index())
+        i1 = min(max(ends) + int(round(s["tail_s"] * fs)), coll.newest())
+        f1 = coll.window("f1", i0, i1)[:, 0]
+        f2 = coll.window("f2", i0, i1)[:, 0]
+        Y = coll.window("cabin", i0, i1)
+        cols = [f1, f2, *Y.T]
+        missing = max(int((~np.isfinite(c)).sum()) for c in cols)
+        run.note(samples=i1 - i0, gaps_samples=missing, duration_s=round((i1 - i0) / fs, 3))
+        if missing > s["max_gap_fraction"] * (i1 - i0):
+            raise _RunFailedError(
+                f"car {run.request.car}: {missing} of {i1 - i0} samples missing "
+                f"(more than {s['max_gap_fraction']:.0%})")
+        out = []
+        for c in cols:
+            bad = ~np.isfinite(c)
+            if bad.any():
+                good = np.flatnonzero(~bad)
+                c = c.copy()
+                c[bad] = np.interp(np.flatnonzero(bad), good, c[good])
+            out.append(c)
+        for j, e in enumerate(tl.entries):
+            if e.disturbed and e.k0 is not None:
+                nxt = tl.entries[j + 1] if j + 1 < len(tl.entries) else None
+                stop = nxt.k0 + nxt.start if nxt is not None and nxt.k0 is not None \
+                    else e.k0 + e.end
+                a, b = max(e.k0 + e.start - i0, 0), max(min(stop - i0, i1 - i0), 0)
+                out[0][a:b] = 0.0
+                out[1][a:b] = 0.0
+        return out[0], out[1], np.column_stack(out[2:])
+
+
+@dataclass
+class _Entry:
+    """One step as played: its place in the timeline and where the tower played it."""
+
+    step: int                  # index into _Timeline.steps
+    start: int                 # timeline position of its leading zero sample
+    end: int                   # one past its last sample
+    loud: int                  # first position with |setpoint| above a tenth of the amplitude
+    hold: tuple[int, int]      # positions of the full-amplitude hold
+    k0: int | None = None      # sensor index of timeline position 0 while it played
+    checked: bool = False
+    disturbed: str | None = None
+
+
+class _Timeline:
+    """The setpoints of a live run: each actuator's plan in turn (the other at zero), step
+    by step, each step with its leading zero; disturbed steps appended again."""
+
+    def __init__(self, plan, actuators: tuple[int, ...], fs: float):
+        from twin.ident.plan import Plan
+
+        self.fs = fs
+        self.steps = [(a, st) for a in actuators for st in plan.steps]
+        self.segments = []
+        for a, st in self.steps:
+            _, force, _ = Plan((st,)).to_signal(fs)
+            seg = np.zeros((len(force), 2))
+            seg[:, a - 1] = force
+            self.segments.append(seg)
+        self.entries: list[_Entry] = []
+        pos = 0
+        for j, seg in enumerate(self.segments):
+            self.entries.append(self._entry(j, pos))
+            pos += len(seg)
+        self.cmd = np.concatenate(self.segments)
+        self._starts = [e.start for e in self.entries]
+
+    def _entry(self, j: int, start: int) -> _Entry:
+        a, st = self.steps[j]
+        seg = self.segments[j]
+        loud = start + int(np.argmax(np.abs(seg[:, a - 1]) > 0.1 * st.amplitude_N))
+        ramp = int(round(st.ramp_s * self.fs))
+        return _Entry(j, start, start + len(seg), loud,
+                      (start + 1 + ramp, start + len(seg) - ramp))
+
+    def replay(self, j: int) -> None:
+        entry = self._entry(j, len(self.cmd))
+        self.cmd = np.concatenate([self.cmd, self.segments[j]])
+        self.entries.append(entry)
+        self._starts.append(entry.start)
+
+    def entry_at(self, pos: int) -> _Entry:
+        return self.entries[max(bisect.bisect_right(self._starts, pos) - 1, 0)]
+
+
+class _Collector:
+    """The car's sensor streams a live run needs, on the sensor clock.
+
+    Forces of both actuators (the idle one too: the detection checks it stays idle), the
+    cabin IMU's ax, ay, az, the travel speed and whether someone aborted the car.
+    Sample indices count from the first sample received (any stream); within a stream a
+    batch that continues the previous one within half an interval takes the next index.
+    """
+
+    REQUIRED = ("f1", "f2", "cabin")
+
+    def __init__(self, session, keys: CarKeys, drops: DropLog):
+        self.cond = threading.Condition()
+        self.ref_t0: int | None = None
+        self.dt_ns: int | None = None
+        self.batches: dict[str, list[tuple[int, np.ndarray]]] = {k: [] for k in self.REQUIRED}
+        self._next: dict[str, tuple[int, int]] = {}   # stream -> (next index, next t0)
+        self._end: dict[str, int] = {}
+        self.last_batch_n = 10
+        self.speed_m_s: float | None = None
+        self.abort_seen = False
+        self._first_wall: float | None = None
+        self._first_index: int | None = None
+        self._subs = []
+        streams = [("f1", keys.actuator_state(1), _STATE, [0]),
+                   ("f2", keys.actuator_state(2), _STATE, [0]),
+                   ("cabin", keys.imu("cabin"), _IMU, [0, 1, 2])]
+        for name, key, kind, cols in streams:
+            guard = StreamGuard(key, drops, kind)
+            self._subs.append(session.declare_subscriber(
+                key, lambda sample, n=name, g=guard, c=cols: self._on_data(n, g, c, sample)))
+        tguard = StreamGuard(keys.travel, drops, _TRAVEL)
+        self._subs.append(session.declare_subscriber(
+            keys.travel, lambda sample: self._on_travel(tguard, sample)))
+        self._subs.append(session.declare_subscriber(keys.abort, self._on_abort))
+
+    @property
+    def fs(self) -> float:
+        return 1e9 / self.dt_ns
+
+    def _on_data(self, name, guard, cols, sample) -> None:
+        batch = guard.check(bytes(sample.payload.to_bytes()))
+        if batch is None:
+            return
+        with self.cond:
+            if self.ref_t0 is None:
+                self.ref_t0, self.dt_ns = batch.t0_ns, batch.dt_ns
+            nxt = self._next.get(name)
+            if nxt is not None and abs(batch.t0_ns - nxt[1]) * 2 < self.dt_ns:
+                start = nxt[0]
+            elif nxt is not None:
+                start = nxt[0] + int(round((batch.t0_ns - nxt[1]) / self.dt_ns))
+            else:
+                start = int(round((batch.t0_ns - self.ref_t0) / self.dt_ns))
+            self.batches[name].append((start, batch.data[:, cols].copy()))
+            self._next[name] = (start + batch.n, batch.t0_ns + batch.n * batch.dt_ns)
+            self._end[name] = max(self._end.get(name, start + batch.n), start + batch.n)
+            self.last_batch_n = batch.n
+            if self._first_wall is None and len(self._end) == len(self.REQUIRED):
+                self._first_wall, self._first_index = time.monotonic(), self._common()
+            self.cond.notify_all()
+
+    def _on_travel(self, guard, sample) -> None:
+        batch = guard.check(bytes(sample.payload.to_bytes()))
+        if batch is not None:
+            v = batch.data[:, 1]
+            self.speed_m_s = float(v[np.argmax(np.abs(v))])
+
+    def _on_abort(self, sample) -> None:
+        if bytes(sample.payload.to_bytes()).strip().lower() != b"reset":
+            self.abort_seen = True
+
+    def _common(self) -> int | None:
+        if len(self._end) < len(self.REQUIRED):
+            return None
+        return min(self._end.values())
+
+    def newest(self) -> int | None:
+        """One past the newest sample index every required stream has reached."""
+        with self.cond:
+            return self._common()
+
+    def first_index(self) -> int:
+        """The first sample index every required stream has."""
+        with self.cond:
+            return max(b[0][0] for b in self.batches.values() if b)
+
+    def missing(self) -> list[str]:
+        with self.cond:
+            return [k for k in self.REQUIRED if k not in self._end] + \
+                (["travel"] if self.speed_m_s is None else [])
+
+    def wait_first(self, timeout_s: float, stop: threading.Event) -> int | None:
+        limit = time.monotonic() + timeout_s
+        while time.monotonic() < limit and not stop.is_set():
+            with self.cond:
+                if self._common() is not None:
+                    break
+                self.cond.wait(0.05)
+        # the travel stream comes with the same blocks: a moment for its first batch
+        t_travel = time.monotonic() + 0.2
+        while self.speed_m_s is None and time.monotonic() < t_travel:
+            time.sleep(0.01)
+        return self.newest()
+
+    def wait_newer(self, than: int | None, timeout_s: float) -> int | None:
+        with self.cond:
+            self.cond.wait_for(lambda: self._common() != than, timeout_s)
+            return self._common()
+
+    def speed_estimate(self) -> float:
+        """Sensor time over wall time since the first samples (the emulator's --speed)."""
+        with self.cond:
+            if self._first_wall is None:
+                return 1.0
+            wall = time.monotonic() - self._first_wall
+            sensor = (self._common() - self._first_index) * self.dt_ns * 1e-9
+        if wall < 0.5:
+            return 1.0
+        return float(np.clip(sensor / wall, 0.1, 100.0))
+
+    def window(self, name: str, i0: int, i1: int) -> np.ndarray:
+        """Samples i0 .. i1 - 1 of a stream, NaN where none arrived."""
+        items = self.batches[name]  # appended to only: indexing it needs no lock
+        count = len(items)
+        width = items[0][1].shape[1] if count else 1
+        out = np.full((max(i1 - i0, 0), width), np.nan)
+        for j in range(count - 1, -1, -1):  # newest first; stops at the first before i0
+            start, data = items[j]
+            end = start + len(data)
+            if end <= i0:
+                break
+            a, b = max(start, i0), min(end, i1)
+            if a < b:
+                out[a - i0:b - i0] = data[a - start:b - start]
+        return out
+
+    def close(self) -> None:
+        for sub in self._subs:
+            with contextlib.suppress(Exception):  # the session may be closed already
+                sub.undeclare()
+        self._subs = []
