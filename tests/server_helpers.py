@@ -7,7 +7,6 @@ import contextlib
 import re
 
 import httpx
-
 from test_path_helpers import cleanup, free_port, hub_endpoint, twin
 
 TOKEN = "test-token-0123456789"
@@ -33,7 +32,8 @@ class ServedTwin:
             raise
         text = next(ln for t, ln in self.proc.lines if t == line and "dashboard:" in ln)
         self.dashboard_url = re.search(r"http://\S+", text).group(0)
-        self.url = f"http://127.0.0.1:{self.port}"
+        self.url = self.base = f"http://127.0.0.1:{self.port}"
+        self.token = TOKEN
         self.client = httpx.Client(base_url=self.url, timeout=60.0,
                                    headers={"Authorization": f"Bearer {TOKEN}"})
         self.anonymous = httpx.Client(base_url=self.url, timeout=60.0)
@@ -49,6 +49,9 @@ class ServedTwin:
             with contextlib.suppress(Exception):
                 c.close()
         cleanup(self.proc)
+
+    def log_tail(self, n: int = 40) -> str:
+        return "\n".join(self.proc.stderr.splitlines()[-n:])
 
     def wait_for_car(self, car: str = "rottweil/car1", samples: int = 1000,
                      timeout_s: float = 60.0) -> dict:

@@ -123,7 +123,7 @@ def test_cli_fit_json_and_bad_file(tmp_path, record, truth):
     assert main(["ident", "fit", str(flat), "--json"]) == 2
 
 
-@pytest.mark.parametrize("f_hz", [(4.5, 4.7, 4.9), (5.0, 5.5, 6.0), (5.0, 5.5)])
+@pytest.mark.parametrize("f_hz", [(4.5, 4.7, 4.9), (5.0, 5.5, 6.0), (5.0, 5.5), (5.5,), (5.5, 9.5)])
 def test_short_plans_fit_or_warn_but_never_crash(params, cfg, start_model, f_hz):
     """Few steps near one mode (an identification run from the dashboard): the fit may be
     poor, and says so, but it returns (found by the live runs: overdamped trial modes,

@@ -297,9 +297,12 @@ def test_live_run_fits_the_first_mode(standstill):
     f_meas = np.array(res["responses"][0]["f_hz"])
     assert np.allclose(f_meas, [4.7, 5.5, 6.0], atol=1e-3)
     fitted = res["fitted"][0]
-    assert fitted["actuator"] == 1 and np.allclose(fitted["f_hz"], f_meas)
+    f_fit = np.array(fitted["f_hz"])
+    assert fitted["actuator"] == 1 and len(f_fit) > 100 and np.all(np.diff(f_fit) > 0)
+    at = np.searchsorted(f_fit, f_meas)  # the measured frequencies are on the fitted grid
+    assert np.allclose(f_fit[at], f_meas)
     G = np.array(res["responses"][0]["ay"]) @ [1, 1j]
-    H = np.array(fitted["ay"]) @ [1, 1j]
+    H = (np.array(fitted["ay"]) @ [1, 1j])[at]
     misfit = np.abs(H - G) / np.abs(G)
     c = np.array(res["fit"]["params"]["c_alpha"]) / params[C_KEY][0]
     f1 = res["fit"]["modes"][0]["f_hz"]

@@ -393,8 +393,11 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         def jac_fun(th):
             _, Jd, Jc = evaluate(th, True)
             return np.vstack([Jd, Jc])
-        sol = optimize.least_squares(lambda th: evaluate(th, False), theta0, jac=jac_fun,
-                                     method="lm", x_scale=1.0, max_nfev=cfg["max_nfev"] * 10)
+        sol = _least_squares_bounded_if_needed(lambda th: evaluate(th, False), theta0,
+                                               jac_fun, cfg["max_nfev"] * 10)
+        if sol.status == -99:
+            notes.append(f"the data do not pin the parameters down: searched within a factor "
+                         f"{np.exp(_SEARCH_LOG_RANGE):.0f} of the start")
     theta = sol.x
     r_all = sol.fun
     if extra:
@@ -471,6 +474,29 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     res.extra_ci = extra_ci
     res.wall_s = time.perf_counter() - t_start
     return res
+
+
+_SEARCH_LOG_RANGE = np.log(1e3)  # chosen: a fit that wanders farther has no data to go on
+
+
+def _least_squares_bounded_if_needed(fun, theta0, jac, max_nfev):
+    """Levenberg-Marquardt (fast, unbounded), and when it wanders off (few steps near one
+    mode leave directions unconstrained: exp overflows, NaN) a bounded trust-region run
+    within a factor ``exp(_SEARCH_LOG_RANGE)`` of the start; that one has status -99."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        try:
+            sol = optimize.least_squares(fun, theta0, jac=jac, method="lm", x_scale=1.0,
+                                         max_nfev=max_nfev)
+            if np.all(np.isfinite(sol.fun)) and \
+                    np.max(np.abs(sol.x - theta0)) < _SEARCH_LOG_RANGE:
+                return sol
+        except ValueError:  # NaN or inf met inside the solver
+            pass
+        lo, hi = theta0 - _SEARCH_LOG_RANGE, theta0 + _SEARCH_LOG_RANGE
+        sol = optimize.least_squares(fun, theta0, jac=jac, method="trf", bounds=(lo, hi),
+                                     x_scale=1.0, max_nfev=max_nfev)
+    sol.status = -99
+    return sol
 
 
 def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode | None]:

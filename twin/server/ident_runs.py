@@ -185,6 +185,16 @@ _TRAVEL = wire.KIND_BY_NAME["travel"]
 _COMMAND = wire.KIND_BY_NAME["actuator_command"]
 
 
+FITTED_POINTS = 200  # the fitted curve of the Bode plot: log-spaced points, and the measured
+
+
+def fitted_grid_hz(measured_hz: np.ndarray) -> np.ndarray:
+    """Where to draw the fitted response: a dense log grid a little beyond the measured
+    band (so a resonance between two steps shows), and the measured frequencies."""
+    lo, hi = float(np.min(measured_hz)) / 1.25, float(np.max(measured_hz)) * 1.25
+    return np.unique(np.concatenate([np.geomspace(lo, hi, FITTED_POINTS), measured_hz]))
+
+
 class RunConflict(Exception):  # noqa: N818 (the name the server uses)
     """A live run is already active on that car, or the run is not in the state asked
     for (e.g. adopting a run that is not done). The API answers 409."""
@@ -624,8 +634,9 @@ class IdentRunManager:
             raise _RunAbortedError
         fitted = []
         for r in responses:
-            H = result.model.frf(result.c, result.d, r.f_hz)[:, :, r.actuator - 1]
-            item = {"actuator": r.actuator, "f_hz": r.f_hz.tolist()}
+            f_hz = fitted_grid_hz(r.f_hz)
+            H = result.model.frf(result.c, result.d, f_hz)[:, :, r.actuator - 1]
+            item = {"actuator": r.actuator, "f_hz": f_hz.tolist()}
             for k, ch in enumerate(CHANNELS):
                 item[ch] = np.column_stack([H[:, k].real, H[:, k].imag]).tolist()
             fitted.append(item)

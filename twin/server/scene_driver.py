@@ -19,6 +19,7 @@ class SceneDriver:
         state.params.on_change(self.scene.set_params)
         self.period_s = 1.0 / scene_cfg["update_hz"]
         self.scene_label = None
+        self.logged: set[str] = set()
         self.stop_event = threading.Event()
         self.thread = threading.Thread(target=self._run, name="twin-scene", daemon=True)
         self.thread.start()
@@ -55,8 +56,11 @@ class SceneDriver:
                                           sledge_q=pose.sledge_q, frame_q=pose.x[:3],
                                           forces_N=pose.forces_N,
                                           residual_mps2=pose.residual_mps2))
-            except Exception:  # a drawing error must not stop the live view for good
-                log.exception("3D view update failed")
+            except Exception as exc:  # a drawing error must not stop the live view for good
+                reason = f"{type(exc).__name__}: {exc}"
+                if reason not in self.logged:  # once per reason, not 30 times a second
+                    self.logged.add(reason)
+                    log.exception("3D view update failed (logged once)")
 
     def close(self) -> None:
         self.stop_event.set()

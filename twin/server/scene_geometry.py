@@ -400,6 +400,9 @@ def equivalent_cuboid_m(mass_kg: float, inertia_kgm2, min_edge_m: float) -> np.n
     return np.maximum(np.sqrt(np.clip(sq, 0.0, None)), min_edge_m)
 
 
+CLOSING_RETRIES = 8  # halvings of the drawn scale before drawing the true pose
+
+
 class SceneGeometry:
     """The drawing of one parameter set: the car at a pose, its force arrows, the shaft.
 
@@ -478,8 +481,17 @@ class SceneGeometry:
         frame_q = _vector(frame_q, 3, "frame_q")
         frame_ref = self.reference_frame_q(about)
         scale = self.drawn_scale(sledge_q, frame_q - frame_ref, deflection_scale)
-        sq, fq = scale * sledge_q, frame_ref + scale * (frame_q - frame_ref)
-        stroke, beta, gamma = self.actuator_coordinates(sq, fq)
+        for _ in range(CLOSING_RETRIES):
+            sq, fq = scale * sledge_q, frame_ref + scale * (frame_q - frame_ref)
+            try:
+                stroke, beta, gamma = self.actuator_coordinates(sq, fq)
+                break
+            except InputError:  # the chain cannot close that far out: draw it less scaled
+                scale /= 2
+        else:
+            sq, fq = sledge_q, frame_q
+            stroke, beta, gamma = self.actuator_coordinates(sq, fq)
+            scale = 1.0
         pts = self.points
         sledge = BodyPose(pts["Cs_O"] + sq[:3], rpy_matrix(sq[3:]))
         frame = BodyPose(sledge.point(pts["Cs_to_Bs"]), sledge.rotation @ rpy_matrix(fq))

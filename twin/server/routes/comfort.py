@@ -52,7 +52,10 @@ def live_signals(state, car: str, window_s: float) -> CabinSignals:
 
 
 def report(signals: CabinSignals) -> dict:
-    return analyse(signals, _CONFIG, "auto").to_dict()
+    """The ``twin comfort --json`` object, with the VDI 2057 band limits it was rated by."""
+    out = analyse(signals, _CONFIG, "auto").to_dict()
+    out["vdi2057"] = dict(_CONFIG["vdi2057"])
+    return out
 
 
 @router.get("", responses=NOT_FOUND | INVALID, summary="comfort of a live car")

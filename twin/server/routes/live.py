@@ -155,7 +155,11 @@ def stream_message(car: str, t, measured, predicted, decimation: int, dropped: i
     r = m - p
     return {"car": car.removeprefix("multi/"),
             "t_s": np.round(block_means(t, decimation), 6).tolist(),
-            "measured_mps2": {a: m[:, k].round(6).tolist() for k, a in enumerate(AXES)},
-            "predicted_mps2": {a: p[:, k].round(6).tolist() for k, a in enumerate(AXES)},
-            "residual_mps2": {a: r[:, k].round(6).tolist() for k, a in enumerate(AXES)},
+            "measured_mps2": _axes(m), "predicted_mps2": _axes(p), "residual_mps2": _axes(r),
             "decimation": decimation, "dropped": dropped}
+
+
+def _axes(x: np.ndarray) -> dict[str, list]:
+    """Per axis, rounded to 1e-6 m/s^2; a non-finite value is null (JSON has no NaN)."""
+    return {a: [v if np.isfinite(v) else None for v in x[:, k].round(6).tolist()]
+            for k, a in enumerate(AXES)}
