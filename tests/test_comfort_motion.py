@@ -54,3 +54,20 @@ def test_cumulative_trapezoid_matches_scipy_bit_for_bit():
     ref = integrate.cumulative_trapezoid(y, dx=1e-3, initial=0.0)
     assert np.array_equal(cumulative_trapezoid(y, 1e-3), ref)
     assert cumulative_trapezoid(np.zeros(0), 1e-3).size == 0
+
+
+@pytest.mark.parametrize("window_s", [(0.0, 4.0), (3.5, 9.5)])
+def test_a_window_that_cuts_the_ride_is_vibration_only(window_s):
+    """A live window (or a file) that starts during the cruise has no acceleration
+    phase: the report says so and rates vibration, never an IndexError (a 500)."""
+    from twin.comfort.report import analyse
+    from twin.comfort.sources import CabinSignals
+    from twin.errors import InputError
+    az, fs = ride()  # rest 3 s, accelerate 3 s, cruise 6 s, decelerate, rest
+    part = az[int(window_s[0] * fs):int(window_s[1] * fs)]  # ends in acceleration / cruise
+    sig = CabinSignals(np.zeros_like(part), np.zeros_like(part), part, fs, 0.0, "cut", "csv")
+    report = analyse(sig, load_config())
+    assert report.motion is None and "cuts the ride" in report.motion_note
+    assert report.axes["z"].window == "record" and report.to_dict()["motion"] is None
+    with pytest.raises(InputError, match="cuts the ride"):
+        analyse(sig, load_config(), motion="require")

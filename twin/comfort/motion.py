@@ -167,6 +167,11 @@ def analyse_motion(az_mps2, fs_hz: float, config: dict, t0_s: float = 0.0
     MotionAnalysis or None
         None when no travel is found (no threshold crossing, or a travel shorter than
         ``min_travel_m``).
+
+    Raises
+    ------
+    PartialTravel
+        When the record starts or ends during the ride (a window cut from a live stream).
     """
     c = config
     a = np.asarray(az_mps2, dtype=float)
@@ -272,7 +277,14 @@ def _inner_boundaries(s_dir: np.ndarray, travel: float, margin_m: float
     return int(np.argmax(s_dir >= margin_m)), _last_true(s_dir <= travel - margin_m)
 
 
+class PartialTravel(Exception):  # noqa: N818 (a finding, not a failure)
+    """The record starts or ends during a ride: no acceleration (or deceleration) phase."""
+
+
 def _region(values: np.ndarray, fraction: float) -> tuple[int, int]:
     """First and last index where ``values`` reach ``fraction`` of their maximum."""
+    if values.size == 0 or not values.max() > 0:
+        raise PartialTravel("the record cuts the ride: an acceleration or deceleration "
+                            "phase is missing")
     hits = np.flatnonzero(values >= fraction * values.max())
     return int(hits[0]), int(hits[-1])

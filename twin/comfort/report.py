@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.comfort.motion import MotionAnalysis, analyse_motion
+from twin.comfort.motion import MotionAnalysis, PartialTravel, analyse_motion
 from twin.comfort.sources import CabinSignals
 from twin.comfort.vdi2057 import Perception, perception
 from twin.comfort.vibration import VibrationResult, vibration
@@ -121,7 +121,13 @@ def _motion(signals: CabinSignals, config: dict, motion: str
     """Motion analysis of z as asked by ``motion``, and the report's note about it."""
     if motion == "off":
         return None, "motion not asked (--motion off)"
-    found = analyse_motion(signals.az, signals.fs_hz, config["motion"], signals.t0_s)
+    try:
+        found = analyse_motion(signals.az, signals.fs_hz, config["motion"], signals.t0_s)
+    except PartialTravel as exc:
+        if motion == "require":
+            raise InputError(f"{signals.source}: {exc}; motion values need a whole ride "
+                             "(use --motion auto for vibration only)") from None
+        return None, f"{exc}: vibration over the whole record"
     if found is not None:
         return found, "travel detected"
     note = ("no travel detected (z never leaves its rest level by "

@@ -1,4 +1,4 @@
-"""``twin bench model|comfort|ident|live``: benchmarks that print figures."""
+"""``twin bench model|comfort|ident|live|serve``: benchmarks that print figures."""
 
 from __future__ import annotations
 
@@ -24,6 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     v = bsub.add_parser("live", help="zenoh and twin latency side by side, cars per core")
     live_bench.add_arguments(v)
     v.set_defaults(func=live_bench.report)
+    from twin.server import bench as serve_bench
+    s = bsub.add_parser("serve", help="cars on the bus, twin serve, browser streams: API "
+                                      "latency, drops")
+    serve_bench.add_arguments(s)
+    s.set_defaults(func=serve_bench.report)
 
 
 def _comfort(args: argparse.Namespace) -> int:

@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from numba import njit
+
 from twin.errors import InputError
 from twin.params import Params
 
@@ -126,26 +128,38 @@ class CurrentControlledDrive:
         self._carry_s += dt_s
         nsub = int(self._carry_s / self.T + 1e-9)
         self._carry_s -= nsub * self.T
-        saturated = False
-        for _ in range(nsub):
-            eq, ed = iq_ref - self.i_q, -self.i_d
-            uq = self.kp * eq + self.int_q
-            ud = self.kp * ed + self.int_d
-            mag = math.hypot(uq, ud)
-            if mag > self.u_max:
-                uq, ud = uq * self.u_max / mag, ud * self.u_max / mag
-                saturated = True
-            else:
-                self.int_q += self.ki * self.T * eq
-                self.int_d += self.ki * self.T * ed
-            emf_q = w_r * m.L_H * self.i_d + m.lambda_Vs * w_r
-            emf_d = -w_r * m.L_H * self.i_q
-            gain = (1.0 - self._decay) / m.R_ohm
-            self.i_q = self._decay * self.i_q + gain * (uq - emf_q)
-            self.i_d = self._decay * self.i_d + gain * (ud - emf_d)
-            self.u_q, self.u_d = uq, ud
+        (self.i_q, self.i_d, self.int_q, self.int_d, self.u_q, self.u_d,
+         saturated) = _pi_substeps(self.i_q, self.i_d, self.int_q, self.int_d, self.u_q,
+                                   self.u_d, iq_ref, w_r, nsub, self.kp, self.ki * self.T,
+                                   self.u_max, self._decay, (1.0 - self._decay) / m.R_ohm,
+                                   m.L_H, m.lambda_Vs)
         return DriveState(m.force_constant_N_per_A * self.i_q, self.i_q, self.i_d, self.u_q,
                           self.u_d, saturated)
+
+
+@njit(cache=True, nogil=True)
+def _pi_substeps(i_q, i_d, int_q, int_d, u_q, u_d, iq_ref, w_r, nsub, kp, ki_T, u_max,
+                 decay, gain, L_H, lambda_Vs):
+    """``nsub`` periods of the PI current loop and the RL circuit (compiled: the
+    emulator runs 20 per sample per car)."""
+    saturated = False
+    for _ in range(nsub):
+        eq, ed = iq_ref - i_q, -i_d
+        uq = kp * eq + int_q
+        ud = kp * ed + int_d
+        mag = math.hypot(uq, ud)
+        if mag > u_max:
+            uq, ud = uq * u_max / mag, ud * u_max / mag
+            saturated = True
+        else:
+            int_q += ki_T * eq
+            int_d += ki_T * ed
+        emf_q = w_r * L_H * i_d + lambda_Vs * w_r
+        emf_d = -w_r * L_H * i_q
+        i_q = decay * i_q + gain * (uq - emf_q)
+        i_d = decay * i_d + gain * (ud - emf_d)
+        u_q, u_d = uq, ud
+    return i_q, i_d, int_q, int_d, u_q, u_d, saturated
 
 
 def make_drive(params: Params, kind: str):

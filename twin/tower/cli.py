@@ -31,6 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "--peers) before the first sample (default 0: start at once)")
     e.add_argument("--peers", type=int, default=0, metavar="N",
                    help="with --wait: also wait until N peers are connected")
+    e.add_argument("--cars", type=int, default=1, metavar="N",
+                   help="emulate N cars car1..carN of the tower in this one process, each "
+                        "its own plant (scenario seed + index) and streams (default 1)")
+    e.add_argument("--step-batches", type=int, default=1, metavar="K",
+                   help="with --cars: sensor batches each plant call computes (default 1); "
+                        "more cost less per sample, but commands act once per K batches")
     add_bus_options(e)
     e.set_defaults(func=run_emulate)
     b = sub.add_parser("bridge", help="UDP sensor frames to zenoh, as the tower's bridge")
@@ -61,6 +67,8 @@ def run_emulate(args: argparse.Namespace) -> int:
             raise InputError("--to-file needs --duration S")
         path = write_scenario_csv(scenario, args.duration, args.to_file, params)
         return _report(args, {"csv": str(path), "duration_s": args.duration})
+    if args.cars != 1 or args.step_batches != 1:
+        return run_fleet(args, scenario, params)
     cfg = bus_config(args)
     join = args.join or args.udp is not None
     session = open_session(cfg, is_hub=not join)
@@ -77,6 +85,38 @@ def run_emulate(args: argparse.Namespace) -> int:
         em.close()
         session.close()
     return _report(args, summary)
+
+
+def run_fleet(args: argparse.Namespace, scenario, params) -> int:
+    """``twin emulate --cars N``: N cars in one process (see :class:`Fleet`)."""
+    from twin.tower.emulator import Fleet
+    if args.cars < 1 or args.step_batches < 1:
+        raise InputError("--cars and --step-batches must be at least 1")
+    if args.udp is not None:
+        raise InputError("--udp sends one car's frames to one bridge: not with --cars")
+    cfg = bus_config(args)
+    session = open_session(cfg, is_hub=not args.join)
+    fleet = Fleet(scenario, session, params, cfg.tower, args.cars, args.step_batches)
+    print(f"twin emulate: {fleet.describe()} on {cfg.hub} ({scenario.name})",
+          file=sys.stderr, flush=True)
+    stop = stop_event(None)
+    try:
+        if args.wait > 0:
+            _wait_for_subscribers(session, fleet, args.wait, args.peers, stop)
+        summary = fleet.run(args.duration, args.speed, stop)
+    finally:
+        fleet.close()
+        session.close()
+    _warn_if_behind(summary, fleet.block_s)
+    return _report(args, summary)
+
+
+def _warn_if_behind(summary: dict, block_s: float) -> None:
+    if summary["late_batches"]:
+        print(f"twin emulate: fell behind real time: {summary['late_batches']} batches "
+              f"more than {block_s * 1e3:g} ms late, at worst {summary['behind_s_max']:.3f}"
+              f" s (cpu {summary['cpu_s']:.1f} s in {summary['wall_s']:.1f} s)",
+              file=sys.stderr, flush=True)
 
 
 def _wait_for_subscribers(session, em, wait_s: float, peers: int, stop) -> None:

@@ -166,3 +166,137 @@ class Emulator:
             sub.undeclare()
         for pub in self.publishers.values():
             pub.undeclare()
+
+
+# ---- several cars in one process (``twin emulate --cars N``) -------------------------
+
+def car_names(n_cars: int) -> list[str]:
+    """``car1`` .. ``carN``."""
+    return [f"car{i}" for i in range(1, n_cars + 1)]
+
+
+def car_scenario(scenario: Scenario, index: int) -> Scenario:
+    """The scenario of the car at ``index`` (0-based): its own seed, seed + index, so
+    every car gets its own rails, noise and jitter; car 0 is the single-car emulator's."""
+    if index == 0:
+        return scenario
+    return scenario.with_effects(scenario.effects, seed=scenario.seed + index)
+
+
+def split_block(block: SensorBlock, k0: int, batch: int, plant: TowerPlant
+                ) -> list[SensorBlock]:
+    """A block of several sensor batches (its first sample is sample ``k0``) as the
+    batches the bridge sends, each stamped as if the plant had made it alone."""
+    out = []
+    for j in range(0, len(block.cabin), batch):
+        part = slice(j, j + batch)
+        out.append(SensorBlock(plant.clock.ns((k0 + j) * plant.dt_s), block.dt_ns,
+                               block.cabin[part], block.sledge[part], block.actuator[part],
+                               block.travel[part], block.truth_cabin[part],
+                               block.force_applied[part], block.truth_sledge[part]))
+    return out
+
+
+class Fleet:
+    """``n_cars`` emulated cars (car1..carN of ``tower``) in one process and one zenoh
+    session: each its own plant (scenario seed + index), command channels and
+    publishers, all on the sensor clock's batch period with each car's own jitter.
+
+    ``step_batches`` sensor batches are computed per plant call (1: the single-car
+    emulator's behaviour). More amortize the plant's per-call cost over more samples;
+    the batches are still published one by one at their due times, but commands from
+    the bus are taken up only once per plant call. If the cars cannot keep up with real
+    time, the lateness is measured and reported (``behind_s_max``), never hidden.
+    """
+
+    def __init__(self, scenario: Scenario, session, params, tower: str, n_cars: int,
+                 step_batches: int = 1):
+        if n_cars < 1 or step_batches < 1:
+            raise ValueError("n_cars and step_batches must be >= 1")
+        self.cars = [Emulator(car_scenario(scenario, i), session, None, params, tower, name)
+                     for i, name in enumerate(car_names(n_cars))]
+        self.step_batches = step_batches
+        self.batch = self.cars[0].batch
+        self.block_s = self.batch * self.cars[0].plant.dt_s
+
+    @property
+    def publishers(self) -> dict[str, BatchPublisher]:
+        """Every car's publishers by key (as :attr:`Emulator.publishers` by stream)."""
+        return {p.key: p for em in self.cars for p in em.publishers.values()}
+
+    def describe(self) -> str:
+        keys = self.cars[0].keys
+        last = self.cars[-1].keys.car
+        return keys.base if len(self.cars) == 1 else f"{keys.base}..{last}"
+
+    def _compute(self) -> list[list[SensorBlock]]:
+        """The next ``step_batches`` batches of every car: [car][batch]."""
+        if self.step_batches == 1:
+            return [[em.step_block()] for em in self.cars]
+        return [self._compute_car(em) for em in self.cars]
+
+    def _compute_car(self, em: Emulator) -> list[SensorBlock]:
+        k0 = em.plant.k + 1
+        saved, em.batch = em.batch, self.batch * self.step_batches
+        try:
+            block = em.step_block()
+        finally:
+            em.batch = saved
+        return split_block(block, k0, self.batch, em.plant)
+
+    def _emit_due(self, blocks: list[SensorBlock], due_s: float, speed: float) -> float:
+        """Publish one batch per car at its due time plus the car's jitter; how late
+        the last one went out (s, 0 if on time)."""
+        if speed > 0:
+            dues = [due_s + em.rng.uniform(0, em.jitter_s) for em in self.cars]
+        else:
+            dues = [0.0] * len(self.cars)
+        late = 0.0
+        for i in sorted(range(len(self.cars)), key=dues.__getitem__):
+            delay = dues[i] - time.perf_counter()
+            if delay > 5e-5:
+                time.sleep(delay)
+            elif speed > 0:
+                late = max(late, -delay)
+            self.cars[i].emit(blocks[i])
+        return late
+
+    def run(self, duration_s: float | None, speed: float = 1.0,
+            stop: threading.Event | None = None) -> dict:
+        """Run paced at ``speed`` times real time (0: as fast as possible)."""
+        stop = stop or threading.Event()
+        start, cpu0 = time.perf_counter(), time.process_time()
+        sent_blocks, behind, late_batches = 0, 0.0, 0
+        while not stop.is_set() and not self._done(sent_blocks, duration_s):
+            per_car = self._compute()
+            for j in range(self.step_batches):
+                if stop.is_set() or self._done(sent_blocks, duration_s):
+                    break
+                sent_blocks += 1
+                due = start + sent_blocks * self.block_s / speed if speed > 0 else 0.0
+                late = self._emit_due([blocks[j] for blocks in per_car], due, speed)
+                behind = max(behind, late)
+                late_batches += late > self.block_s
+        return self._summary(sent_blocks, time.perf_counter() - start,
+                             time.process_time() - cpu0, behind, late_batches)
+
+    def _done(self, blocks: int, duration_s: float | None) -> bool:
+        return duration_s is not None and blocks * self.block_s >= duration_s - 1e-9
+
+    def _summary(self, blocks: int, wall_s: float, cpu_s: float, behind_s: float,
+                 late_batches: int) -> dict:
+        cars = {}
+        for em in self.cars:
+            cars[f"{em.keys.tower}/{em.keys.car}"] = {
+                "messages": em.sent, "dropped_by_bridge": em.dropped_by_bridge,
+                "commands_accepted": [c.accepted_batches for c in em.commands],
+                "drops": em.drops.as_dict()}
+        return {"cars_n": len(self.cars), "blocks": blocks, "samples": blocks * self.batch,
+                "messages": sum(em.sent for em in self.cars),
+                "dropped_by_bridge": sum(em.dropped_by_bridge for em in self.cars),
+                "wall_s": wall_s, "cpu_s": cpu_s, "step_batches": self.step_batches,
+                "behind_s_max": behind_s, "late_batches": late_batches, "cars": cars}
+
+    def close(self) -> None:
+        for em in self.cars:
+            em.close()
