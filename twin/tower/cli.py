@@ -74,17 +74,22 @@ def run_emulate(args: argparse.Namespace) -> int:
     session = open_session(cfg, is_hub=not join)
     target = ("127.0.0.1", args.udp) if args.udp is not None else None
     em = Emulator(scenario, session, target, params, cfg.tower, cfg.car)
-    print(f"twin emulate: {em.keys.base} on {cfg.hub} ({scenario.name})", file=sys.stderr,
-          flush=True)
+    summary = _run_until_stopped(args, session, em, em.keys.base, cfg.hub, scenario.name)
+    return _report(args, summary)
+
+
+def _run_until_stopped(args, session, runner, what: str, hub: str, scenario_name: str):
+    """Announce, wait for the subscribers if asked, run until the duration or a signal,
+    and close the emulator (one car or a fleet) and its session."""
+    print(f"twin emulate: {what} on {hub} ({scenario_name})", file=sys.stderr, flush=True)
     stop = stop_event(None)
     try:
         if args.wait > 0:
-            _wait_for_subscribers(session, em, args.wait, args.peers, stop)
-        summary = em.run(args.duration, args.speed, stop)
+            _wait_for_subscribers(session, runner, args.wait, args.peers, stop)
+        return runner.run(args.duration, args.speed, stop)
     finally:
-        em.close()
+        runner.close()
         session.close()
-    return _report(args, summary)
 
 
 def run_fleet(args: argparse.Namespace, scenario, params) -> int:
@@ -97,16 +102,8 @@ def run_fleet(args: argparse.Namespace, scenario, params) -> int:
     cfg = bus_config(args)
     session = open_session(cfg, is_hub=not args.join)
     fleet = Fleet(scenario, session, params, cfg.tower, args.cars, args.step_batches)
-    print(f"twin emulate: {fleet.describe()} on {cfg.hub} ({scenario.name})",
-          file=sys.stderr, flush=True)
-    stop = stop_event(None)
-    try:
-        if args.wait > 0:
-            _wait_for_subscribers(session, fleet, args.wait, args.peers, stop)
-        summary = fleet.run(args.duration, args.speed, stop)
-    finally:
-        fleet.close()
-        session.close()
+    summary = _run_until_stopped(args, session, fleet, fleet.describe(), cfg.hub,
+                                 scenario.name)
     _warn_if_behind(summary, fleet.block_s)
     return _report(args, summary)
 
