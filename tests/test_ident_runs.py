@@ -16,7 +16,9 @@ response gives 0.777), while the fitted first natural frequency meets the plant'
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -326,6 +328,94 @@ def test_live_run_fits_the_first_mode(standstill):
     assert abs(f1 / plant_f1 - 1) < 0.01
     assert 0.70 < c < 0.86   # measured 0.779 (exact free-plant response: 0.777)
     assert np.all(misfit < 0.3)
+
+
+JUMPS_HZ = [5.5, 9.5, 12.0]
+
+
+def measured_steps(r) -> list[float]:
+    return [round(f, 3) for x in (r["result"] or {}).get("responses", []) for f in x["f_hz"]]
+
+
+def test_live_run_with_frequency_jumps_measures_every_step(standstill):
+    """Steps far apart in frequency: every one in the responses. The emulator's drive
+    rings after the ramp in of the 9.5 Hz and 12 Hz steps (measured force 1 to 3 % above
+    its steady amplitude): the detection of steps in the data took that for the hold
+    and dropped both steps (done, with 5.5 Hz alone); the run's own windows keep them."""
+    _, mgr, _, _ = standstill
+    t0 = time.monotonic()
+    run = mgr.start({"car": CAR, "actuator": "1", "frequencies_hz": JUMPS_HZ,
+                     "amplitude_N": 200.0})
+    r = wait_final(mgr, run["id"], 120)
+    wall = time.monotonic() - t0
+    info = r["info"]
+    print(f"\nlive run {JUMPS_HZ} Hz at --speed {SPEED}: {r['status']} in {wall:.1f} s wall, "
+          f"steps measured {measured_steps(r)}, underruns {info.get('underruns')}, replays "
+          f"{info.get('replays')}, largest data gap {info.get('max_data_gap_wall_s')} s wall, "
+          f"windows {[(w['f_hz'], w['amplitude_N']) for w in info.get('windows', [])]}")
+    assert r["status"] == "done", r["error"]
+    assert measured_steps(r) == JUMPS_HZ
+    # the plan's periods: max(8, ceil(2 s x f))
+    assert r["result"]["responses"][0]["n_periods"] == [11, 19, 24]
+    assert sorted(w["f_hz"] for w in info["windows"]) == JUMPS_HZ
+    if info["max_data_gap_wall_s"] < RUN_CFG["min_lead_wall_s"]:  # not overloaded
+        assert info["replays"] == 0 and info["underruns"] == 0, info.get("disturbed")
+
+
+class Staller:
+    """A helper process that stops this process (SIGSTOP) for ``stall_s`` at the given
+    wall times after :meth:`start`, as a loaded machine stalls a server: the tower plays
+    on meanwhile. It always sends SIGCONT after a stop; :meth:`close` ends it."""
+
+    def __init__(self, stall_s: float, at_s: list[float]):
+        self.code = (
+            "import os, signal, time\n"
+            f"pid, t0 = {os.getpid()}, time.monotonic()\n"
+            f"for at in {at_s!r}:\n"
+            "    time.sleep(max(at - (time.monotonic() - t0), 0))\n"
+            "    os.kill(pid, signal.SIGSTOP)\n"
+            f"    time.sleep({stall_s})\n"
+            "    os.kill(pid, signal.SIGCONT)\n")
+        self.p = None
+
+    def start(self):
+        self.p = subprocess.Popen([sys.executable, "-c", self.code])
+
+    def close(self):
+        if self.p is not None:
+            if self.p.poll() is None:
+                self.p.kill()
+            self.p.wait(timeout=5)
+            os.kill(os.getpid(), signal.SIGCONT)  # (a no-op unless it died mid-stall)
+
+
+def test_a_live_run_survives_stalls_of_its_process(standstill):
+    """The server's process stalled 0.8 s (the longest gap measured on the shared test
+    machine) four times during the run, with the default 0.5 s of wall time ahead: the
+    first stall drains the tower's queue (one step played again), then the lead covers
+    the longest stall seen and later ones pass. Before, each stall disturbed a step
+    (replayed at the end, and failed once one was hit twice)."""
+    session, _, params, _ = standstill
+    mgr = IdentRunManager(session, lambda: params, load_config(), None)  # the defaults
+    staller = Staller(0.8, [1.5, 3.5, 5.5, 7.5])
+    try:
+        staller.start()
+        run = mgr.start({"car": CAR, "actuator": "1", "frequencies_hz": JUMPS_HZ,
+                         "amplitude_N": 200.0})
+        r = wait_final(mgr, run["id"], 120)
+    finally:
+        staller.close()
+        mgr.close()
+    info = r["info"]
+    print(f"\nfour 0.8 s stalls at --speed {SPEED}: {r['status']} {r['error'] or ''}, "
+          f"steps measured {measured_steps(r)}, underruns {info.get('underruns')}, replays "
+          f"{info.get('replays')} {info.get('disturbed')}, largest data gap "
+          f"{info.get('max_data_gap_wall_s')} s wall, lead {info.get('lead_samples')} "
+          "samples")
+    assert r["status"] == "done", r["error"]
+    assert measured_steps(r) == JUMPS_HZ
+    assert info["max_data_gap_wall_s"] > 0.7   # the stalls happened
+    assert info["replays"] <= 1
 
 
 def force_watch_run(session, mgr, actuator: int, freqs):

@@ -19,22 +19,30 @@ the tower advance in step). The tower plays one setpoint per sample of its own c
 ignores the batches' times, so the run is paced by the car's sensor clock, never by the
 wall clock: the run subscribes to the car's actuator states, cabin IMU, travel and abort
 keys, and keeps the commands ``lead_s`` of sensor time ahead of the newest sensor sample
-(more when the car's clock runs fast against the wall, see ``min_lead_wall_s``). It works
-the same with the emulator at ``--speed 1`` or 5, and with a real tower.
+(more when the car's clock runs fast against the wall, and at least the longest stall seen
+so far, see ``min_lead_wall_s`` and ``lead_gap_factor``). It works the same with the
+emulator at ``--speed 1`` or 5, and with a real tower.
 
 The measured forces (actuator state, force column) and the cabin IMU's ax, ay, az are
 aligned by sample time (sample index = (t0_ns - first t0_ns) / dt_ns, counted on per
 stream so that the header's rounded interval cannot drift), then
-:func:`twin.ident.correlation.estimate` finds the steps in the data and
-:func:`twin.ident.fit.fit` fits c and d. Progress is the plan position of the newest
-sample measured (a step played again shows its own number; ``replays`` counts them).
+:func:`twin.ident.correlation.estimate` correlates every step over its measurement window
+and :func:`twin.ident.fit.fit` fits c and d. The windows come from the timeline, not from
+the detection of steps in the data that a recording needs: each undisturbed step's plan
+periods after its settle time, where the tower played it (``info["windows"]``). The
+detection takes a step's hold for the periods within 1 % of its largest amplitude, and a
+real drive's measured force rings above its steady amplitude after the ramp in (the
+emulator's by 1 to 3 % at 9 to 12 Hz, near the car's second and third modes), which left
+whole steps out of the responses. Progress is the plan position of the newest sample
+measured (a step played again shows its own number; ``replays`` counts them).
 
 The tower acknowledges nothing, so where it plays the timeline is estimated: from the
-newest sample at the start, then at every step from the measured force's ramp in. A busy
+newest sample at the start, then at every step by matching the measured forces to the
+setpoints around the step's start (normalized cross-correlation, ``ALIGN_CONTEXT_S`` either
+side, the step's ramp in ``align_search_s`` after it has passed). A busy
 machine can still let the tower's queue run dry (it holds the last setpoint, then its
 watchdog ramps): a step whose measured hold is not the commanded steady sine is left out
-of the estimate (its forces zeroed, so the detection skips it) and played again at the
-end, up to ``max_replays`` times.
+of the estimate (no window) and played again at the end, up to ``max_replays`` times.
 
 Commands the tower refuses (car travelling, force or slew limit, an abort by someone
 else) never hang a run: it fails when the car travels (travel stream above
@@ -92,6 +100,13 @@ key                               default   meaning
                                             shared 2-core VM at load 5 to 9: the emulator's
                                             batches arrived with gaps of 0.25 s to 0.76 s
                                             (--speed 5) and 0.33 s (--speed 1)
+``lead_gap_factor``               1.5       and at least this times the longest wait for new
+                                            sensor samples seen so far in the run (wall), so
+                                            that after the first such stall (one underrun,
+                                            one replay) stalls as long are covered; the
+                                            0.5 s alone let 0.7 s stalls dry every step
+``max_lead_wall_s``               2.0       but never more wall time ahead than this (nor
+                                            less than ``min_lead_wall_s``)
 ``command_batch_samples``         10        setpoints per command batch
 ``data_timeout_s``                5.0       wall: wait for the car's first sensor samples
 ``stall_timeout_s``               3.0       wall: fail when no new sensor sample arrives
@@ -108,7 +123,9 @@ key                               default   meaning
                                             on the abort key counts at once)
 ``align_search_s``                3.0       where the tower played a step is looked for this
                                             far either side of the estimate (at most 0.4 of
-                                            the shortest step)
+                                            the shortest step); done once the measured data
+                                            reach this far past ``ALIGN_CONTEXT_S`` (1.5 s)
+                                            after the step's ramp in
 ``disturbance_rtol``              0.05      a step's measured hold that leaves more than this
                                             fraction of the amplitude off a steady sine (or
                                             whose amplitude is off by a fifth) is disturbed:
@@ -159,7 +176,8 @@ from twin.errors import InputError
 log = logging.getLogger("twin.server.ident_runs")
 
 DEFAULTS: dict[str, float | int] = {
-    "lead_s": 0.1, "min_lead_wall_s": 0.5, "command_batch_samples": 10,
+    "lead_s": 0.1, "min_lead_wall_s": 0.5, "lead_gap_factor": 1.5, "max_lead_wall_s": 2.0,
+    "command_batch_samples": 10,
     "data_timeout_s": 5.0, "stall_timeout_s": 3.0, "deadline_factor": 2.0,
     "deadline_margin_s": 30.0, "follow_window_s": 0.5, "follow_ratio": 0.5,
     "follow_min_fraction": 0.3, "standstill_speed_m_s": 0.01, "tail_s": 0.3, "pre_s": 0.2,
@@ -169,8 +187,8 @@ DEFAULTS: dict[str, float | int] = {
     "max_amplitude_N": 800.0,
 }
 _INT_KEYS = {"command_batch_samples", "max_steps", "max_runs_kept", "max_replays"}
-_ZERO_OK = {"min_lead_wall_s", "tail_s", "pre_s", "abort_margin_s", "max_gap_fraction",
-            "follow_min_fraction", "follow_persist_s", "max_replays"}
+_ZERO_OK = {"min_lead_wall_s", "lead_gap_factor", "tail_s", "pre_s", "abort_margin_s",
+            "max_gap_fraction", "follow_min_fraction", "follow_persist_s", "max_replays"}
 
 ACTIVE = ("queued", "running")
 FINAL = ("done", "failed", "aborted")
@@ -185,6 +203,7 @@ _TRAVEL = wire.KIND_BY_NAME["travel"]
 _COMMAND = wire.KIND_BY_NAME["actuator_command"]
 
 
+ALIGN_CONTEXT_S = 1.5  # the setpoints matched either side of a step's start (_align)
 FITTED_POINTS = 200  # the fitted curve of the Bode plot: log-spaced points, and the measured
 
 
@@ -601,11 +620,14 @@ class IdentRunManager:
         run.abort_published = True
 
     # -- estimate and fit ----------------------------------------------------------------
-    def _analyse(self, run: Run, params, f1, f2, Y, fs_hz: float, where: str) -> None:
+    def _analyse(self, run: Run, params, f1, f2, Y, fs_hz: float, where: str,
+                 windows=None) -> None:
+        """Responses and fit; ``windows`` (a live run's, from its timeline) or None: the
+        detection finds the steps in the data (a recording)."""
         from twin.ident.correlation import estimate
         from twin.ident.fit import C_KEY, D_KEY, fit
 
-        responses = estimate(f1, f2, Y, fs_hz, self.ident_cfg["detect"], where)
+        responses = estimate(f1, f2, Y, fs_hz, self.ident_cfg["detect"], where, windows)
         responses = [r for r in responses if r.actuator in run.request.actuators]
         if not responses:
             raise _RunFailedError(f"{where}: no steps of actuator {run.request.actuator} found")
@@ -697,7 +719,6 @@ class IdentRunManager:
             if run.abort_event.is_set():
                 raise _RunAbortedError
             tl = _Timeline(plan, req.actuators, fs)
-            import scipy.ndimage  # noqa: F401 (now: an import while streaming stalls it)
             run.note(plan={"steps": len(tl.steps), "duration_s": round(len(tl.cmd) / fs, 3),
                            "settle_s": plan.steps[0].settle_s})
             for a in req.actuators:
@@ -719,13 +740,13 @@ class IdentRunManager:
                     self._abort_sequence(run, coll)
             if run.abort_event.is_set():
                 raise _RunAbortedError
-            f1, f2, Y = self._measured(run, coll, tl)
+            f1, f2, Y, windows = self._measured(run, coll, tl)
         finally:
             for p in pubs.values():
                 p.undeclare()
             coll.close()
             run.note(drops={f"{k}: {r}": n for (k, r), n in drops.counts.items()})
-        self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}")
+        self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}", windows)
 
     def _plan(self, req: RunRequest, params):
         from twin.ident.plan import Plan, make_plan, slowest_time_constant_s
@@ -755,8 +776,9 @@ class IdentRunManager:
         """Play the timeline paced by the sensor clock.
 
         The tower acknowledges nothing, so where it plays is estimated: at first from the
-        newest sample, then at every step from the measured force's ramp in (the
-        ``k0`` of each entry: the sensor index of timeline position 0). A step whose
+        newest sample, then at every step from the measured forces around its start (the
+        ``k0`` of each entry: the sensor index of timeline position 0, :meth:`_align`).
+        The lead grows to cover the longest stall seen (``lead_gap_factor``). A step whose
         measured force is not the commanded steady sine (the tower's queue ran dry: it
         held the last setpoint, then ramped) is played again at the end, up to
         ``max_replays`` times, and left out of the estimate.
@@ -772,6 +794,7 @@ class IdentRunManager:
         amp_rms = req.amplitude_N / math.sqrt(2)
         shortest = min(st.duration_s for _, st in tl.steps)
         search = max(int(round(min(s["align_search_s"], 0.4 * shortest) * fs)), 1)
+        align_ctx = int(round(ALIGN_CONTEXT_S * fs))
         deadline = time.monotonic() + s["deadline_factor"] * len(tl.cmd) / fs \
             + s["deadline_margin_s"]
         k0 = None
@@ -828,12 +851,17 @@ class IdentRunManager:
                 dry = True
             else:
                 dry = False
-            while next_align < len(tl.entries) and \
-                    played >= tl.entries[next_align].loud + search:
+            while next_align < len(tl.entries) and played >= \
+                    tl.entries[next_align].loud + align_ctx + search:
                 k0 = self._align(run, coll, tl, next_align, k0, search)
                 played = newest - k0
                 next_align += 1
-            lead = max(lead_min, int(s["min_lead_wall_s"] * coll.speed_estimate() * fs))
+            # the wall time ahead covers the longest wait for new samples seen so far:
+            # a process (this one or the tower's) stalled that long drains the queue by
+            # as much, in sensor time, before it can be topped up
+            lead_wall = min(max(s["min_lead_wall_s"], s["lead_gap_factor"] * max_gap),
+                            max(s["max_lead_wall_s"], s["min_lead_wall_s"]))
+            lead = max(lead_min, int(lead_wall * coll.speed_estimate() * fs))
             if lead != run.info.get("lead_samples"):
                 run.note(lead_samples=lead)
             while sent < n_total and sent < played + lead:
@@ -903,26 +931,42 @@ class IdentRunManager:
                 return
 
     def _align(self, run, coll, tl: _Timeline, i: int, k0: int, search: int) -> int:
-        """Where the tower played entry ``i``: the first measured sample above a tenth of
-        the amplitude after the envelope's low between the steps (unambiguous, unlike
-        the sine's phase), against the same sample of the setpoints. Sets the entry's
-        ``k0``; returns the ``k0`` to go on with."""
+        """Where the tower played entry ``i``: the shift, within ``search`` samples of the
+        estimate ``k0``, that best matches the measured forces to the setpoints from
+        ``ALIGN_CONTEXT_S`` before the entry's start to as long after its ramp in (the
+        largest normalized cross-correlation). The frequency change between the steps and
+        the ramps make it unambiguous, unlike one sine's phase; and a dropout of the
+        previous step (the tower's queue ran dry: watchdog ramp, then zero) cannot pose
+        as the low between the steps, as it did for the envelope's low used before (the
+        estimate jumped by seconds, and the step, played well, was checked at the wrong
+        place: "disturbed", played again). Sets the entry's ``k0``; returns the ``k0``
+        to go on with."""
         e = tl.entries[i]
-        a, st = tl.steps[e.step]
-        f_low = st.f_hz if i == 0 else min(st.f_hz, tl.steps[tl.entries[i - 1].step][1].f_hz)
-        lo = max(k0 + e.start - search, coll.first_index())
-        f = np.nan_to_num(coll.window(f"f{a}", lo, k0 + e.loud + search)[:, 0])
+        ctx = int(round(ALIGN_CONTEXT_S * tl.fs))
+        p0, p1 = max(e.start - ctx, 0), min(e.loud + ctx, len(tl.cmd))
+        # shifts d: timeline position p played at sensor index k0 + d + p (the first
+        # entry's earliest shifts may reach before the first sample received)
+        d_lo = max(-search, coll.first_index() - (k0 + p0))
         e.k0 = k0
-        if f.size == 0:
+        if d_lo > search:
             return k0
-        from scipy.ndimage import maximum_filter1d  # imported before the stream began
-        env = maximum_filter1d(np.abs(f), size=max(int(math.ceil(tl.fs / f_low)), 1))
-        bottom = int(np.argmin(env))
-        loud = np.flatnonzero(np.abs(f[bottom:]) > 0.1 * st.amplitude_N)
-        if loud.size == 0:
+        n = search - d_lo + 1
+        dot, m2, c2 = np.zeros(n), np.zeros(n), 0.0
+        for a in run.request.actuators:
+            c = tl.cmd[p0:p1, a - 1]
+            m = np.nan_to_num(coll.window(f"f{a}", k0 + p0 + d_lo, k0 + p1 + search)[:, 0])
+            dot += np.correlate(m, c, mode="valid")
+            cum = np.concatenate([[0.0], np.cumsum(m * m)])
+            m2 += cum[len(c):] - cum[:n]
+            c2 += float(c @ c)
+        # normalized: a plain correlation would rather lay the quiet ramp in over the
+        # loud hold that follows it
+        score = dot / np.sqrt(np.maximum(m2 * c2, 1e-300))
+        best = int(np.argmax(score))
+        if score[best] < 0.5:  # the measured forces do not look like the setpoints
             e.disturbed = e.disturbed or "no force measured at its start"
             return k0
-        e.k0 = lo + bottom + int(loud[0]) - e.loud
+        e.k0 = k0 + d_lo + best
         if i == 0:
             run.note(start_correction_samples=e.k0 - k0)
         return e.k0
@@ -1010,8 +1054,8 @@ class IdentRunManager:
                         "force_at_reset_N": forces() if cur is not None else {}})
 
     def _measured(self, run: Run, coll: _Collector, tl: _Timeline):
-        """Forces and cabin IMU over the run, aligned; disturbed entries' forces zeroed
-        (the detection then skips them); gaps bridged linearly."""
+        """Forces and cabin IMU over the run, aligned, gaps bridged linearly; and the
+        measurement windows of the steps played undisturbed (:meth:`_windows`)."""
         s = self.settings
         fs = tl.fs
         ends = [e.k0 + e.end for e in tl.entries if e.k0 is not None]
@@ -1035,15 +1079,48 @@ class IdentRunManager:
                 c = c.copy()
                 c[bad] = np.interp(np.flatnonzero(bad), good, c[good])
             out.append(c)
-        for j, e in enumerate(tl.entries):
-            if e.disturbed and e.k0 is not None:
-                nxt = tl.entries[j + 1] if j + 1 < len(tl.entries) else None
-                stop = nxt.k0 + nxt.start if nxt is not None and nxt.k0 is not None \
-                    else e.k0 + e.end
-                a, b = max(e.k0 + e.start - i0, 0), max(min(stop - i0, i1 - i0), 0)
-                out[0][a:b] = 0.0
-                out[1][a:b] = 0.0
-        return out[0], out[1], np.column_stack(out[2:])
+        f1, f2, Y = out[0], out[1], np.column_stack(out[2:])
+        windows = self._windows(run, tl, (f1, f2), i0)
+        return f1, f2, Y, windows
+
+    def _windows(self, run: Run, tl: _Timeline, forces, i0: int) -> list:
+        """The measurement window of every entry played undisturbed, from the timeline
+        where the tower played it (its ``k0``): the plan's ``n_periods`` whole periods
+        after the settle time and the spare period of its hold, ``guard_periods`` before
+        the ramp out; indices into the measured arrays, which start at sensor index i0.
+
+        Not the detection's windows (:func:`twin.ident.correlation.find_windows`): that
+        one takes a step's hold for the longest run of periods within ``amplitude_rtol``
+        of the largest, settling included, and a real drive's measured force settles too
+        (the emulator's at 9 to 12 Hz rings 1 to 3 % above its steady amplitude after
+        the ramp in), so whole steps went missing from the responses. The live run
+        knows its steps; the disturbance check has tested each hold for a steady sine.
+        """
+        from twin.ident.correlation import Window, _check_one_at_a_time
+
+        fs = tl.fs
+        n = len(forces[0])
+        windows = []
+        for e in tl.entries:
+            if e.disturbed or e.k0 is None:
+                continue
+            a, st = tl.steps[e.step]
+            period = fs / st.f_hz
+            start = e.k0 - i0 + e.hold[0] + int(round(st.settle_s * fs + period))
+            stop = start + int(round(st.n_periods * period))
+            if start < 0 or stop > min(n, e.k0 - i0 + e.hold[1]):
+                continue  # (not measured: cannot happen for an entry checked)
+            u = forces[a - 1][start:stop]
+            amp = float(np.sqrt(2) * np.std(u))
+            windows.append(Window(a, st.f_hz, start, st.n_periods, stop, amp))
+        windows.sort(key=lambda w: w.start)
+        run.note(windows=[{"actuator": w.actuator, "f_hz": w.f_hz, "start_s":
+                           round(w.start / fs, 3), "n_periods": w.n_periods,
+                           "amplitude_N": round(w.amplitude_N, 2)} for w in windows])
+        # the idle actuator must stay idle (the detection's check, on these windows)
+        _check_one_at_a_time(windows, forces, self.ident_cfg["detect"],
+                             f"car {run.request.car}")
+        return windows
 
 
 @dataclass
