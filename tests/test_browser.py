@@ -252,6 +252,24 @@ def test_3d_view_renders(page, server):
     page.console.assert_clean()
 
 
+def test_a_recording_plays_back_in_the_3d_view(page, server):
+    """Record the bus (over the API), then play it from the recordings table."""
+    assert server.client.post("/api/recordings/start",
+                              json={"name": "for-3d.mcap"}).status_code == 201
+    time.sleep(2.0)
+    assert server.client.post("/api/recordings/stop").status_code == 200
+    open_dashboard(page, server, "recordings")
+    page.click("#rec-table tr[data-name='for-3d.mcap'] button[data-play]")
+    page.wait_for_selector("#scene-mode[data-mode=playback]", timeout=30_000)
+    assert "for-3d.mcap" in page.text_content("#scene-mode")
+    scene = server.anonymous.get("/api/scene").json()
+    assert scene["mode"] == "playback" and scene["recording"] == "for-3d.mcap"
+    page.click("#scene-live")
+    page.wait_for_selector("#scene-mode[data-mode=live]")
+    assert server.anonymous.get("/api/scene").json()["mode"] == "live"
+    page.console.assert_clean()
+
+
 def test_comfort_panel_live_and_upload(page, server):
     open_dashboard(page, server, "comfort")
     car = page.locator("#car-list li[data-car]").first.get_attribute("data-car")

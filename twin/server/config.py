@@ -11,7 +11,7 @@ SCHEMA: dict[str, dict[str, type]] = {
     "http": {"host": str, "port": int, "token": str, "max_upload_bytes": int},
     "viser": {"host": str, "port": int},
     "live": {"cars": str, "buffer_s": float, "stream_rate_hz": float,
-             "stream_period_s": float, "stream_queue": int},
+             "stream_period_s": float},
     "storage": {"data_dir": str},
     "embedded": {"emulator": bool, "scenario": str, "emulator_speed": float},
     "scene": {},

@@ -5,6 +5,7 @@ import { api, get, upload, emit, on } from "./api.js";
 import { $, $$, el, fmtBytes, fmtDuration, fmtUtc, showError, showOk, clearMsg, every, toast } from "./util.js";
 import { rateRecording } from "./comfort.js";
 import { showTab } from "./tabs.js";
+import { playRecording } from "./scene.js";
 
 let recordings = [];
 let active = { active: false };
@@ -24,13 +25,19 @@ function row(r) {
   del.addEventListener("click", () => remove(r.name));
   const rate = el("button", { type: "button", class: "link small", dataset: { comfort: r.name } }, "comfort");
   rate.addEventListener("click", () => { showTab("comfort"); rateRecording(r.name); });
+  const actions = [dl, " ", rate, " ", del];
+  if (r.format === "mcap") {
+    const play = el("button", { type: "button", class: "link small", dataset: { play: r.name } }, "3D");
+    play.addEventListener("click", () => { showTab("scene"); playRecording(r.name); });
+    actions.splice(2, 0, " ", play);
+  }
   return el("tr", { dataset: { name: r.name } },
     el("td", { class: "key" }, r.name),
     el("td", {}, r.format || ""),
     el("td", { class: "num" }, fmtBytes(r.size_bytes)),
     el("td", { class: "small" }, fmtUtc(r.created_utc)),
     el("td", { class: "num" }, fmtDuration(r.duration_s)),
-    el("td", {}, dl, " ", rate, " ", del));
+    el("td", {}, ...actions));
 }
 
 export async function refreshRecordings() {

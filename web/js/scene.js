@@ -31,6 +31,7 @@ async function load() {
     $("#scene-open").href = url;
     if (s.car) $("#scene-car").value = s.car;
     if (typeof s.deflection_scale === "number") $("#scene-scale").value = s.deflection_scale;
+    showMode(s);
     loaded = true;
   } catch (e) {
     showError(err, e, "3D view: ");
@@ -52,7 +53,39 @@ async function apply(ev) {
   }
 }
 
+function showMode(s) {
+  const playback = s.mode === "playback";
+  const mode = $("#scene-mode");
+  mode.dataset.mode = s.mode || "";
+  mode.textContent = playback ? `playing back ${s.recording} (use the timeline in the view)`
+    : "live";
+  $("#scene-live").hidden = !playback;
+}
+
+/** Play a stored MCAP recording in the 3D view: the server runs the twin over it. */
+export async function playRecording(name) {
+  const err = $("#scene-error");
+  clearMsg(err);
+  try {
+    const s = await api("POST", "/api/scene", { json: { recording: name } });
+    showMode(s);
+    toast(`3D view: playing back ${name}`, "ok");
+  } catch (e) {
+    showError(err, e, `play ${name}: `);
+  }
+}
+
+async function backToLive() {
+  const err = $("#scene-error");
+  try {
+    showMode(await api("POST", "/api/scene", { json: { mode: "live" } }));
+  } catch (e) {
+    showError(err, e, "3D view: ");
+  }
+}
+
 export function initScene() {
   $("#scene-form").addEventListener("submit", apply);
+  $("#scene-live").addEventListener("click", backToLive);
   on("tab", (tab) => { if (tab === "scene" && !loaded) load(); });
 }

@@ -23,6 +23,7 @@ router = APIRouter(tags=["live"])
 
 AXES = ("ax", "ay", "az")
 STREAM_BACKLOG_S = 2.0  # a new browser stream starts with this much history
+CAR_APPEAR_WAIT_S = 10.0  # a stream may be opened for a car just before its data arrive
 
 
 @router.get("/api/health", summary="is the server up")
@@ -116,14 +117,15 @@ def load_recording(state, name: str, car: str | None) -> None:
 
 @router.websocket("/api/stream")
 async def stream(ws: WebSocket, car: str = Query(...),
-                 rate_hz: float = Query(50.0, gt=0, le=1000)) -> None:
+                 rate_hz: float | None = Query(None, gt=0, le=1000)) -> None:
     """Measured and predicted cabin IMU specific force and the residual of one car,
-    block means of ``decimation`` samples, about every ``[live] stream_period_s``."""
+    block means of ``decimation`` samples (``rate_hz``, default ``[live]
+    stream_rate_hz``), about every ``[live] stream_period_s``."""
     state = ws.app.state.twin
     await ws.accept()
     period_s = state.config["live"]["stream_period_s"]
     buf = None
-    for _ in range(int(10.0 / period_s)):  # the car may appear on the bus a bit later
+    for _ in range(int(CAR_APPEAR_WAIT_S / period_s)):
         try:
             buf = state.hub.car(car)
             break
@@ -132,6 +134,7 @@ async def stream(ws: WebSocket, car: str = Query(...),
     if buf is None:
         await ws.close(code=4404, reason=f"no car {car!r} on the bus")
         return
+    rate_hz = rate_hz or state.config["live"]["stream_rate_hz"]
     decimation = max(1, int(round(buf.fs_hz / rate_hz)))
     cursor = max(0, buf.total - int(STREAM_BACKLOG_S * buf.fs_hz))
     dropped = 0
