@@ -21,6 +21,7 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,7 @@ from twin.live.car import CarTwin
 
 log = logging.getLogger("twin.live")
 
+LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
                  "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
                  "travel": "travel"}
@@ -48,7 +50,8 @@ class CarRuntime:
     pub_resid: BatchPublisher
     pub_health: object
     guards: dict = field(default_factory=dict)
-    latencies_s: list = field(default_factory=list)
+    # the health's latency figures cover the newest outputs; a day-long run stays bounded
+    latencies_s: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))
     last_arrival_s: float = 0.0
     newest_sensor_ns: int = 0
     processed_ns: int = 0
@@ -172,7 +175,7 @@ class LiveTwin:
         self.queue.put(swap)
 
     def health(self, rt: CarRuntime) -> dict:
-        lat = np.array(rt.latencies_s[-2000:]) if rt.latencies_s else np.zeros(1)
+        lat = np.array(rt.latencies_s) if rt.latencies_s else np.zeros(1)
         al = rt.twin.aligner
         return {
             "car": rt.keys.base, "samples": rt.twin.health.samples, "outputs": rt.outputs,

@@ -15,6 +15,7 @@ from twin.server.recordings import RecordingStore
 
 log = logging.getLogger("twin.server")
 
+SHUTDOWN_DRAIN_S = 2.0  # the live twin's queue worked off at most this long on stop
 DEFAULT_RECORD_KEYS = ["multi/**", "twin/*/*/predicted/**", "twin/*/*/residual/**"]
 
 
@@ -44,10 +45,11 @@ class ServerState:
         return time.monotonic() - self.started_s
 
     def close(self) -> None:
-        for part in (self.ident, self.live):
+        # a server that stops need not work off a backlog (a recording would)
+        for part, kwargs in ((self.ident, {}), (self.live, {"drain_s": SHUTDOWN_DRAIN_S})):
             if part is not None:
                 try:
-                    part.close()
+                    part.close(**kwargs)
                 except Exception:  # a failing part must not keep the others open
                     log.exception("closing %s", type(part).__name__)
         if self.recordings.active is not None:
