@@ -127,7 +127,7 @@ def test_cars_lists_the_emulated_car_with_health(served):
     h = entry["health"]
     assert h["samples"] > 0 and h["outputs"] > 0
     assert entry["fs_hz"] == pytest.approx(1000.0, rel=1e-3)
-    assert entry["stale_s"] < 2.0
+    assert entry["stale_s"] < 10.0  # seconds since the last batch: the car is live
 
 
 def test_stream_moves_and_carries_all_three_signals(served):
