@@ -42,7 +42,12 @@ P_GUIDE_D = 127
 P_PROP_K = 128
 P_PROP_D = 129
 P_MASS_TOTAL = 130
-N_P = 131
+# effects the tower emulator's plant switches on (twin.tower.plant); the twin leaves them
+# at 0, where the model is the paper's (bit for bit)
+P_C3 = 131          # 3: cubic stiffness coefficient of the bearing, kappa_i (1/rad^2)
+P_FRICTION_T = 134  # 3: Coulomb friction torque of the bearing, T_c,i (N m)
+P_FRICTION_W = 137  # 3: its smoothing rate w_i (rad/s), used only where T_c,i != 0
+N_P = 140
 
 # ---- input vector U (one sample) --------------------------------------------------
 U_F = 0             # f1, f2 (N)
@@ -133,5 +138,8 @@ def pack_params(params: Params) -> np.ndarray:
     P[P_PROP_K] = v["propulsion.k_z_N_per_m"]
     P[P_PROP_D] = v["propulsion.d_z_Ns_per_m"]
     P[P_MASS_TOTAL] = masses[0] + masses[1] + 2 * (masses[2] + masses[3])
+    P[P_C3:P_C3 + 3] = 0.0            # the paper's linear bearing, no friction
+    P[P_FRICTION_T:P_FRICTION_T + 3] = 0.0
+    P[P_FRICTION_W:P_FRICTION_W + 3] = 0.0
     assert np.isfinite(P).all(), "parameter layout has a gap"
     return P

@@ -22,6 +22,18 @@ gravity plus the travel acceleration of O, the bearing's torsional springs and d
 the actuator forces ``-f_i dl_i/dq``, and in the free variant the guide rollers and the
 propulsion's hold in z. All vectors below are in O axes unless named otherwise.
 
+The bearing torque on each Cardan coordinate q_j of bc (j = alpha_b, beta_b, gamma_b)
+is, in Q of eq. (3)::
+
+    T_j = -c_j q_j (1 + kappa_j q_j^2) - d_j q_j' - T_c,j tanh(q_j' / w_j)
+
+The paper's bearing is the linear spring and damper (kappa = T_c = 0, the parameter
+array's default, so the twin is unchanged). The tower emulator's plant may switch on a
+cubic stiffness (``stiffness_nonlinearity``: kappa_j = k3 / q_ref^2, hardening for
+k3 > 0) and a smoothed Coulomb friction (``friction``: torque T_c,j, smoothing rate
+w_j); the potential energy of eq. (4)'s energy outputs then holds the cubic spring's
+c_j (q_j^2 / 2 + kappa_j q_j^4 / 4); friction only dissipates.
+
 Rotations are Cardan x-y-z, R = Rx Ry Rz; the bc rotation is relative to the sledge
 about B_s, each actuator's Ry(beta_i) Rz(gamma_i) relative to bc about B_ei, and the
 stroke l_i slides the active part along the actuator's x axis.
@@ -294,10 +306,18 @@ def evaluate(free, x, U, P, J, G, Bw, M, rhs, qdd, xdot, Y, want_y, assemble_onl
         a0_Pi = add(add(a0_Bs, cross(wd0_b, r_pi)), rigid(w_b, r_pi))
         point_jacobian(J, J_V_PIMU, J_V_BS, J_W_B, r_pi, n)
 
+    # bearing B_s: torsional spring and damper on each Cardan coordinate (part of Q in
+    # eq. 3), with the emulator's effects (zero in the twin, which then is the paper's):
+    # T_j = -c_j q_j (1 + kappa_j q_j^2) - d_j q_j' - T_c,j tanh(q_j' / w_j)
     for j in range(3):
         c = P[L.P_C + j]
-        rhs[o + j] -= c * qb[j] + P[L.P_D + j] * qbd[j]
-        e_pot += 0.5 * c * qb[j] * qb[j]
+        kappa = P[L.P_C3 + j]
+        q2 = qb[j] * qb[j]
+        rhs[o + j] -= c * qb[j] * (1.0 + kappa * q2) + P[L.P_D + j] * qbd[j]
+        e_pot += 0.5 * c * qb[j] * qb[j] + 0.25 * c * kappa * q2 * q2
+        t_c = P[L.P_FRICTION_T + j]
+        if t_c != 0.0:  # Coulomb friction, smoothed: dissipative, no potential
+            rhs[o + j] -= t_c * math.tanh(qbd[j] / P[L.P_FRICTION_W + j])
 
     # ---- actuators: closing condition (eq. 1) and their two bodies --------------------
     for i in range(2):

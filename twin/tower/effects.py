@@ -1,7 +1,9 @@
 """Unmodelled effects the emulator's plant can switch on (the twin does not know them).
 
-Each effect acts where it would on the tower: on the force the actuators apply, or on
-what a sensor reads. They are applied block by block with state carried over.
+Each effect acts where it would on the tower: on the force the actuators apply, on what
+a sensor reads, or (the bearing's stiffness nonlinearity and friction) inside the
+mechanics, through the plant model's parameter array. They are applied block by block
+with state carried over.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
+from twin.model import layout as L
 from twin.model.layout import rpy_matrix
 
 
@@ -93,7 +96,35 @@ class ActuatorLag:
         return float(self.state[i])
 
 
+def set_bearing_effects(P: np.ndarray, effects: dict) -> None:
+    """Switch the effects inside the mechanics on in a model's parameter array ``P``
+    (the plant's free-sledge model; the twin never calls this). The bearing torque on
+    each Cardan coordinate q_j of the frame (twin.model.multibody, Q of eq. 3) becomes
+    -c_j q_j (1 + kappa_j q_j^2) - d_j q_j' - T_c,j tanh(q_j' / w):
+
+    ``stiffness_nonlinearity``
+        kappa_j = cubic_ratio_j / reference_rad^2: at |q_j| = reference_rad the spring's
+        secant stiffness is (1 + cubic_ratio_j) c_j, its tangent stiffness
+        (1 + 3 cubic_ratio_j) c_j; q_j is the Cardan angle itself, so a static preload
+        (gravity holds beta_b near 0.8 mrad) moves the operating point too. A softening
+        spring (cubic_ratio_j < 0) loses its tangent stiffness at
+        |q_j| = reference_rad / sqrt(-3 cubic_ratio_j): keep the motion well inside.
+    ``friction``
+        T_c,j = torque_Nm_j, w = smoothing_rad_s (the tanh is within 1 % of the sign
+        above 2.6 w).
+    """
+    nl = effects.get("stiffness_nonlinearity")
+    if nl is not None:
+        P[L.P_C3:L.P_C3 + 3] = np.asarray(nl["cubic_ratio"], float) / nl["reference_rad"] ** 2
+    fr = effects.get("friction")
+    if fr is not None:
+        P[L.P_FRICTION_T:L.P_FRICTION_T + 3] = fr["torque_Nm"]
+        P[L.P_FRICTION_W:L.P_FRICTION_W + 3] = fr["smoothing_rad_s"]
+
+
 def build_effects(effects: dict, fs_hz: float) -> dict:
+    """The effects that act on forces or sensor readings, by name (the bearing's act in
+    the model: :func:`set_bearing_effects`)."""
     out = {}
     for name, p in effects.items():
         if name == "structural_mode":

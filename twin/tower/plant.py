@@ -17,7 +17,7 @@ from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.model.pmlsm import make_drive
 from twin.sim.stepper import Stepper
-from twin.tower.effects import build_effects
+from twin.tower.effects import build_effects, set_bearing_effects
 from twin.tower.rail import RailProfiles
 from twin.tower.ride import RidePlan
 from twin.tower.scenario import Scenario
@@ -50,6 +50,7 @@ class TowerPlant:
         self.dt_s = 1.0 / self.fs_hz
         rng = np.random.default_rng(scenario.seed)
         self.model = CarModel(self.params, "free")
+        set_bearing_effects(self.model.P, scenario.effects)  # before the equilibrium
         self.stepper = Stepper(self.model, self.dt_s)
         self.drives = [make_drive(self.params, scenario["plant"]["drive"]) for _ in range(2)]
         rail = scenario["rail"]

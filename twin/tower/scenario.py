@@ -20,6 +20,7 @@ SCENARIO_SCHEMA = "multi-twin.scenario.v1"
 
 # section -> key -> (type, check)
 NUM, INT, STR, VEC3, LIST = "num", "int", "str", "vec3", "list"
+AXES = "axes"  # per bearing axis (alpha_b, beta_b, gamma_b): one number for all, or three
 SCHEMA: dict[str, dict[str, str]] = {
     "car": {"tower": STR, "car": STR},
     "plant": {"drive": STR},
@@ -41,10 +42,17 @@ EFFECTS: dict[str, dict[str, str]] = {
     "delay": {"stream": STR, "delay_s": NUM},
     "force_ripple": {"amplitude": NUM, "period_m": NUM, "phase_rad": NUM},
     "actuator_lag": {"bandwidth_hz": NUM},
+    # bearing torque -c q (1 + cubic_ratio (q / reference_rad)^2) per Cardan axis:
+    # cubic_ratio > 0 hardens, < 0 softens (twin.model.multibody)
+    "stiffness_nonlinearity": {"cubic_ratio": AXES, "reference_rad": NUM},
+    # Coulomb friction at the bearing, -torque_Nm tanh(q' / smoothing_rad_s) per axis
+    "friction": {"torque_Nm": AXES, "smoothing_rad_s": NUM},
 }
 NON_NEGATIVE = {"accel_noise_m_s2", "gyro_noise_rad_s", "accel_lsb_m_s2", "gyro_lsb_rad_s",
                 "force_noise_N", "jitter_ms", "dropout_probability", "roughness_m",
-                "amplitude_N", "start_s", "zeta", "delay_s", "amplitude", "phase_rad"}
+                "amplitude_N", "start_s", "zeta", "delay_s", "amplitude", "phase_rad",
+                "torque_Nm"}
+SIGNED = {"clock_offset_s", "clock_drift_ppm", "gain", "cubic_ratio"}
 
 
 @dataclass
@@ -126,8 +134,7 @@ def _check(where: str, key: str, kind: str, value: Any) -> Any:
             raise bad("must be a number")
         if leaf in NON_NEGATIVE and value < 0:
             raise bad("must be >= 0")
-        if leaf not in NON_NEGATIVE and leaf not in ("clock_offset_s", "clock_drift_ppm",
-                                                     "gain") and value <= 0:
+        if leaf not in NON_NEGATIVE and leaf not in SIGNED and value <= 0:
             raise bad("must be > 0")
         return float(value)
     if kind == VEC3:
@@ -135,6 +142,11 @@ def _check(where: str, key: str, kind: str, value: Any) -> Any:
                 or not all(isinstance(v, (int, float)) for v in value)):
             raise bad("must be a list of three numbers")
         return [float(v) for v in value]
+    if kind == AXES:
+        values = value if isinstance(value, list) else [value] * 3
+        if len(values) != 3:
+            raise bad("must be a number or a list of three (alpha_b, beta_b, gamma_b)")
+        return [_check(where, key, NUM, v) for v in values]
     if kind == LIST:
         if not isinstance(value, list):
             raise bad("must be a list")
