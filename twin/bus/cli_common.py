@@ -26,8 +26,22 @@ def bus_config(args: argparse.Namespace) -> BusConfig:
 def stop_event(duration_s: float | None) -> threading.Event:
     """Set on SIGINT or SIGTERM, or after ``duration_s``."""
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    set_on_signals(stop)
     if duration_s is not None:
         threading.Timer(duration_s, stop.set).start()
     return stop
+
+
+def set_on_signals(event: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``event``.
+
+    The handler hands the ``set`` to a new thread: a handler runs on the main thread
+    between two bytecodes, possibly inside ``event.set()`` itself (a second SIGTERM
+    during the first one's ``set``, as a stopping parent and its death signal send),
+    and ``Event.set`` takes a lock that is not reentrant: done on the main thread, that
+    deadlocks the process for good.
+    """
+    def handler(signum, frame):
+        threading.Thread(target=event.set, name="twin-stop", daemon=True).start()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)

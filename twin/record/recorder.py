@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import signal
 import sys
 import threading
 import time
@@ -25,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from twin.bus import wire
+from twin.bus.cli_common import set_on_signals
 from twin.bus.stream import DropLog
 from twin.errors import InputError
 from twin.record import mcap_io
@@ -171,19 +171,11 @@ def _check_keyexpr(k: str) -> None:
         raise InputError(f"--keys {k!r}: not a valid key expression ({exc})") from None
 
 
-def install_stop_signals(event: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``event`` (so the file is finished, not torn)."""
-    def handler(signum, frame):
-        event.set()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
-
 def run_cli(args) -> int:
     from twin.bus.session import load_bus_config
     cfg = load_bus_config(args.bus).with_hub(args.hub)
     stop = threading.Event()
-    install_stop_signals(stop)
+    set_on_signals(stop)  # so the file is finished, not torn
     logging.basicConfig(level=logging.WARNING, format="twin record: %(message)s")
 
     def ready():

@@ -22,7 +22,6 @@ By default only the tower side (``multi/**``) is replayed: the twin's own output
 
 from __future__ import annotations
 
-import signal
 import struct
 import sys
 import threading
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.bus import wire
+from twin.bus.cli_common import set_on_signals
 from twin.errors import InputError
 from twin.record import mcap_io
 
@@ -194,10 +194,7 @@ def run_cli(args) -> int:
     cfg = load_bus_config(args.bus).with_hub(args.hub)
     stop = threading.Event()
 
-    def handler(signum, frame):
-        stop.set()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    set_on_signals(stop)
     passes = args.passes if args.passes is not None else (None if args.loop else 1)
     summary = replay(args.file, cfg, args.speed, passes, args.keys, not args.join,
                      args.wait, stop, log=lambda s: print(f"twin replay: {s}",
