@@ -96,3 +96,20 @@ def test_nan_named(cfg):
     Y[100, 1] = np.nan
     with pytest.raises(InputError, match="ay.*not finite"):
         estimate(force, np.zeros_like(force), Y, FS, dict(cfg["detect"], settle_s=1.0))
+
+
+def test_a_drive_overshoot_after_the_ramp_does_not_hide_the_step(cfg):
+    """A current loop overshoots by a few % for two or three periods after the ramp in
+    (the emulator's PI drive at 9.5 Hz: 202 N, then 196 N); the step is the hold after."""
+    t, force, _ = _plan_signal(cfg)
+    det = dict(cfg["detect"], settle_s=1.0)
+    clean = find_windows(force, np.zeros_like(force), FS, det)
+    bumped = force.copy()
+    for w in clean:  # +3 % over the three periods before each window's settle time
+        f = w.f_hz
+        i0 = int(w.start - (det["settle_s"] + 3.0 / f) * FS)
+        bumped[i0:i0 + int(3.0 / f * FS)] *= 1.03
+    ws = find_windows(bumped, np.zeros_like(bumped), FS, det)
+    assert [w.f_hz for w in ws] == pytest.approx([w.f_hz for w in clean], rel=1e-6)
+    for w, c in zip(ws, clean, strict=True):
+        assert w.amplitude_N == pytest.approx(c.amplitude_N, rel=2e-3)

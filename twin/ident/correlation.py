@@ -186,7 +186,11 @@ def _steady_runs(x: np.ndarray, cfg: dict) -> list[tuple[np.ndarray, float]]:
         peak = amp[sel].max()
         if peak < cfg["min_force_N"]:
             continue
-        ok = amp[sel] >= (1 - cfg["amplitude_rtol"]) * peak
+        # the hold's level: the median of the periods near full amplitude, not the
+        # largest one (a drive's overshoot after the ramp in would leave only its own
+        # two or three periods within the band, and the step would be lost)
+        level = float(np.median(amp[sel][amp[sel] >= 0.5 * peak]))
+        ok = np.abs(amp[sel] - level) <= cfg["amplitude_rtol"] * level
         # longest contiguous run of full-amplitude periods: the hold, without the ramps
         best, start = (0, 0), None
         for k, flag in enumerate(np.append(ok, False)):
@@ -198,7 +202,7 @@ def _steady_runs(x: np.ndarray, cfg: dict) -> list[tuple[np.ndarray, float]]:
         length, first = best
         if length:
             p = sel[first:first + length]
-            runs.append((tc[p[0]:p[-1] + 2], float(peak)))
+            runs.append((tc[p[0]:p[-1] + 2], level))
     return runs
 
 
@@ -207,7 +211,8 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
     """Measurement windows of a stepped-sine recording, from the forces alone.
 
     A step is a run of periods whose length agrees to ``period_rtol`` and whose half
-    peak-to-peak is within ``amplitude_rtol`` of the run's largest; ``settle_s`` is
+    peak-to-peak is within ``amplitude_rtol`` of the run's level (the median of its
+    periods above half the largest); ``settle_s`` is
     skipped at its start and ``guard_periods`` before its end; the window is the whole
     periods in between, ending at a zero crossing. Raises :class:`InputError` for no
     excitation, both
