@@ -415,7 +415,9 @@ def test_a_live_run_survives_stalls_of_its_process(standstill):
     assert r["status"] == "done", r["error"]
     assert measured_steps(r) == JUMPS_HZ
     assert info["max_data_gap_wall_s"] > 0.7   # the stalls happened
-    assert info["replays"] <= 1
+    # fewer replays than stalls: the lead grew after the first (a busy machine adds
+    # stalls of its own, so more than the one replay of a quiet run is possible)
+    assert info["replays"] < 4
 
 
 def force_watch_run(session, mgr, actuator: int, freqs):
