@@ -440,9 +440,11 @@ class Run:
         with self.state_lock:
             if self.status in FINAL:
                 return
-            self.status = status
+            # the status last: a reader (to_dict, without the lock) that sees a final
+            # status sees its error and time too
             self.error = error
             self.finished_utc = _utc_now()
+            self.status = status
 
     def to_dict(self, full: bool = True) -> dict:
         r = self.request
