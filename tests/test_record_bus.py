@@ -5,24 +5,20 @@ loopback port picked per test; processes are killed in ``finally`` blocks.
 """
 
 import json
-import os
 import pickle
 import signal
-import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from test_path_helpers import ENV, ROOT, Proc, cleanup, hub_endpoint, twin
 
 from twin.bus import wire
 from twin.bus.stream import DropLog, StreamGuard
 from twin.record import mcap_io
 
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
 CAR = "multi/rottweil/car1"
 STREAMS = {f"{CAR}/imu/cabin": "imu", f"{CAR}/imu/sledge": "imu",
            f"{CAR}/actuator/1/state": "actuator_state",
@@ -92,54 +88,22 @@ pickle.dump(got, open(out, "wb"))
 """
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def spawn(args, **kw):
-    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
-
-
-def wait_line(proc, word, timeout_s=20.0):
-    """Block until ``proc`` writes a stderr line containing ``word``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if word in line:
-            return
-        if not line and proc.poll() is not None:
-            raise AssertionError(f"process ended ({proc.returncode}) before {word!r}")
-    raise AssertionError(f"no {word!r} within {timeout_s} s")
-
-
-def stop(*procs):
-    for p in procs:
-        if p.poll() is None:
-            p.kill()
-        p.wait(timeout=10)
-
-
 def streams_args(prefix=""):
     return [f"{k}={v}" for k, v in STREAMS.items() if k.startswith(prefix)]
 
 
 def test_recorder_writes_every_valid_batch_byte_identical(tmp_path):
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub = hub_endpoint()
     out, sent_file = tmp_path / "run.mcap", tmp_path / "sent.pkl"
-    pub = spawn(["-c", PUBLISHER, hub, str(sent_file), "1.0", *streams_args()])
-    rec = spawn(["-m", "twin.cli", "record", str(out), "--hub", hub, "--json"])
+    pub = Proc(["-c", PUBLISHER, hub, str(sent_file), "1.0", *streams_args()], "publisher")
+    rec = twin("record", out, "--hub", hub, "--json")
     try:
-        wait_line(rec, "recording")
-        assert pub.wait(timeout=30) == 0, pub.stderr.read()
-        rec.send_signal(signal.SIGINT)  # a clean stop finishes the file
-        stdout, stderr = rec.communicate(timeout=20)
+        rec.wait_line("recording")
+        assert pub.p.wait(timeout=30) == 0, pub.stderr
+        rec.interrupt()  # a clean stop finishes the file
+        summary = rec.json(timeout_s=20)  # exit code 0 checked there
     finally:
-        stop(pub, rec)
-    assert rec.returncode == 0, stderr
-    summary = json.loads(stdout)
+        cleanup(pub, rec)
     sent = pickle.loads(sent_file.read_bytes())
     valid = [(k, p) for k, p, ok in sent if ok]
     assert summary["stopped_by"] == "signal"
@@ -159,21 +123,21 @@ def test_recorder_writes_every_valid_batch_byte_identical(tmp_path):
 
 
 def test_recorder_killed_loses_only_the_last_chunk(tmp_path):
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub = hub_endpoint()
     out, sent_file = tmp_path / "run.mcap", tmp_path / "sent.pkl"
-    pub = spawn(["-c", PUBLISHER, hub, str(sent_file), "2.5", *streams_args("multi/")])
-    rec = spawn(["-m", "twin.cli", "record", str(out), "--hub", hub,
-                 "--keys", "multi/**"])
+    pub = Proc(["-c", PUBLISHER, hub, str(sent_file), "2.5", *streams_args("multi/")],
+               "publisher")
+    rec = twin("record", out, "--hub", hub, "--keys", "multi/**")
     try:
-        wait_line(rec, "recording")
-        wait_line(pub, "publishing")
+        rec.wait_line("recording")
+        pub.wait_line("publishing")
         time.sleep(1.2)
         kill_ns = time.time_ns()
-        rec.send_signal(signal.SIGKILL)
-        rec.wait(timeout=10)
-        assert pub.wait(timeout=30) == 0
+        rec.p.send_signal(signal.SIGKILL)
+        rec.p.wait(timeout=10)
+        assert pub.p.wait(timeout=30) == 0
     finally:
-        stop(pub, rec)
+        cleanup(pub, rec)
     sent = [(k, p) for k, p, ok in pickle.loads(sent_file.read_bytes())
             if ok and k.startswith("multi/")]
     got = mcap_io.read_recording(out)
@@ -192,7 +156,7 @@ def test_recorder_killed_loses_only_the_last_chunk(tmp_path):
 def test_record_duration_without_traffic(tmp_path):
     out = tmp_path / "empty.mcap"
     r = subprocess.run([sys.executable, "-m", "twin.cli", "record", str(out), "--hub",
-                        f"tcp/127.0.0.1:{free_port()}", "--duration", "0.3", "--json"],
+                        hub_endpoint(), "--duration", "0.3", "--json"],
                        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=30)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
@@ -220,18 +184,16 @@ def make_recording(path, seconds=2.0, seed=5):
 
 
 def run_replay(tmp_path, file, n_expected, *opts):
-    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub = hub_endpoint()
     got_file = tmp_path / f"got{time.monotonic_ns()}.pkl"
-    rep = spawn(["-m", "twin.cli", "replay", str(file), "--hub", hub, "--wait", "20",
-                 "--json", *opts])
-    sub = spawn(["-c", SUBSCRIBER, hub, str(got_file), str(n_expected)])
+    rep = twin("replay", file, "--hub", hub, "--wait", "20", "--json", *opts)
+    sub = Proc(["-c", SUBSCRIBER, hub, str(got_file), str(n_expected)], "subscriber")
     try:
-        stdout, stderr = rep.communicate(timeout=40)
-        assert rep.returncode == 0, stderr
-        assert sub.wait(timeout=30) == 0, sub.stderr.read()
+        summary = rep.json(timeout_s=40)  # exit code 0 checked there
+        assert sub.p.wait(timeout=30) == 0, sub.stderr
     finally:
-        stop(rep, sub)
-    return json.loads(stdout), pickle.loads(got_file.read_bytes())
+        cleanup(rep, sub)
+    return summary, pickle.loads(got_file.read_bytes())
 
 
 def timing_errors_ms(recorded, got, speed):
