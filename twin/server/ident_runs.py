@@ -163,7 +163,6 @@ import time
 import traceback
 import warnings
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -172,6 +171,7 @@ from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
 from twin.errors import InputError
+from twin.server.timestamps import utc_iso
 
 log = logging.getLogger("twin.server.ident_runs")
 
@@ -268,7 +268,8 @@ def _json_safe(obj):
 
 
 def _utc_now() -> str:
-    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    """Run times to the millisecond (a run's steps are seconds apart)."""
+    return utc_iso(timespec="milliseconds")
 
 
 # ---- requests ----------------------------------------------------------------------------

@@ -13,15 +13,11 @@ import json
 import threading
 import warnings
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 
 from twin import params as params_mod
 from twin.errors import InputError
-
-
-def utc_now() -> str:
-    return datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+from twin.server.timestamps import utc_iso
 
 
 @dataclass
@@ -121,7 +117,7 @@ class ParamsStore:
     def _add(self, params: params_mod.Params, note: str, changed: list[str]) -> Version:
         number = max(self.versions, default=0) + 1
         version = Version(number, params_mod.Params(params.values, f"version {number}"),
-                          utc_now(), note, changed)
+                          utc_iso(), note, changed)
         doc = {"version": number, "created_utc": version.created_utc, "note": note,
                "changed": changed, "tree": params.to_tree()}
         tmp = self.dir / f".v{number:04d}.json.tmp"

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from twin.errors import InputError
-from twin.server.params_store import utc_now
+from twin.server.timestamps import utc_iso
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
@@ -29,6 +29,25 @@ class UploadTooLargeError(Exception):
 
 class StoreConflictError(Exception):
     """The request does not fit the store's state (a name taken, no recorder running)."""
+
+
+def write_limited(chunks, path: Path, limit: int, name: str) -> int:
+    """Write an iterator of byte chunks to ``path``; its size, or UploadTooLargeError
+    once it passes ``limit`` bytes."""
+    size = 0
+    with open(path, "wb") as fh:
+        for chunk in chunks:
+            size += len(chunk)
+            if size > limit:
+                raise UploadTooLargeError(f"{name}: more than {limit} bytes (config [http] "
+                                          f"max_upload_bytes)")
+            fh.write(chunk)
+    return size
+
+
+def file_chunks(fh):
+    """The chunks of an open binary file (an upload's spooled file)."""
+    return iter(lambda: fh.read(CHUNK), b"")
 
 
 def check_name(name: str) -> str:
@@ -54,8 +73,7 @@ def sniff_format(path: Path) -> str:
 def describe_file(path: Path) -> dict:
     """Name, format, size, time and (when cheap to read) duration of a stored file."""
     entry = {"name": path.name, "size_bytes": path.stat().st_size,
-             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
-                                          time.gmtime(path.stat().st_mtime))}
+             "created_utc": utc_iso(path.stat().st_mtime)}
     try:
         entry["format"] = sniff_format(path)
     except InputError:
@@ -115,15 +133,8 @@ class RecordingStore:
             raise StoreConflictError(f"a recording named {name!r} exists: delete it first or "
                            f"choose another name")
         tmp = self.dir / f".upload-{threading.get_ident()}-{name}"
-        size = 0
         try:
-            with open(tmp, "wb") as fh:
-                for chunk in chunks:
-                    size += len(chunk)
-                    if size > self.max_upload_bytes:
-                        raise UploadTooLargeError(f"{name}: more than {self.max_upload_bytes} "
-                                                  f"bytes (config [http] max_upload_bytes)")
-                    fh.write(chunk)
+            size = write_limited(chunks, tmp, self.max_upload_bytes, name)
             if size == 0:
                 raise InputError(f"{name}: empty file")
             info = validate_file(tmp, name)
@@ -163,7 +174,7 @@ class RecordingStore:
             writer = mcap_io.RecordingWriter(self.dir / name,
                                              info={"recorder": "twin serve",
                                                    "keys": " ".join(keys),
-                                                   "started_utc": utc_now()})
+                                                   "started_utc": utc_iso()})
             self.active = (name, Recorder(session, keys, writer), writer, time.monotonic())
         return self.status()
 

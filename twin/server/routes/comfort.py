@@ -14,8 +14,9 @@ from twin.comfort.report import analyse
 from twin.comfort.sources import CabinSignals, read_cabin
 from twin.errors import InputError
 from twin.server.live_hub import car_name
+from twin.server.recordings import UploadTooLargeError, file_chunks, write_limited
 from twin.server.routes.common import INVALID, NOT_FOUND, UNAUTHORIZED, Authorized, State, not_found
-from twin.server.routes.uploads import check_declared_size, copy_limited
+from twin.server.routes.uploads import check_declared_size, too_large
 
 router = APIRouter(prefix="/api/comfort", tags=["comfort"])
 
@@ -94,7 +95,12 @@ async def file_comfort(request: Request, state=State) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         # errors name the file as the user knows it
         path = Path(tmp) / (Path(upload.filename or "upload").name or "upload")
-        await copy_limited(upload, path, state.recordings.max_upload_bytes, upload.filename)
+        limit = state.recordings.max_upload_bytes
+        try:
+            await run_in_threadpool(write_limited, file_chunks(upload.file), path, limit,
+                                    path.name)
+        except UploadTooLargeError:
+            raise too_large(limit) from None
         return await run_in_threadpool(file_report, path, upload.filename or "upload")
 
 

@@ -7,7 +7,7 @@ from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, Field
 from starlette.concurrency import run_in_threadpool
 
-from twin.server.recordings import StoreConflictError, UploadTooLargeError
+from twin.server.recordings import StoreConflictError, UploadTooLargeError, file_chunks
 from twin.server.routes.common import (
     CONFLICT,
     INVALID,
@@ -17,7 +17,7 @@ from twin.server.routes.common import (
     State,
     not_found,
 )
-from twin.server.routes.uploads import CHUNK, check_declared_size, too_large
+from twin.server.routes.uploads import check_declared_size, too_large
 from twin.server.state import DEFAULT_RECORD_KEYS
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
@@ -45,9 +45,8 @@ async def upload_recording(request: Request, file: UploadFile, state=State) -> d
     store = state.recordings
     check_declared_size(request, store.max_upload_bytes)
     name = file.filename or ""
-    pieces = iter(lambda: file.file.read(CHUNK), b"")
     try:
-        return await run_in_threadpool(store.save_upload, name, pieces)
+        return await run_in_threadpool(store.save_upload, name, file_chunks(file.file))
     except UploadTooLargeError:
         raise too_large(store.max_upload_bytes) from None
     except StoreConflictError as exc:

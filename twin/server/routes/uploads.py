@@ -1,12 +1,10 @@
-"""Size limits on uploads: the declared length first, then the bytes really copied."""
+"""Size limits on uploads: the declared length before reading (the bytes really copied
+are counted by :func:`twin.server.recordings.write_limited`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from fastapi import HTTPException, Request
 
-CHUNK = 1 << 20
 FORM_OVERHEAD_BYTES = 64 * 1024  # multipart boundaries and headers around the file
 
 
@@ -20,20 +18,3 @@ def check_declared_size(request: Request, limit: int) -> None:
     declared = request.headers.get("content-length")
     if declared and declared.isdigit() and int(declared) > limit + FORM_OVERHEAD_BYTES:
         raise too_large(limit)
-
-
-async def chunks(upload):
-    while chunk := await upload.read(CHUNK):
-        yield chunk
-
-
-async def copy_limited(upload, path: Path, limit: int, name: str | None) -> int:
-    """Copy an UploadFile to ``path``; 413 past ``limit`` bytes."""
-    size = 0
-    with open(path, "wb") as fh:
-        async for chunk in chunks(upload):
-            size += len(chunk)
-            if size > limit:
-                raise too_large(limit)
-            fh.write(chunk)
-    return size
