@@ -289,6 +289,10 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
         Output channels (cabin IMU ax, ay, az), m/s^2.
     cfg : dict
         The [detect] section of ``config/ident.toml``.
+    windows : list of Window, optional
+        The measurement windows, when the caller knows them; else
+        :func:`find_windows` finds them in the forces. Either way only one actuator may
+        excite at a time.
 
     Returns
     -------
@@ -299,8 +303,11 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
         r, c = np.argwhere(~np.isfinite(Y))[0]
         raise InputError(f"{where}: output channel {CHANNELS[c] if c < 3 else c} is not "
                          f"finite at sample {r}")
-    windows = find_windows(f1, f2, fs_hz, cfg, where) if windows is None else windows
     forces = (np.asarray(f1, float), np.asarray(f2, float))
+    if windows is None:
+        windows = find_windows(f1, f2, fs_hz, cfg, where)
+    else:  # windows the caller knows (a live run's plan): the idle actuator still idles
+        _check_one_at_a_time(windows, forces, cfg, where)
     out = []
     for a in (1, 2):
         ws = sorted((w for w in windows if w.actuator == a), key=lambda w: w.f_hz)

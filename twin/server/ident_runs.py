@@ -1099,7 +1099,7 @@ class IdentRunManager:
         the ramp in), so whole steps went missing from the responses. The live run
         knows its steps; the disturbance check has tested each hold for a steady sine.
         """
-        from twin.ident.correlation import Window, _check_one_at_a_time
+        from twin.ident.correlation import Window
 
         fs = tl.fs
         n = len(forces[0])
@@ -1120,10 +1120,7 @@ class IdentRunManager:
         run.note(windows=[{"actuator": w.actuator, "f_hz": w.f_hz, "start_s":
                            round(w.start / fs, 3), "n_periods": w.n_periods,
                            "amplitude_N": round(w.amplitude_N, 2)} for w in windows])
-        # the idle actuator must stay idle (the detection's check, on these windows)
-        _check_one_at_a_time(windows, forces, self.ident_cfg["detect"],
-                             f"car {run.request.car}")
-        return windows
+        return windows  # estimate() checks that the idle actuator stays idle
 
 
 @dataclass
