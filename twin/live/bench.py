@@ -28,16 +28,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
-import subprocess
 import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+from twin.procs import Child, free_port
 
 RAW_PUB = r"""
 import struct, sys, time
@@ -109,44 +106,6 @@ s.close()
 """
 
 
-def _env() -> dict:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _spawn(args: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_line(proc: subprocess.Popen, word: str, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if word in line:
-            return
-        if not line and proc.poll() is not None:
-            raise RuntimeError(f"process ended before {word!r}")
-    raise RuntimeError(f"no {word!r} within {timeout_s} s")
-
-
-def _cleanup(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(timeout=5)
-
-
 def _stats_ms(lat_ns) -> dict:
     a = np.asarray(lat_ns, dtype=float) * 1e-6
     if a.size == 0:
@@ -157,40 +116,42 @@ def _stats_ms(lat_ns) -> dict:
 
 def raw_zenoh_latency(seconds: float) -> dict:
     """One-way latency of 32-byte messages at 1 kHz between two peer processes."""
-    hub, n = f"tcp/127.0.0.1:{_free_port()}", int(seconds * 1000)
-    pub = _spawn(["-c", RAW_PUB, hub, str(n)])
+    hub, n = f"tcp/127.0.0.1:{free_port()}", int(seconds * 1000)
+    pub = Child("publisher", ["-c", RAW_PUB, hub, n])
     time.sleep(0.5)
-    sub = _spawn(["-c", RAW_SUB, hub, str(n)])
+    sub = Child("subscriber", ["-c", RAW_SUB, hub, n])
     try:
-        out, err = sub.communicate(timeout=seconds + 60)
-        pub.wait(timeout=30)
+        sub.wait(timeout_s=seconds + 60)
+        pub.wait(timeout_s=30)
     finally:
-        _cleanup([pub, sub])
-    d = json.loads(out)
+        for c in (pub, sub):
+            c.stop()
+    d = json.loads(sub.stdout)
     return {**_stats_ms(d["lat_ns"][100:]), "sent": n, "received": d["received"]}
 
 
 def twin_latency(seconds: float) -> dict:
     """Emulator (real time) -> twin live -> observer: sample-to-residual latency."""
-    hub = f"tcp/127.0.0.1:{_free_port()}"
+    hub = f"tcp/127.0.0.1:{free_port()}"
     car, twin_car = "multi/rottweil/car1", "twin/rottweil/car1"
-    em = _spawn(["-m", "twin.cli", "emulate", "--hub", hub, "--duration",
-                 str(seconds + 1.0), "--wait", "30", "--peers", "2", "--json"])
+    em = Child.twin("twin emulate", ["emulate", "--hub", hub, "--duration",
+                                     str(seconds + 1.0), "--wait", "30", "--peers", "2",
+                                     "--json"])
     procs = [em]
     try:
-        _wait_line(em, "twin emulate:")
-        live = _spawn(["-m", "twin.cli", "live", "--hub", hub, "--json"])
-        obs = _spawn(["-c", OBSERVER, hub, car, twin_car, str(seconds + 2.0)])
+        em.wait_line("twin emulate:", 30.0)
+        live = Child.twin("twin live", ["live", "--hub", hub, "--json"])
+        obs = Child("observer", ["-c", OBSERVER, hub, car, twin_car, seconds + 2.0])
         procs += [live, obs]
-        _wait_line(em, "subscribers ready")
-        em.wait(timeout=seconds + 60)
-        out, _ = obs.communicate(timeout=60)
-        live.send_signal(2)
-        live_out, _ = live.communicate(timeout=30)
+        em.wait_line("subscribers ready", 30.0)
+        em.wait(timeout_s=seconds + 60)
+        obs.wait(timeout_s=60)
+        live.interrupt_and_wait(timeout_s=30)
     finally:
-        _cleanup(procs)
-    health = json.loads(live_out)["cars"][car]
-    return {**_stats_ms(json.loads(out)["lat_ns"]),
+        for c in procs:
+            c.stop()
+    health = json.loads(live.stdout)["cars"][car]
+    return {**_stats_ms(json.loads(obs.stdout)["lat_ns"]),
             "twin_in_process_median_ms": round(health["latency_median_s"] * 1e3, 3),
             "twin_in_process_p99_ms": round(health["latency_p99_s"] * 1e3, 3),
             "lag_ms": round(health["lag_s"] * 1e3, 3),

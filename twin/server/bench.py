@@ -37,110 +37,23 @@ import json
 import os
 import re
 import secrets
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+from twin.procs import Child, free_port, process_cpu_s
+
 TOWER = "rottweil"
 ENDPOINTS = ("/api/cars", "/api/params", "/api/model/modes", "/api/comfort")
 
 
-# ---- child processes ----------------------------------------------------------------------
-
-class Child:
-    """A ``python -m twin.cli ...`` child; threads drain its stdout and stderr (a full
-    pipe would stall it) and keep the lines."""
-
-    def __init__(self, name: str, args: list[str]):
-        self.name = name
-        env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
-        self.proc = subprocess.Popen([sys.executable, "-m", "twin.cli", *args], cwd=ROOT,
-                                     env=env, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
-        self.out: list[str] = []
-        self.err: list[str] = []
-        self._readers = [threading.Thread(target=self._drain, args=(s, lines), daemon=True)
-                         for s, lines in ((self.proc.stdout, self.out),
-                                          (self.proc.stderr, self.err))]
-        for t in self._readers:
-            t.start()
-
-    @staticmethod
-    def _drain(stream, lines: list[str]) -> None:
-        for line in stream:
-            lines.append(line.rstrip("\n"))
-
-    def wait_line(self, word: str, timeout_s: float) -> str:
-        """The first stderr line containing ``word``; fails if the child ends first."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for line in list(self.err):
-                if word in line:
-                    return line
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"{self.name} ended (exit {self.proc.returncode}) before "
-                                   f"{word!r}:\n{self.stderr_tail()}")
-            time.sleep(0.05)
-        raise RuntimeError(f"{self.name}: no {word!r} within {timeout_s} s:\n"
-                           f"{self.stderr_tail()}")
-
-    def stderr_tail(self, n: int = 20) -> str:
-        return "\n".join(self.err[-n:])
-
-    def cpu_s(self) -> float:
-        """User + system CPU seconds so far (all threads), from /proc."""
-        return process_cpu_s(self.proc.pid)
-
-    def interrupt_and_wait(self, timeout_s: float = 60.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            code = self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            code = self.proc.wait(timeout=5)
-        for t in self._readers:
-            t.join(timeout=5)
-        return code
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-
-
-def process_cpu_s(pid: int) -> float:
-    """utime + stime of a process (Linux /proc), in seconds; NaN elsewhere."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return float("nan")
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def start_emulator(hub: str, cars: int, step_batches: int) -> Child:
-    em = Child("twin emulate", ["emulate", "--cars", str(cars), "--step-batches",
+    em = Child.twin("twin emulate", ["emulate", "--cars", str(cars), "--step-batches",
                                 str(step_batches), "--hub", hub, "--wait", "180",
                                 "--peers", "1", "--json"])
     em.wait_line("twin emulate:", 120)
@@ -148,7 +61,7 @@ def start_emulator(hub: str, cars: int, step_batches: int) -> Child:
 
 
 def start_server(hub: str, port: int, viser_port: int, data_dir: str, token: str) -> Child:
-    srv = Child("twin serve", ["serve", "--no-emulator", "--hub", hub, "--host", "127.0.0.1",
+    srv = Child.twin("twin serve", ["serve", "--no-emulator", "--hub", hub, "--host", "127.0.0.1",
                                "--port", str(port), "--viser-port", str(viser_port),
                                "--data-dir", data_dir, "--token", token])
     srv.wait_line("dashboard:", 180)
