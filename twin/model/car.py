@@ -153,6 +153,10 @@ class CarModel:
 
         sol = optimize.root(residual, np.zeros(self.n), method="hybr", tol=tol)
         if not sol.success or np.max(np.abs(residual(sol.x))) > 1e-10:
+            # hybr stalls on a stiff cubic bearing spring (the emulator's effect);
+            # Levenberg-Marquardt from where it stopped gets there
+            sol = optimize.root(residual, sol.x, method="lm", tol=tol)
+        if not sol.success or np.max(np.abs(residual(sol.x))) > 1e-10:
             raise InputError(f"{self.params.source}: no static equilibrium found "
                              f"({sol.message})")
         return self.state(sol.x)

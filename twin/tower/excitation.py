@@ -1,4 +1,9 @@
-"""The scenario's own excitation: a stepped sine on one actuator while the car stands."""
+"""The scenario's own excitation: a stepped sine on the actuators while the car stands.
+
+The steps run through ``frequencies_hz`` once per block of the ``program``, each block
+on its own actuator at its own amplitude (different experiments within one recording),
+from ``start_s`` to ``stop_s``.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,9 @@ class ScenarioExcitation:
     """Stepped sine during standstill phases; zero while travelling."""
 
     def __init__(self, exc: dict, standstill_speed_m_s: float):
-        self.actuator = exc["actuator"]
-        self.amplitude = exc["amplitude_N"]
+        self.program = [(int(a), float(amp)) for a, amp in exc["program"]] or \
+            [(exc["actuator"], exc["amplitude_N"])]
+        self.stop_s = exc["stop_s"]
         self.freqs = [float(f) for f in exc["frequencies_hz"]]
         self.step_s = exc["step_s"]
         self.start_s = exc["start_s"]
@@ -19,10 +25,12 @@ class ScenarioExcitation:
 
     def forces(self, t_s: np.ndarray, speed_m_s: np.ndarray, dt_s: float) -> np.ndarray:
         f = np.zeros((len(t_s), 2))
-        if not self.freqs or self.amplitude == 0:
+        if not self.freqs or all(amp == 0 for _, amp in self.program):
             return f
         tau = t_s - self.start_s
-        idx = np.floor(tau / self.step_s).astype(int) % len(self.freqs)
+        step = np.floor(tau / self.step_s).astype(int)
+        idx = step % len(self.freqs)
+        block = (step // len(self.freqs)) % len(self.program)
         freq = np.asarray(self.freqs)[idx]
         local = np.mod(tau, self.step_s)
         # raised-cosine in and out of every step, and an envelope that fades while
@@ -36,6 +44,9 @@ class ScenarioExcitation:
             target = 1.0 if abs(v) <= self.standstill else 0.0
             self._env += np.clip(target - self._env, -rate, rate)
             env[j] = self._env
-        f[:, self.actuator - 1] = (self.amplitude * env * shape * (tau >= 0)
-                                   * np.sin(2 * np.pi * freq * local))
+        wave = env * shape * ((tau >= 0) & (t_s < self.stop_s)) \
+            * np.sin(2 * np.pi * freq * local)
+        for k, (actuator, amplitude) in enumerate(self.program):
+            mine = block == k
+            f[mine, actuator - 1] = amplitude * wave[mine]
         return f

@@ -37,3 +37,31 @@ def scenario_columns(scenario: Scenario, duration_s: float, params=None) -> dict
 def write_scenario_csv(scenario: Scenario, duration_s: float, path: str | Path,
                        params=None) -> Path:
     return write_csv(path, scenario_columns(scenario, duration_s, params))
+
+
+def write_scenario_mcap(scenario: Scenario, duration_s: float, path: str | Path,
+                        params=None, tower: str | None = None, car: str | None = None
+                        ) -> Path:
+    """Run the emulator's plant for ``duration_s`` and write its sensor streams as the
+    recorder would have written them from the bus: one wire batch per stream and
+    bridge batch, stamped on the sensor clock (no jitter, no dropouts: no bus)."""
+    from twin.bus import wire
+    from twin.record.mcap_io import RecordingWriter
+    from twin.tower.emulator import block_streams, stream_keys, stream_kind
+    em = Emulator(scenario, params=params, tower=tower, car=car)
+    keys = stream_keys(em.keys)
+    writer = RecordingWriter(path, info={"recorder": "twin.tower.offline",
+                                         "scenario": scenario.name})
+    seq = 0
+    try:
+        for _ in range(int(round(duration_s * em.plant.fs_hz / em.batch))):
+            block = em.step_block()
+            publish_ns = block.t0_ns + block.dt_ns * (len(block.cabin) - 1)
+            for name, data in block_streams(block).items():
+                batch = wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
+                                   publish_ns)
+                writer.add(keys[name], wire.encode(batch), batch, now_s=0.0)
+            seq += 1
+    finally:
+        writer.close()
+    return Path(path)

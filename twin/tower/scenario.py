@@ -32,7 +32,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "rail": {"roughness_m": NUM, "correlation_length_m": NUM, "shaft_length_m": NUM},
     "ride": {"trips": LIST, "period_s": NUM},
     "excitation": {"actuator": INT, "amplitude_N": NUM, "frequencies_hz": LIST,
-                   "step_s": NUM, "start_s": NUM},
+                   "step_s": NUM, "start_s": NUM, "stop_s": NUM, "program": LIST},
     "safety": {"force_limit_N": NUM, "frequency_limit_hz": NUM, "watchdog_s": NUM,
                "ramp_s": NUM, "standstill_speed_m_s": NUM},
 }
@@ -194,6 +194,11 @@ def _check_semantics(v: dict, effects: dict, where: str) -> None:
                              "[start_s, distance_m (!= 0), v_max, a_max, j_max (> 0)]")
     if v["excitation"]["actuator"] not in (1, 2):
         raise InputError(f"{where}: key 'excitation.actuator': 1 or 2")
+    for k, block in enumerate(v["excitation"]["program"]):
+        if (not isinstance(block, list) or len(block) != 2 or block[0] not in (1, 2)
+                or not isinstance(block[1], (int, float)) or block[1] < 0):
+            raise InputError(f"{where}: key 'excitation.program': block {k + 1} must be "
+                             "[actuator (1 or 2), amplitude_N (>= 0)]")
     if "delay" in effects and effects["delay"]["stream"] not in ("cabin", "sledge",
                                                                  "actuator"):
         raise InputError(f"{where}: key 'effects.delay.stream': cabin, sledge or actuator")
