@@ -155,9 +155,19 @@ class ExportSummary:
                 "recovered": self.recovered}
 
 
-def export_csv(mcap_path: str | Path, out: str | Path, car: str | None = None) \
-        -> ExportSummary:
-    """Write the tower streams of one car of a recording as an interchange CSV."""
+@dataclass
+class AlignedColumns:
+    """One car's tower streams of a recording as interchange columns on common times."""
+
+    car: str
+    columns: dict[str, np.ndarray]
+    skipped_keys: list[str]
+    recovered: bool
+
+
+def aligned_columns(mcap_path: str | Path, car: str | None = None) -> AlignedColumns:
+    """The tower streams of one car of a recording as interchange columns (see the
+    module docstring for the alignment)."""
     rec = mcap_io.read_recording(mcap_path)
     cars = sorted({(p[0].tower, p[0].car) for c in rec.channels.values()
                    if (p := parse_sensor_key(c.key))})
@@ -200,8 +210,16 @@ def export_csv(mcap_path: str | Path, out: str | Path, car: str | None = None) \
     for s, kind, cols, j in picks:
         for ch, col in cols.items():
             columns[col] = s.data[j[rows], kind.channels.index(ch)]
-    interchange.write_csv(out, columns, precision=17)
     used = {s.key for s, *_ in streams}
     skipped = sorted(c.key for c in rec.channels.values() if c.key not in used)
-    return ExportSummary(str(mcap_path), str(out), f"{ck.tower}/{ck.car}", int(rows.sum()),
-                         list(columns), skipped, rec.recovered)
+    return AlignedColumns(f"{ck.tower}/{ck.car}", columns, skipped, rec.recovered)
+
+
+def export_csv(mcap_path: str | Path, out: str | Path, car: str | None = None) \
+        -> ExportSummary:
+    """Write the tower streams of one car of a recording as an interchange CSV."""
+    aligned = aligned_columns(mcap_path, car)
+    interchange.write_csv(out, aligned.columns, precision=17)
+    return ExportSummary(str(mcap_path), str(out), aligned.car,
+                         len(aligned.columns["t"]), list(aligned.columns),
+                         aligned.skipped_keys, aligned.recovered)
