@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "twin.bus.cli",
     "twin.live.cli",
     "twin.ident.cli",
+    "twin.gap.cli",
     "twin.server.serve",
 )
 

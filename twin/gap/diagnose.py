@@ -1,0 +1,327 @@
+"""The sim-to-real gap diagnosis of one recording: where the gap lies, which candidate
+effect explains it on held-out experiments, and how far it shrinks with it.
+
+1. The twin runs on the recording's measured inputs; the residual is band-passed and
+   weighted by its noise floor (:class:`~twin.gap.problem.Problem`).
+2. :mod:`twin.gap.locate` maps the excess over the floor.
+3. Every candidate (:mod:`twin.gap.effects`) is fitted on all experiments; the
+   ``screen`` best of them (and ``parameter_error``, the explanation every other must
+   beat) are fitted again with each experiment group held out in turn, and scored on
+   the group they did not see. The score is the held-out excess left, plus a penalty
+   per parameter of ``penalty_per_param`` times the excess before.
+4. Verdict: ``none`` when the held-out excess is within ``none_excess`` of the floor;
+   the best candidate when it closes at least ``min_shrink`` of the excess; else
+   ``unexplained``, described by the largest cell of the gap map. After a winner, the
+   diagnosis looks for a second effect in what is left, and re-fits the first with the
+   second in place.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from twin.gap import locate
+from twin.gap.data import AXES, GapData
+from twin.gap.effects import CANDIDATES, Fit
+from twin.gap.problem import Excess, Problem
+from twin.gap.settings import load_settings
+from twin.params import Params
+
+SCHEMA = "multi-twin.gap.v1"
+SCREEN = 3  # candidates besides parameter_error that get the held-out check
+
+
+@dataclass
+class Ranked:
+    """One candidate's result: its fit on everything, and its held-out score."""
+
+    effect: str
+    fit: Fit
+    held_out_dy: np.ndarray  # (n, 6): each group's change from the fit that did not see it
+    before: Excess
+    after: Excess
+    in_sample: Excess
+    score: float
+    folds: list[dict] = field(default_factory=list)
+
+    @property
+    def shrink(self) -> float:
+        """The share of the held-out excess over the floor that the effect closes."""
+        b = self.before.ratio
+        return float(np.clip(1.0 - max(self.after.ratio, 0.0) / b, -10.0, 1.0)) if b > 0 \
+            else 0.0
+
+
+@dataclass
+class Diagnosis:
+    """The result of :func:`diagnose`; :meth:`to_dict` is the ``--json`` object."""
+
+    payload: dict
+
+    @property
+    def verdict(self) -> str:
+        return self.payload["verdict"]
+
+    @property
+    def found(self) -> list[str]:
+        return self.payload["found"]
+
+    def to_dict(self) -> dict:
+        return self.payload
+
+
+def _held_out(prob: Problem, name: str) -> tuple[np.ndarray, list[dict]]:
+    cand = CANDIDATES[name]
+    dy = np.zeros((prob.n, 6))
+    folds = []
+    for mask in prob.folds:
+        train = prob.scored & ~mask
+        fit = cand.fit(prob, train)
+        dy[mask] = fit.dy_bp[mask]
+        b, a = prob.excess(None, mask), prob.excess(fit.dy_bp, mask)
+        folds.append({"held_out": _group_name(prob, mask), "params": fit.params,
+                      "excess_before": b.ratio, "excess_after": a.ratio})
+    return dy, folds
+
+
+def _group_name(prob: Problem, mask: np.ndarray) -> str:
+    k = int(np.flatnonzero(mask)[0])
+    for s in prob.segments:
+        if s.start <= k < s.stop and s.kind != "rest":
+            return s.group
+    return f"{k / prob.fs_hz:.1f} s on"
+
+
+def rank(prob: Problem, exclude: tuple[str, ...] = ()) -> list[Ranked]:
+    """Every candidate but ``exclude`` fitted, the best screened ones held out; best
+    first (candidates without a held-out check follow, by their in-sample fit)."""
+    cfg = prob.settings["ranking"]
+    fits = {name: c.fit(prob, prob.scored) for name, c in CANDIDATES.items()
+            if name not in exclude}
+    in_sample = {name: prob.excess(f.dy_bp, prob.scored) for name, f in fits.items()}
+    order = sorted(fits, key=lambda n: in_sample[n].ratio)
+    checked = [n for n in order if n != "parameter_error"][:SCREEN]
+    if "parameter_error" in fits:
+        checked.append("parameter_error")
+    before = prob.excess(None, prob.scored)
+    out = []
+    for name in checked:
+        dy, folds = _held_out(prob, name)
+        after = prob.excess(dy, prob.scored)
+        score = max(after.ratio, 0.0) + cfg["penalty_per_param"] * fits[name].n_params \
+            * max(before.ratio, 0.0)
+        out.append(Ranked(name, fits[name], dy, before, after, in_sample[name], score, folds))
+    out.sort(key=lambda r: r.score)
+    for name in order:
+        if name not in checked:
+            out.append(Ranked(name, fits[name], fits[name].dy_bp, before, in_sample[name],
+                              in_sample[name], float("inf")))
+    return out
+
+
+def _accept(best: Ranked | None, cfg: dict) -> bool:
+    return best is not None and best.before.ratio > cfg["none_excess"] \
+        and best.shrink >= cfg["min_shrink"] and np.isfinite(best.score)
+
+
+def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Diagnosis:
+    """Diagnose the gap between the twin and one recording (see the module docstring)."""
+    t_start = time.perf_counter()
+    settings = settings or load_settings()
+    cfg = settings["ranking"]
+    prob = Problem(data, params, settings)
+    residual = prob.residual_bp
+    before = prob.excess(None, prob.scored)
+    rounds: list[list[Ranked]] = []
+    found: list[Ranked] = []
+    if before.ratio > cfg["none_excess"]:
+        ranking = rank(prob)
+        rounds.append(ranking)
+        if _accept(ranking[0], cfg):
+            found.append(ranking[0])
+        while found and len(found) < cfg["max_effects"]:
+            prob.target = residual - sum(r.fit.dy_bp for r in found)
+            left = prob.excess(None, prob.scored)
+            if left.ratio <= cfg["second_excess"]:
+                break
+            nxt = rank(prob, exclude=tuple(r.effect for r in found))
+            rounds.append(nxt)
+            if not _accept(nxt[0], cfg):
+                break
+            found.append(nxt[0])
+            _refit_first(prob, residual, found)
+    prob.target = residual
+    payload = _report(prob, before, rounds, found)
+    payload["elapsed_s"] = time.perf_counter() - t_start
+    from twin.gap.cli import finite
+    return Diagnosis(finite(payload))
+
+
+def _refit_first(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:
+    """Fit the first effect again with the second one's change taken out."""
+    first, second = found[0], found[1]
+    prob.target = residual - second.fit.dy_bp
+    fit = CANDIDATES[first.effect].fit(prob, prob.scored)
+    dy, folds = _held_out(prob, first.effect)
+    found[0] = Ranked(first.effect, fit, dy, first.before,
+                      prob.excess(dy, prob.scored), prob.excess(fit.dy_bp, prob.scored),
+                      first.score, folds)
+
+
+def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
+            found: list[Ranked]) -> dict:
+    s = prob.settings
+    cfg = s["ranking"]
+    residual = prob.residual_bp
+    held_out_dy = sum((r.held_out_dy for r in found), np.zeros_like(residual))
+    after_res = residual - held_out_dy
+    emap = locate.gap_map(prob, residual)
+    emap_after = locate.gap_map(prob, after_res)
+    where = locate.where_cells(prob, emap, s["report"]["where_cells"])
+    after = prob.excess(held_out_dy, prob.scored)
+    if before.ratio <= cfg["none_excess"]:
+        verdict, description = "none", (
+            f"the residual is at the noise floor (excess {before.ratio:.3f} of it)")
+    elif found:
+        verdict = "+".join(r.effect for r in found)
+        description = "; ".join(f"{r.effect}: " + "; ".join(
+            CANDIDATES[r.effect].signature(prob, r.fit)) for r in found)
+    else:
+        verdict = "unexplained"
+        top = where[0] if where else None
+        description = ("no candidate closes the gap; it lies mostly "
+                       + (f"on {top['axis']} in {top['f_lo_hz']:.3g}-{top['f_hi_hz']:.3g} Hz"
+                          f" ({100 * top['share']:.0f} % of the excess)" if top else
+                          "nowhere in particular"))
+    ranking = [_ranked_dict(prob, r) for r in (rounds[0] if rounds else [])]
+    detect = _detect_config()
+    return {
+        "schema": SCHEMA, "source": prob.data.source, "car": prob.data.car,
+        "duration_s": prob.data.duration_s, "fs_hz": prob.fs_hz,
+        "verdict": verdict, "found": [r.effect for r in found],
+        "found_params": {r.effect: r.fit.params for r in found},
+        "description": description,
+        "where": where,
+        "map": {"axes": list(AXES), "bands_hz": prob.bands.tolist(),
+                "share": locate.shares(emap).tolist(),
+                "share_after": locate.shares(emap_after).tolist(),
+                "excess": emap.tolist(), "excess_after": emap_after.tolist()},
+        "ranking": ranking,
+        "rounds": [[_ranked_dict(prob, r) for r in rnd] for rnd in rounds[1:]],
+        "noise_floor": before.floor,
+        "gap": _gap_figures(prob, before, after, held_out_dy, where),
+        "segments": locate.segment_shares(prob, residual),
+        "steps": locate.step_mismatch(prob, residual, detect),
+        "conditions": locate.conditions(prob, residual),
+        "signals": _signals(prob, held_out_dy),
+        "units": {"gap": "noise-weighted NRMSE of the band-passed cabin IMU residual",
+                  "excess": "residual energy over the noise floor's, minus 1",
+                  "map.excess": "excess power over the axis's floor in the analysis band"},
+    }
+
+
+def _ranked_dict(prob: Problem, r: Ranked) -> dict:
+    evidence = list(CANDIDATES[r.effect].signature(prob, r.fit))
+    evidence.append(f"in-sample: excess {r.before.ratio:.3g} -> {r.in_sample.ratio:.3g}")
+    for f in r.folds:
+        evidence.append(f"held out {f['held_out']}: excess {f['excess_before']:.3g} -> "
+                        f"{f['excess_after']:.3g}")
+    if not r.folds:
+        evidence.append("not held out: screened out by its in-sample fit")
+    return {"effect": r.effect, "params": r.fit.params, "n_params": r.fit.n_params,
+            "gap_before": r.before.gap, "gap_after": r.after.gap, "shrink": r.shrink,
+            "excess_before": r.before.ratio, "excess_after": r.after.ratio,
+            "score": r.score if np.isfinite(r.score) else None, "held_out": bool(r.folds),
+            "evidence": evidence}
+
+
+def _nrmse(prob: Problem, res: np.ndarray) -> dict[str, float]:
+    m = prob.scored
+    sig = np.sqrt((prob.measured_bp[m] ** 2).mean(axis=0))
+    err = np.sqrt((res[m] ** 2).mean(axis=0))
+    return {a: float(e / s) if s > 0 else None for a, e, s in zip(AXES, err, sig, strict=True)}
+
+
+def _gap_figures(prob, before: Excess, after: Excess, dy, where) -> dict:
+    res = prob.residual_bp
+    out = {"before": before.gap, "after": after.gap, "excess_before": before.ratio,
+           "excess_after": after.ratio, "nrmse_before": _nrmse(prob, res),
+           "nrmse_after": _nrmse(prob, res - dy)}
+    if where:
+        a = AXES.index(where[0]["axis"])
+        lo, hi = where[0]["f_lo_hz"], where[0]["f_hi_hz"]
+        band = (prob.bands[:, 0] >= lo - 1e-9) & (prob.bands[:, 1] <= hi + 1e-9)
+        before_map = locate.gap_map(prob, res)[a, band].sum()
+        after_map = locate.gap_map(prob, res - dy)[a, band].sum()
+        out["band"] = {"axis": where[0]["axis"], "f_lo_hz": lo, "f_hi_hz": hi,
+                       "excess_before": float(before_map), "excess_after": float(after_map)}
+    out.update(_a95(prob, dy))
+    return out
+
+
+def _a95(prob: Problem, dy: np.ndarray) -> dict:
+    """ISO 18738-1 A95 (peak-to-peak, m/s^2) per axis of the measured, the twin's and the
+    twin-plus-effect cabin acceleration (all band-passed alike): over every experiment
+    scored (``a95_*``), and over the rides alone as a ride-quality meter rates them
+    (``ride_a95_*``, when there are rides)."""
+    from twin.comfort.config import load_config
+    from twin.comfort.report import analyse
+    from twin.comfort.sources import CabinSignals
+    cfg = load_config()
+    signals = {"measured": prob.measured_bp, "twin": prob.predicted_bp,
+               "after": prob.predicted_bp + dy}
+    margin = int(round(1.0 * prob.fs_hz))
+    spans = {"": [(prob.start, prob.n)],
+             "ride_": [(max(s.start - margin, 0), min(s.stop + margin, prob.n))
+                       for s in prob.segments if s.kind == "ride" and s.start >= prob.start]}
+    out: dict = {}
+    for prefix, parts in spans.items():
+        if not parts:
+            continue
+        values = {}
+        for name, x in signals.items():
+            per = []
+            for a, b in parts:
+                rep = analyse(CabinSignals(x[a:b, 0], x[a:b, 1], x[a:b, 2], prob.fs_hz,
+                                           a / prob.fs_hz, prob.data.source, "gap"),
+                              cfg, "off").to_dict()
+                per.append([rep[ax]["a95_pkpk"] for ax in "xyz"])
+            values[name] = np.mean(per, axis=0)
+        m = values["measured"]
+        out[f"{prefix}a95_measured_m_s2"] = dict(zip("xyz", m.tolist(), strict=True))
+        out[f"{prefix}a95_twin_m_s2"] = dict(zip("xyz", values["twin"].tolist(), strict=True))
+        out[f"{prefix}a95_after_m_s2"] = dict(zip("xyz", values["after"].tolist(),
+                                                  strict=True))
+        for key, name in (("error_before", "twin"), ("error_after", "after")):
+            out[f"{prefix}a95_{key}"] = dict(zip("xyz", (np.abs(values[name] - m) / m).tolist(),
+                                                 strict=True))
+    return out
+
+
+def _signals(prob: Problem, dy: np.ndarray) -> dict:
+    """Measured, twin and twin-plus-effect of the axis with the largest held-out gap,
+    over a window around its largest excess, decimated for display."""
+    s = prob.settings["report"]
+    res = prob.residual_bp
+    e = (res ** 2 * prob.weights)[prob.start:]
+    axis = int(np.argmax(e.sum(axis=0)))
+    w = int(round(s["signal_window_s"] * prob.fs_hz))
+    energy = np.convolve(e[:, axis], np.ones(w), "valid") if len(e) > w else e[:, axis]
+    a = prob.start + int(np.argmax(energy)) if len(e) > w else prob.start
+    b = min(a + w, prob.n)
+    sl = slice(a, b, max(1, (b - a) // s["signal_points"]))
+    t = prob.data.t_s[sl] - prob.data.t_s[0]
+    return {"axis": AXES[axis], "t_s": t.tolist(),
+            "measured": prob.measured_bp[sl, axis].tolist(),
+            "twin": prob.predicted_bp[sl, axis].tolist(),
+            "twin_plus_effect": (prob.predicted_bp[sl, axis] + dy[sl, axis]).tolist(),
+            "note": "band-passed to the analysis band; twin_plus_effect with the change "
+                    "each experiment got from the fit that did not see it"}
+
+
+def _detect_config() -> dict:
+    from twin.ident.config import load_config
+    return load_config()["detect"]

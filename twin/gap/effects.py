@@ -1,0 +1,433 @@
+"""The candidate effects: augmentations of the twin with few physical parameters.
+
+Each candidate proposes a change of the twin's predicted cabin IMU and fits its
+parameters to a set of samples (:class:`~twin.gap.problem.Problem`, noise-weighted
+least squares on the band-passed residual). Where the effect acts decides how its
+change is formed:
+
+======================  ===========================================================
+effect                  acts on, and the change it makes
+======================  ===========================================================
+parameter_error         bearing stiffness c and damping d (eq. 5: K, D) re-fitted
+structural_mode         an elastic mode the cabin IMU sees: base-excited oscillator
+                        on P0's acceleration along one direction
+actuator_lag            the applied force lags the reported one (first-order loop)
+delay                   one stream (cabin IMU, actuators, sledge IMU) is late
+force_ripple            f (1 + a sin(2 pi l / tau_p + phi)), tau_p the pole pitch
+stiffness_nonlinearity  bearing torque -c q (1 + kappa q^2) (cubic, all three axes)
+friction                bearing torque -T tanh(q' / w) (smoothed Coulomb, all axes)
+sensor_misalignment     the cabin IMU's axes rotated by (roll, pitch, yaw)
+======================  ===========================================================
+
+Effects on the inputs and in the mechanics change the linear twin's response
+(:mod:`twin.gap.linear_twin`); effects on the sensor change the prediction itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, signal
+
+from twin.gap.problem import CABIN, FORCE_COLUMNS, SLEDGE_COLUMNS, Problem
+from twin.model.layout import rpy_matrix
+
+EFFECT_NAMES = ("parameter_error", "structural_mode", "actuator_lag", "delay",
+                "force_ripple", "stiffness_nonlinearity", "friction", "sensor_misalignment")
+DELAY_STREAMS = ("cabin", "actuator", "sledge")
+REFERENCE_RAD = 1e-3  # the cubic spring's ratio is reported at this angle
+
+
+@dataclass
+class Fit:
+    """A candidate's parameters and the change they make (band-passed, all samples)."""
+
+    effect: str
+    params: dict
+    n_params: int
+    dy_bp: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+def _lsq(fun, x0, bounds=(-np.inf, np.inf), max_nfev=60, x_scale=1.0):
+    sol = optimize.least_squares(fun, x0, bounds=bounds, max_nfev=max_nfev,
+                                 x_scale=x_scale, method="trf")
+    return sol.x
+
+
+def _linear(prob: Problem, rows: np.ndarray, regressors: list[np.ndarray]) -> np.ndarray:
+    """Coefficients of band-passed changes that best explain the target at ``rows``."""
+    A = np.column_stack([prob.weighted_residual(None, rows, target=r) for r in regressors])
+    b = prob.weighted_residual(None, rows)
+    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+    return coef
+
+
+def _combine(coef, regressors):
+    return sum(c * r for c, r in zip(coef, regressors, strict=True))
+
+
+def _shift(x: np.ndarray, samples: float, rows: np.ndarray | None = None) -> np.ndarray:
+    """x(t - samples) by linear interpolation down the rows (ends held); only at
+    ``rows`` (zero elsewhere) when given."""
+    k = np.arange(len(x), dtype=float)
+    at = k if rows is None else rows.astype(float)
+    cols = [np.interp(at - samples, k, x[:, j]) for j in range(x.shape[1])]
+    if rows is None:
+        return np.column_stack(cols)
+    out = np.zeros_like(x)
+    out[rows] = np.column_stack(cols)
+    return out
+
+
+class Candidate:
+    name = ""
+    n_params = 0
+
+    def fit(self, prob: Problem, mask: np.ndarray) -> Fit:
+        raise NotImplementedError
+
+    def signature(self, prob: Problem, fit: Fit) -> list[str]:
+        """What the fitted parameters say, in words."""
+        return []
+
+
+class ParameterError(Candidate):
+    """The twin's own bearing parameters re-fitted: c_j (1 + s_j), d_j (1 + r_j) on the
+    three Cardan axes (Table 1's identified set; eq. 5, 6)."""
+
+    name = "parameter_error"
+    n_params = 6
+
+    def change(self, prob: Problem, theta: np.ndarray) -> np.ndarray:
+        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
+        d = np.asarray(prob.params["bearing.d_Nms_per_rad"])
+        K = np.hstack([np.diag(c * theta[:3]), np.diag(d * theta[3:])])
+        return prob.lin.feedback_change(prob.base_states_bp, K)[:, CABIN]
+
+    def _sensitivities(self, prob: Problem) -> list[np.ndarray]:
+        """d(change)/d(theta_j) at theta = 0: the torque -dK/dtheta_j x of the base run."""
+        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
+        d = np.asarray(prob.params["bearing.d_Nms_per_rad"])
+        X = prob.base_states_bp
+        out = []
+        for j in range(6):
+            tau = np.zeros((prob.n, 3))
+            tau[:, j % 3] = -(c if j < 3 else d)[j % 3] * X[:, j]
+            out.append(prob.lin.run_torque(tau).Y[:, CABIN])
+        return out
+
+    def fit(self, prob, mask):
+        rows = prob.rows(mask)
+        # Gauss-Newton with the Jacobian at the twin's own parameters (the change is
+        # nearly linear in them for errors of some per cent): one run per iteration
+        J = np.column_stack([prob.weighted_residual(None, rows, target=s)
+                             for s in self._sensitivities(prob)])
+        theta = np.zeros(6)
+        r = prob.weighted_residual(None, rows)
+        for _ in range(prob.settings["fit"]["max_nfev"] // 6):
+            step, *_ = np.linalg.lstsq(J, r, rcond=None)
+            theta = np.clip(theta + step, -0.6, 1.5)
+            r = prob.weighted_residual(self.change(prob, theta), rows)
+            if np.max(np.abs(step)) < 1e-5:
+                break
+        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
+        d = np.asarray(prob.params["bearing.d_Nms_per_rad"])
+        params = {"c_rel_change": theta[:3].tolist(), "d_rel_change": theta[3:].tolist(),
+                  "c_Nm_per_rad": (c * (1 + theta[:3])).tolist(),
+                  "d_Nms_per_rad": (d * (1 + theta[3:])).tolist()}
+        return Fit(self.name, params, self.n_params, self.change(prob, theta))
+
+    def signature(self, prob, fit):
+        names = ("alpha", "beta", "gamma")
+        parts = [f"c_{n} {100 * v:+.1f} %" for n, v in zip(names, fit.params["c_rel_change"],
+                                                           strict=True)]
+        parts += [f"d_{n} {100 * v:+.1f} %" for n, v in zip(names, fit.params["d_rel_change"],
+                                                           strict=True)]
+        return ["re-fitted bearing: " + ", ".join(parts)]
+
+
+class StructuralMode(Candidate):
+    """An elastic mode the cabin IMU sees (cabin plate, cabin on its passive dampers,
+    frame fork): base-excited by P0's acceleration along a unit direction d, the IMU
+    reads g d H(s) (d . a_P0), H = -s^2 / (s^2 + 2 zeta w s + w^2) its relative
+    acceleration. Parameters f, zeta, g and d (two angles)."""
+
+    name = "structural_mode"
+    n_params = 5
+
+    def _base(self, prob: Problem) -> np.ndarray:
+        a = prob.a_p0
+        return prob.bandpass(a - np.median(a, axis=0))
+
+    @staticmethod
+    def _filtered(base: np.ndarray, f_hz: float, zeta: float, fs: float) -> np.ndarray:
+        w = 2 * np.pi * f_hz
+        b, a = signal.bilinear([-1.0, 0.0, 0.0], [1.0, 2 * zeta * w, w * w], fs=fs)
+        return signal.lfilter(b, a, base, axis=0)
+
+    def _project(self, prob, rows, h):
+        """The best rank-one g d d^T for a filtered base ``h``: (g, d, dy)."""
+        target = prob.target[rows, 0:3]
+        M, *_ = np.linalg.lstsq(h[rows], target, rcond=None)  # target ~ h M
+        S = 0.5 * (M + M.T)
+        lam, vec = np.linalg.eigh(S)
+        k = int(np.argmax(np.abs(lam)))
+        d = vec[:, k] * (1 if vec[np.argmax(np.abs(vec[:, k])), k] > 0 else -1)
+        g = float(d @ M @ d)
+        return g, d
+
+    def _dy(self, prob, h, g, d):
+        dy = np.zeros((prob.n, 6))
+        dy[:, 0:3] = g * (h @ d)[:, None] * d[None, :]
+        return dy
+
+    def _cost(self, prob, rows, base, f, zeta):
+        h = self._filtered(base, f, zeta, prob.fs_hz)
+        g, d = self._project(prob, rows, h)
+        return prob.weighted_residual(self._dy(prob, h, g, d), rows)
+
+    def fit(self, prob, mask):
+        cfg = prob.settings["fit"]
+        rows = prob.rows(mask)
+        base = self._base(prob)
+        grid = np.exp(np.arange(np.log(cfg["mode_f_lo_hz"]), np.log(cfg["mode_f_hi_hz"]),
+                                np.log1p(cfg["mode_grid_step"])))
+        best = None
+        for zeta in (0.03,):
+            for f in grid:
+                c = float(np.sum(self._cost(prob, rows, base, f, zeta) ** 2))
+                if best is None or c < best[0]:
+                    best = (c, f, zeta)
+        _, f0, z0 = best
+        x = _lsq(lambda v: self._cost(prob, rows, base, np.exp(v[0]), np.exp(v[1])),
+                 np.log([f0, z0]), bounds=(np.log([cfg["mode_f_lo_hz"] / 1.1, 1e-3]),
+                                           np.log([cfg["mode_f_hi_hz"] * 1.1, 0.7])),
+                 max_nfev=cfg["max_nfev"])
+        f, zeta = float(np.exp(x[0])), float(np.exp(x[1]))
+        h = self._filtered(base, f, zeta, prob.fs_hz)
+        g, d = self._project(prob, rows, h)
+        params = {"f_hz": f, "zeta": zeta, "gain": g, "direction": d.tolist()}
+        return Fit(self.name, params, self.n_params, self._dy(prob, h, g, d))
+
+    def signature(self, prob, fit):
+        p = fit.params
+        d = ", ".join(f"{v:.2f}" for v in p["direction"])
+        return [f"a mode at {p['f_hz']:.2f} Hz, zeta {p['zeta']:.3f}, gain {p['gain']:.3f} "
+                f"along ({d}) in the cabin IMU's axes"]
+
+
+class SensorMisalignment(Candidate):
+    """The cabin IMU's axes rotated by (roll, pitch, yaw) against the frame's: the IMU
+    reads y R for the twin's y (both its accelerometer and its gyro)."""
+
+    name = "sensor_misalignment"
+    n_params = 3
+
+    @staticmethod
+    def change(prob, rpy):
+        R = rpy_matrix(rpy) - np.eye(3)
+        p = prob.predicted_bp
+        return np.hstack([p[:, 0:3] @ R, p[:, 3:6] @ R])
+
+    def fit(self, prob, mask):
+        rows = prob.rows(mask)
+        rpy = _lsq(lambda v: prob.weighted_residual(self.change(prob, v), rows), np.zeros(3),
+                   bounds=(-0.3, 0.3), x_scale=0.01, max_nfev=prob.settings["fit"]["max_nfev"])
+        return Fit(self.name, {"rpy_rad": rpy.tolist()}, self.n_params,
+                   self.change(prob, rpy))
+
+    def signature(self, prob, fit):
+        deg = np.degrees(fit.params["rpy_rad"])
+        return [f"cabin IMU rotated by roll {deg[0]:.2f}, pitch {deg[1]:.2f}, "
+                f"yaw {deg[2]:.2f} deg"]
+
+
+class Delay(Candidate):
+    """One stream late against the others by ``delay_s`` (its samples carry earlier
+    times than they were taken at): the cabin IMU, the actuators' force reports or the
+    sledge IMU. A response to a shifted input is the shifted response (the linear twin
+    is time invariant), so each stream's share of the prediction is shifted as a whole.
+    Parameters: which stream, and the delay."""
+
+    name = "delay"
+    n_params = 2
+
+    def _parts(self, prob: Problem) -> dict[str, np.ndarray]:
+        if not hasattr(prob, "_delay_parts"):
+            du = prob.du
+            forced = prob.input_change(du[:, FORCE_COLUMNS], FORCE_COLUMNS)
+            sledge = prob.input_change(du[:, SLEDGE_COLUMNS], SLEDGE_COLUMNS)
+            prob._delay_parts = {"cabin": prob.predicted_bp, "actuator": forced,
+                                 "sledge": sledge}
+        return prob._delay_parts
+
+    def change(self, prob, stream, delay_s, rows=None):
+        part = self._parts(prob)[stream]
+        samples = delay_s * prob.fs_hz
+        # a late cabin IMU reads y(t - d); late inputs act at t + d of their stamps
+        shifted = _shift(part, samples if stream == "cabin" else -samples, rows)
+        if rows is None:
+            return shifted - part
+        shifted[rows] -= part[rows]
+        return shifted
+
+    def fit(self, prob, mask):
+        rows = prob.rows(mask)
+        span = prob.settings["fit"]["max_delay_s"]
+        grid = np.arange(-span, span + 1e-12, 1.0 / prob.fs_hz)
+        best = None
+        for stream in DELAY_STREAMS:
+            costs = [np.sum(prob.weighted_residual(self.change(prob, stream, d, rows),
+                                                   rows) ** 2) for d in grid]
+            k = int(np.argmin(costs))
+            lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+            sol = optimize.minimize_scalar(
+                lambda d, s=stream: np.sum(prob.weighted_residual(
+                    self.change(prob, s, d, rows), rows) ** 2), bounds=(lo, hi),
+                method="bounded",
+                options={"xatol": 1e-6})
+            if best is None or sol.fun < best[0]:
+                best = (sol.fun, stream, float(sol.x))
+        _, stream, d = best
+        return Fit(self.name, {"stream": stream, "delay_s": d}, self.n_params,
+                   self.change(prob, stream, d))
+
+    def signature(self, prob, fit):
+        p = fit.params
+        return [f"the {p['stream']} stream {'late' if p['delay_s'] >= 0 else 'early'} by "
+                f"{abs(p['delay_s']) * 1e3:.2f} ms against the others"]
+
+
+class ActuatorLag(Candidate):
+    """The force applied lags the one reported by a first-order loop of bandwidth b
+    (a current loop or electrical dynamics slower than the drive assumes)."""
+
+    name = "actuator_lag"
+    n_params = 1
+
+    def change(self, prob, bandwidth_hz):
+        alpha = 1.0 - np.exp(-2 * np.pi * bandwidth_hz / prob.fs_hz)
+        f = prob.forces_bp  # the lag and the twin are linear: band-pass their input
+        lagged = signal.lfilter([alpha], [1.0, alpha - 1.0], f, axis=0)
+        return prob.lin.run(lagged - f, FORCE_COLUMNS).Y[:, CABIN]
+
+    def fit(self, prob, mask):
+        cfg = prob.settings["fit"]
+        rows = prob.rows(mask)
+
+        def cost(logb):
+            return np.sum(prob.weighted_residual(self.change(prob, np.exp(logb)), rows) ** 2)
+
+        grid = np.linspace(np.log(cfg["lag_bandwidth_lo_hz"]),
+                           np.log(cfg["lag_bandwidth_hi_hz"]), 13)
+        k = int(np.argmin([cost(g) for g in grid]))
+        sol = optimize.minimize_scalar(cost, bounds=(grid[max(k - 1, 0)],
+                                                     grid[min(k + 1, len(grid) - 1)]),
+                                       method="bounded", options={"xatol": 1e-4})
+        b = float(np.exp(sol.x))
+        return Fit(self.name, {"bandwidth_hz": b}, self.n_params, self.change(prob, b))
+
+    def signature(self, prob, fit):
+        b = fit.params["bandwidth_hz"]
+        return [f"applied force lags the reported by a {b:.1f} Hz first-order loop "
+                f"({np.degrees(np.arctan(10.0 / b)):.0f} deg at 10 Hz)"]
+
+
+class ForceRipple(Candidate):
+    """The PMLSM's force ripple periodic in the stroke l with the pole pitch tau_p
+    (config ``pmlsm.pole_pitch_m``): f (1 + a sin(2 pi l / tau_p + phi)). Linear in
+    (a cos phi, a sin phi); the sin phi part is a force gain at the strokes' rest."""
+
+    name = "force_ripple"
+    n_params = 2
+
+    def fit(self, prob, mask):
+        tau = prob.params["pmlsm.pole_pitch_m"]
+        rows = prob.rows(mask)
+        k = 2 * np.pi / tau
+        f, l = prob.forces, prob.strokes
+        regs = [prob.force_change(f * np.sin(k * l)), prob.force_change(f * np.cos(k * l))]
+        A, B = _linear(prob, rows, regs)
+        params = {"amplitude": float(np.hypot(A, B)), "phase_rad": float(np.arctan2(B, A)),
+                  "period_m": tau}
+        return Fit(self.name, params, self.n_params, _combine((A, B), regs))
+
+    def signature(self, prob, fit):
+        p = fit.params
+        return [f"force ripple {100 * p['amplitude']:.2f} % over the pole pitch "
+                f"{p['period_m'] * 1e3:.1f} mm, phase {p['phase_rad']:.2f} rad (force gain "
+                f"{1 + p['amplitude'] * np.sin(p['phase_rad']):.4f} at rest)"]
+
+
+class StiffnessNonlinearity(Candidate):
+    """A cubic bearing spring: -c_j q_j (1 + kappa q_j^2) on the three Cardan axes
+    (amplitude-dependent stiffness at the bearing or rollers). Parameter kappa
+    (1/rad^2), the same ratio on every axis."""
+
+    name = "stiffness_nonlinearity"
+    n_params = 1
+
+    def change(self, prob, kappa):
+        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
+        dy = prob.lin.bearing_change(prob.base.X, c * kappa, np.zeros(3), np.ones(3))
+        return prob.bandpass(dy[:, CABIN])
+
+    def fit(self, prob, mask):
+        rows = prob.rows(mask)
+        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
+        q_eq = prob.lin.q_eq
+        q = q_eq + prob.base.X[:, :3]
+        tau = -c * (q ** 3 - q_eq ** 3)  # per unit kappa, about the twin's motion
+        reg = prob.bandpass(prob.lin.run_torque(tau).Y[:, CABIN])
+        (k0,) = _linear(prob, rows, [reg])
+        scale = max(abs(k0), 1e3)
+        (kappa,) = _lsq(lambda v: prob.weighted_residual(self.change(prob, v[0]), rows),
+                        [k0], x_scale=scale, max_nfev=prob.settings["fit"]["max_nfev"] // 3)
+        params = {"kappa_per_rad2": float(kappa),
+                  "cubic_ratio_at_1mrad": float(kappa * REFERENCE_RAD ** 2)}
+        return Fit(self.name, params, self.n_params, self.change(prob, kappa))
+
+    def signature(self, prob, fit):
+        r = fit.params["cubic_ratio_at_1mrad"]
+        return [f"bearing stiffness {'hardens' if r > 0 else 'softens'}: secant "
+                f"{100 * r:+.2f} % at 1 mrad (kappa {fit.params['kappa_per_rad2']:.3g} / rad^2)"]
+
+
+class Friction(Candidate):
+    """Smoothed Coulomb friction at the bearing: -T tanh(q'_j / w) on each Cardan axis
+    (friction or play at the bearing or the actuator guides). Parameters T (N m, the
+    same on every axis) and w (rad/s)."""
+
+    name = "friction"
+    n_params = 2
+
+    def change(self, prob, T, w):
+        dy = prob.lin.bearing_change(prob.base.X, np.zeros(3), np.full(3, T), np.full(3, w))
+        return prob.bandpass(dy[:, CABIN])
+
+    def fit(self, prob, mask):
+        rows = prob.rows(mask)
+        w0 = prob.settings["fit"]["friction_w_rad_s"]
+        qd = prob.base.X[:, 3:6]
+        reg = prob.bandpass(prob.lin.run_torque(-np.tanh(qd / w0)).Y[:, CABIN])
+        (T0,) = _linear(prob, rows, [reg])
+        T0 = max(T0, 1e-3)
+        x = _lsq(lambda v: prob.weighted_residual(self.change(prob, v[0], np.exp(v[1])), rows),
+                 [T0, np.log(w0)], bounds=([0.0, np.log(1e-6)], [np.inf, np.log(1.0)]),
+                 x_scale=[T0, 1.0], max_nfev=prob.settings["fit"]["max_nfev"] // 2)
+        T, w = float(x[0]), float(np.exp(x[1]))
+        return Fit(self.name, {"torque_Nm": T, "smoothing_rad_s": w}, self.n_params,
+                   self.change(prob, T, w))
+
+    def signature(self, prob, fit):
+        p = fit.params
+        return [f"Coulomb friction {p['torque_Nm']:.3g} N m at the bearing "
+                f"(smoothed over {p['smoothing_rad_s']:.2g} rad/s)"]
+
+
+CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
+    ParameterError(), StructuralMode(), ActuatorLag(), Delay(), ForceRipple(),
+    StiffnessNonlinearity(), Friction(), SensorMisalignment())}
+assert tuple(CANDIDATES) == EFFECT_NAMES

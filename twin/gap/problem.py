@@ -1,0 +1,147 @@
+"""What every candidate effect is fitted against: the twin's run over a recording, its
+linearization, the band-passed residual and the noise-weighted loss.
+
+A candidate proposes a change ``dy`` (n, 6) of the twin's predicted cabin IMU; the gap
+it leaves is the residual minus that change, band-passed to the analysis band, each
+channel weighted by its noise floor there, so that 1 is the floor in every channel and
+the six channels add up (m/s^2 and rad/s alike).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.gap import spectra
+from twin.gap.data import GapData
+from twin.gap.linear_twin import LinearRun, LinearTwin
+from twin.gap.replay import TwinReplay, replay
+from twin.gap.segments import Segment, find_segments, held_out_groups
+from twin.model import layout as L
+from twin.model.car import CarModel
+from twin.params import Params
+
+CABIN = slice(0, 6)  # the linear twin's output rows: the cabin IMU
+LINEAR_OUTPUTS = np.arange(L.Y_CABIN_F, L.Y_CABIN_F + 6)
+FORCE_COLUMNS = np.array([0, 1])  # positions of f1, f2 in TWIN_INPUTS
+SLEDGE_COLUMNS = np.arange(3, 21)  # the sledge's q, q', q''
+
+
+@dataclass
+class Excess:
+    """Residual energy over a set of samples, in noise-floor units per channel."""
+
+    energy: np.ndarray  # (6,) mean square over the noise floor's, per channel
+    signal: np.ndarray  # (6,) the measured signal's, same units
+
+    @property
+    def ratio(self) -> float:
+        """Mean residual energy over the floor's, minus one: 0 at the floor."""
+        return float(self.energy.mean() - 1.0)
+
+    @property
+    def gap(self) -> float:
+        """sqrt(sum residual energy / sum signal energy), noise-weighted channels."""
+        return float(np.sqrt(self.energy.sum() / self.signal.sum()))
+
+    @property
+    def floor(self) -> float:
+        return float(np.sqrt(len(self.energy) / self.signal.sum()))
+
+
+class Problem:
+    """The diagnosis's working set for one recording (see the module docstring)."""
+
+    def __init__(self, data: GapData, params: Params, settings: dict,
+                 run: TwinReplay | None = None):
+        self.data = data
+        self.params = params
+        self.settings = settings
+        an = settings["analysis"]
+        self.fs_hz = data.fs_hz
+        self.run = run or replay(data, params)
+        self.n = len(self.run.U)
+        self.start = int(round(an["settle_s"] * self.fs_hz))
+        self.bandpass = spectra.BandPass(an["f_lo_hz"], an["f_hi_hz"], self.fs_hz,
+                                         an["filter_order"])
+        self.decimate = an["decimate"]
+        self.model = CarModel(params, "twin")
+        self.lin = LinearTwin(self.model, 1.0 / self.fs_hz, LINEAR_OUTPUTS)
+        self.du = self.lin.input_deviation(self.run.U)
+        self.base: LinearRun = self.lin.run(self.du)
+        # without their medians (biases, gravity), so the filter starts near its rest
+        pred, meas = self.run.predicted, self.run.measured
+        self.predicted_bp = self.bandpass(pred - np.median(pred, axis=0))
+        self.measured_bp = self.bandpass(meas - np.median(meas, axis=0))
+        self.residual_bp = self.measured_bp - self.predicted_bp
+        self._noise(data, params, settings)
+        self.segments: list[Segment] = find_segments(data.slice(0, self.n),
+                                                     settings["segments"])
+        self.folds = held_out_groups(self.segments, self.n, self.start)
+        self.scored = np.zeros(self.n, dtype=bool)
+        for m in self.folds:
+            self.scored |= m
+        self.target = self.residual_bp  # what the candidates explain (changes per round)
+        self.base_states_bp = self.bandpass(self.base.X)
+        f = self.forces
+        self.forces_bp = self.bandpass(f - np.median(f, axis=0))
+
+    def _noise(self, data: GapData, params: Params, settings: dict) -> None:
+        f, S = spectra.noise_floor_psd(data, params, settings)
+        an = settings["analysis"]
+        bands = spectra.fractional_octave_bands(an["f_lo_hz"], an["f_hi_hz"],
+                                                an["bands_per_octave"])
+        df = f[1] - f[0]
+        # a band needs two spectral lines to hold a power; the lowest merge upwards
+        while len(bands) > 1 and ((f >= bands[0, 0]) & (f < bands[0, 1])).sum() < 2:
+            bands = np.vstack([[bands[0, 0], bands[1, 1]], bands[2:]])
+        self.bands = bands
+        self.noise_f, self.noise_S = f, S
+        self.noise_band = spectra.band_power(f, S, bands)  # (nb, 6)
+        # the floor in the analysis band as the band-pass passes it
+        h = np.abs(spectra.sos_response(self.bandpass.sos, f, self.fs_hz)) ** 2
+        self.noise_var = (S * h[:, None]).sum(axis=0) * df  # (6,)
+        self.weights = 1.0 / self.noise_var
+
+    # ---- losses ----------------------------------------------------------------------
+    def rows(self, mask: np.ndarray) -> np.ndarray:
+        """The decimated sample indices of a mask (fits use these)."""
+        idx = np.flatnonzero(mask)
+        return idx[::self.decimate]
+
+    def weighted_residual(self, dy_bp: np.ndarray | None, rows: np.ndarray,
+                          target: np.ndarray | None = None) -> np.ndarray:
+        """sqrt(w) (target - dy) at ``rows``, flattened: the least-squares vector."""
+        t = self.target if target is None else target
+        r = t[rows] if dy_bp is None else t[rows] - dy_bp[rows]
+        return (r * np.sqrt(self.weights)).ravel()
+
+    def excess(self, dy_bp: np.ndarray | None, mask: np.ndarray,
+               target: np.ndarray | None = None) -> Excess:
+        t = self.target if target is None else target
+        r = t[mask] if dy_bp is None else t[mask] - dy_bp[mask]
+        return Excess((r ** 2).mean(axis=0) / self.noise_var,
+                      (self.measured_bp[mask] ** 2).mean(axis=0) / self.noise_var)
+
+    # ---- changes of the linear twin ----------------------------------------------------
+    def input_change(self, ddu: np.ndarray, columns: np.ndarray) -> np.ndarray:
+        """Cabin IMU change (n, 6), band-passed, for input changes ``ddu`` on
+        TWIN_INPUTS ``columns``."""
+        return self.bandpass(self.lin.run(ddu, columns).Y[:, CABIN])
+
+    def force_change(self, df: np.ndarray) -> np.ndarray:
+        return self.input_change(df, FORCE_COLUMNS)
+
+    @property
+    def forces(self) -> np.ndarray:
+        return self.run.U[:, L.U_F:L.U_F + 2]
+
+    @property
+    def strokes(self) -> np.ndarray:
+        return self.run.Y[:, L.Y_STROKE:L.Y_STROKE + 2]
+
+    @property
+    def a_p0(self) -> np.ndarray:
+        return self.run.Y[:, L.Y_A_P0:L.Y_A_P0 + 3]
+
