@@ -31,7 +31,6 @@ from twin.gap.settings import load_settings
 from twin.params import Params
 
 SCHEMA = "multi-twin.gap.v1"
-SCREEN = 3  # candidates besides parameter_error that get the held-out check
 
 
 @dataclass
@@ -103,7 +102,7 @@ def rank(prob: Problem, exclude: tuple[str, ...] = ()) -> list[Ranked]:
             if name not in exclude}
     in_sample = {name: prob.excess(f.dy_bp, prob.scored) for name, f in fits.items()}
     order = sorted(fits, key=lambda n: in_sample[n].ratio)
-    checked = [n for n in order if n != "parameter_error"][:SCREEN]
+    checked = [n for n in order if n != "parameter_error"][:cfg["screen"]]
     if "parameter_error" in fits:
         checked.append("parameter_error")
     before = prob.excess(None, prob.scored)
@@ -152,7 +151,7 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
             if not _accept(nxt[0], cfg):
                 break
             found.append(nxt[0])
-            _refit_first(prob, residual, found)
+            _backfit(prob, residual, found)
     prob.target = residual
     payload = _report(prob, before, rounds, found)
     payload["elapsed_s"] = time.perf_counter() - t_start
@@ -160,15 +159,19 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
     return Diagnosis(finite(payload))
 
 
-def _refit_first(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:
-    """Fit the first effect again with the second one's change taken out."""
-    first, second = found[0], found[1]
-    prob.target = residual - second.fit.dy_bp
-    fit = CANDIDATES[first.effect].fit(prob, prob.scored)
-    dy, folds = _held_out(prob, first.effect)
-    found[0] = Ranked(first.effect, fit, dy, first.before,
-                      prob.excess(dy, prob.scored), prob.excess(fit.dy_bp, prob.scored),
-                      first.score, folds)
+def _backfit(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:
+    """Fit each found effect again with the others' changes taken out, in turn
+    (``backfit_rounds`` times), then hold each out again the same way."""
+    fits = [r.fit for r in found]
+    for _ in range(prob.settings["ranking"]["backfit_rounds"]):
+        for k, r in enumerate(found):
+            prob.target = residual - sum(f.dy_bp for j, f in enumerate(fits) if j != k)
+            fits[k] = CANDIDATES[r.effect].fit(prob, prob.scored)
+    for k, r in enumerate(found):
+        prob.target = residual - sum(f.dy_bp for j, f in enumerate(fits) if j != k)
+        dy, folds = _held_out(prob, r.effect)
+        found[k] = Ranked(r.effect, fits[k], dy, r.before, prob.excess(dy, prob.scored),
+                          prob.excess(fits[k].dy_bp, prob.scored), r.score, folds)
 
 
 def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],

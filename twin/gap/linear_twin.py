@@ -67,7 +67,10 @@ def bearing_delta_run(Phi, Gt, C, Dt, Xb, q_eq, kc, friction_T, friction_w, x0, 
     dx_{k+1} = Phi dx_k + Gt tau_k, dy_k = C dx_k + Dt tau_k, with
     tau_j = -kc_j q_j^3 - T_j tanh(q'_j / w_j) at q = q_eq + Xb_k + dx_k (the cubic on
     the whole angle, as the bearing's spring: its static sag moves too). Three torque
-    inputs instead of the twin's 21: the inputs' part is in Xb already."""
+    inputs instead of the twin's 21: the inputs' part is in Xb already. The torque is
+    held over a step at its Adams-Bashforth midpoint 1.5 tau_k - 0.5 tau_(k-1): held at
+    tau_k it would lag half a step, which for the cubic's stiffness part is a negative
+    damping of some per cent of the bearing's."""
     n = Xb.shape[0]
     nx = Phi.shape[0]
     ny = C.shape[0]
@@ -75,13 +78,17 @@ def bearing_delta_run(Phi, Gt, C, Dt, Xb, q_eq, kc, friction_T, friction_w, x0, 
     x = x0.copy()
     xn = np.empty(nx)
     tau = np.zeros(nb)
+    prev = np.zeros(nb)
+    hold = np.zeros(nb)
     for k in range(n):
         for j in range(nb):
+            prev[j] = tau[j]
             q = q_eq[j] + Xb[k, j] + x[j]
             t = -kc[j] * q * q * q
             if friction_T[j] != 0.0:
                 t -= friction_T[j] * np.tanh((Xb[k, nb + j] + x[nb + j]) / friction_w[j])
             tau[j] = t
+            hold[j] = tau[j] if k == 0 else 1.5 * tau[j] - 0.5 * prev[j]
         for i in range(ny):
             acc = 0.0
             for j in range(nx):
@@ -94,7 +101,7 @@ def bearing_delta_run(Phi, Gt, C, Dt, Xb, q_eq, kc, friction_T, friction_w, x0, 
             for j in range(nx):
                 acc += Phi[i, j] * x[j]
             for j in range(nb):
-                acc += Gt[i, j] * tau[j]
+                acc += Gt[i, j] * hold[j]
             xn[i] = acc
         for i in range(nx):
             x[i] = xn[i]

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.errors import InputError
 from twin.gap import spectra
 from twin.gap.data import GapData
 from twin.gap.linear_twin import LinearRun, LinearTwin
@@ -24,6 +25,7 @@ from twin.params import Params
 
 CABIN = slice(0, 6)  # the linear twin's output rows: the cabin IMU
 LINEAR_OUTPUTS = np.arange(L.Y_CABIN_F, L.Y_CABIN_F + 6)
+MIN_SCORED_S = 10.0  # the noise floor's spectra need some seconds of data
 FORCE_COLUMNS = np.array([0, 1])  # positions of f1, f2 in TWIN_INPUTS
 SLEDGE_COLUMNS = np.arange(3, 21)  # the sledge's q, q', q''
 
@@ -60,6 +62,11 @@ class Problem:
         self.settings = settings
         an = settings["analysis"]
         self.fs_hz = data.fs_hz
+        need_s = an["settle_s"] + MIN_SCORED_S
+        if data.duration_s < need_s:
+            raise InputError(f"{data.source}: {data.duration_s:.3g} s of data; the gap "
+                             f"diagnosis skips the first {an['settle_s']:g} s and needs "
+                             f"{MIN_SCORED_S:g} s after them")
         self.run = run or replay(data, params)
         self.n = len(self.run.U)
         self.start = int(round(an["settle_s"] * self.fs_hz))
@@ -78,7 +85,8 @@ class Problem:
         self._noise(data, params, settings)
         self.segments: list[Segment] = find_segments(data.slice(0, self.n),
                                                      settings["segments"])
-        self.folds = held_out_groups(self.segments, self.n, self.start)
+        self.folds = held_out_groups(self.segments, self.n, self.start,
+                                     settings["ranking"]["folds"])
         self.scored = np.zeros(self.n, dtype=bool)
         for m in self.folds:
             self.scored |= m

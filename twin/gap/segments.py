@@ -105,18 +105,19 @@ def _group_excitations(segments: list[Segment], ratio: float) -> None:
             groups.append((s.actuator, s.amplitude_N, s.group))
 
 
-def held_out_groups(segments: list[Segment], n: int, start: int) -> list[np.ndarray]:
-    """Boolean sample masks of the held-out units: every group but rest; a recording of
-    one group is split into its two halves in time."""
+def held_out_groups(segments: list[Segment], n: int, start: int, folds: int = 2
+                    ) -> list[np.ndarray]:
+    """Boolean sample masks of the held-out units: the experiment groups (rest aside)
+    dealt in turn to ``folds`` folds, so each fold holds other actuators, amplitudes or
+    rides than the rest; a recording of one group is split into its two halves in
+    time."""
     names = sorted({s.group for s in segments if s.kind != "rest"})
-    masks = []
-    for name in names:
-        m = np.zeros(n, dtype=bool)
+    masks = [np.zeros(n, dtype=bool) for _ in range(min(folds, len(names)))]
+    for k, name in enumerate(names):
         for s in segments:
             if s.group == name:
-                m[max(s.start, start):min(s.stop, n)] = True
-        if m.any():
-            masks.append(m)
+                masks[k % len(masks)][max(s.start, start):min(s.stop, n)] = True
+    masks = [m for m in masks if m.any()]
     if len(masks) == 1:
         idx = np.flatnonzero(masks[0])
         half = idx[len(idx) // 2]
