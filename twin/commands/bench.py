@@ -1,4 +1,4 @@
-"""``twin bench model|comfort|ident|live|serve``: benchmarks that print figures."""
+"""``twin bench model|comfort|ident|live|serve|gap``: benchmarks that print figures."""
 
 from __future__ import annotations
 
@@ -29,6 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                                       "latency, drops")
     serve_bench.add_arguments(s)
     s.set_defaults(func=serve_bench.report)
+    from twin.gap import bench as gap_bench
+    g = bsub.add_parser("gap", help="gap diagnosis of a five-minute 1 kHz recording on one core")
+    gap_bench.add_arguments(g)
+    g.set_defaults(func=gap_bench.report)
 
 
 def _comfort(args: argparse.Namespace) -> int:

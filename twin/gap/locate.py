@@ -65,11 +65,11 @@ def segment_shares(prob: Problem, residual_bp: np.ndarray) -> list[dict]:
             for s, v in zip(prob.segments, sh, strict=True)]
 
 
-def _binned(values: np.ndarray, e: np.ndarray, edges, labels) -> list[dict]:
+def _binned(values: np.ndarray, e: np.ndarray, edges, labels, fs_hz: float) -> list[dict]:
     idx = np.digitize(values, edges[1:-1])
     sums = np.array([e[idx == k].sum() for k in range(len(labels))])
     sh = shares(sums)
-    return [{"label": lab, "share": float(v), "seconds": float((idx == k).sum())}
+    return [{"label": lab, "share": float(v), "seconds": float((idx == k).sum() / fs_hz)}
             for k, (lab, v) in enumerate(zip(labels, sh, strict=True)) if (idx == k).any()]
 
 
@@ -105,13 +105,13 @@ def conditions(prob: Problem, residual_bp: np.ndarray) -> dict[str, list[dict]]:
                         for r, v in zip(rows, sh, strict=True)]
     speed = np.abs(data.travel[:, 1])
     out["speed"] = _binned(speed, e, [0, 0.01, 0.5, 1.0, np.inf],
-                           ["standing", "0.01-0.5 m/s", "0.5-1 m/s", "above 1 m/s"])
+                           ["standing", "0.01-0.5 m/s", "0.5-1 m/s", "above 1 m/s"], fs)
     s = data.travel[:, 0]
     if np.ptp(s) > 1.0:
         edges = np.linspace(s.min(), s.max() + 1e-9, 6)
         out["position"] = _binned(s, e, edges, [f"{a:.1f}-{b:.1f} m"
                                                 for a, b in zip(edges[:-1], edges[1:],
-                                                                strict=True)])
+                                                                strict=True)], fs)
     return out
 
 
