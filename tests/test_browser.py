@@ -14,7 +14,12 @@ What each test checks:
   (the README's A95 figures);
 - without the token a change is refused with the token banner, a wrong token gets the
   server's 401 and the same banner, and a parameter edit the server refuses (422) shows
-  its reason while the set in force stays.
+  its reason while the set in force stays;
+- the gap panel diagnoses a recording uploaded from the page (the ``structural_mode``
+  scenario): verdict, a heatmap cell per axis and band (with the "after the fix"
+  toggle), ranking rows, the per-axis NRMSE, and a signals plot with the measured, twin
+  and twin-plus-effect series; the live car's last window is diagnosed from the same
+  form; a file it cannot use shows the server's 422 in the panel.
 
 Screenshots go to ``tests/artifacts/`` (not in git).
 """
@@ -36,7 +41,7 @@ from browser_helpers import (
     visible_error_lines,
     wait_until,
 )
-from server_helpers import ServedTwin
+from server_helpers import ServedTwin, scenario_recording
 
 _missing = chromium_available()
 pytestmark = pytest.mark.skipif(_missing is not None, reason=_missing or "")
@@ -111,6 +116,10 @@ def test_dashboard_loads_without_console_errors(page, server):
     click_tab(page, "ident")
     page.wait_for_function("document.querySelector('#ident-car').options.length > 0")
     page.screenshot(path=str(artifact("dashboard-ident.png")))
+
+    click_tab(page, "gap")
+    page.wait_for_function("document.querySelector('#gap-recording').options.length > 0")
+    assert page.get_attribute("#gap-result", "data-state") == "empty"
 
     click_tab(page, "params")
     page.wait_for_function("document.querySelectorAll('#params-table tbody tr').length > 10")
@@ -337,5 +346,86 @@ def test_token_and_refusals_are_shown(page, server):
     page.screenshot(path=str(artifact("params-refused.png")))
     assert page.request.get(f"{server.base}/api/params").json()["version"] == version
     # 401 and 422 answers are logged by Chromium as failed resources; nothing else may be
+    others = [e for e in page.console.errors if "Failed to load resource" not in e]
+    assert not others, others
+
+
+def test_gap_diagnosis_of_an_uploaded_recording(page, server, tmp_path):
+    rec = scenario_recording(tmp_path / "gap-structural.csv", "structural_mode", 40.0)
+    open_dashboard(page, server, "recordings")
+    page.set_input_files("#rec-file", str(rec))
+    page.click("#rec-upload")
+    page.wait_for_selector("#rec-table tr[data-name='gap-structural.csv']", timeout=60_000)
+
+    click_tab(page, "gap")
+    page.wait_for_function("[...document.querySelector('#gap-recording').options]"
+                           ".some(o => o.value === 'gap-structural.csv')")
+    page.select_option("#gap-recording", "gap-structural.csv")
+    page.click("#gap-run")
+    page.wait_for_selector("#gap-status[data-state=warn]")  # running, with elapsed time
+    page.wait_for_selector("#gap-result[data-state=result]", timeout=240_000)
+    assert visible_error_lines(page) == []
+    result = page.evaluate("window.twinGap.result")
+
+    verdict = page.get_attribute("#gap-verdict", "data-verdict")
+    assert verdict == result["verdict"] and verdict
+    assert page.text_content("#gap-description").strip() == result["description"]
+    # the heatmap: one cell per axis and band, coloured by share
+    n_cells = 6 * len(result["map"]["bands_hz"])
+    assert page.get_attribute("#gap-map", "data-mode") == "before"
+    assert int(page.get_attribute("#gap-map", "data-cells")) == n_cells
+    assert page.locator("#gap-map rect[data-axis]").count() == n_cells
+    fills = set(page.eval_on_selector_all("#gap-map rect[data-axis]",
+                                          "rs => rs.map(r => r.getAttribute('fill'))"))
+    assert len(fills) >= 3, fills
+    page.locator("#gap-map").screenshot(path=str(artifact("gap-map.png")))
+    page.check("#gap-map-after")
+    page.wait_for_selector("#gap-map[data-mode=after]")
+    assert page.locator("#gap-map rect[data-axis]").count() == n_cells
+    # the ranking, best first, and the figures per axis
+    ranked = page.eval_on_selector_all("#gap-ranking tbody tr",
+                                       "rs => rs.map(r => r.dataset.effect)")
+    assert ranked == [x["effect"] for x in result["ranking"]] and ranked
+    for axis in ("ax", "ay", "az", "gx", "gy", "gz"):
+        cell = page.text_content(f"#gap-nrmse tr[data-axis={axis}] td[data-field=nrmse_before]")
+        assert float(cell) >= 0
+    # the signals plot: measured, twin and twin plus the effect, drawn
+    box = page.locator("#gap-signals")
+    assert box.get_attribute("data-series") == "measured,twin,twin_plus_effect"
+    points = int(box.get_attribute("data-points"))
+    assert points == len(result["signals"]["t_s"]) > 100
+    lengths = page.evaluate("window.twinGap.plot.data.map(c => c.filter(v => v !== null).length)")
+    assert lengths == [points] * 4, lengths
+    assert page.locator("#gap-signals canvas").count() >= 1
+    st = image_stats(box.screenshot(path=str(artifact("gap-signals.png"))))
+    assert st["colours"] >= 4 and st["dominant_share"] < 0.97, st
+    page.locator("#tab-gap").screenshot(path=str(artifact("gap-result.png")))
+
+    # the live car's last 20 s (the standstill car: most likely at the noise floor)
+    page.check("input[name=gap-source][value=live]")
+    page.wait_for_selector("#gap-window:visible")
+    page.fill("#gap-window", "20")
+    page.click("#gap-run")
+    page.wait_for_function("(window.twinGap.result || {source: ''}).source.startsWith('live')",
+                           timeout=240_000)
+    page.wait_for_selector("#gap-result[data-state=result]")
+    assert visible_error_lines(page) == []
+    live = page.evaluate("window.twinGap.result")
+    assert live["server"]["request"]["live"]["window_s"] == 20
+    assert page.get_attribute("#gap-verdict", "data-verdict") == live["verdict"]
+    assert page.locator("#gap-ranking tbody tr").count() == len(live["ranking"])
+    page.locator("#tab-gap").screenshot(path=str(artifact("gap-live.png")))
+
+    # a file the diagnosis cannot use (no sledge IMU): the server's 422, in the panel
+    eva = next((REPO / "tests" / "data" / "eva625").iterdir())
+    files = {"file": (eva.name, eva.read_bytes(), "text/plain")}
+    assert server.client.post("/api/recordings", files=files).status_code == 201
+    click_tab(page, "recordings")
+    page.click(f"#rec-table tr[data-name='{eva.name}'] button[data-gap]")
+    page.wait_for_selector("#tab-gap:not([hidden])")
+    page.wait_for_selector("#gap-error:not([hidden])", timeout=60_000)
+    assert "refused" in page.text_content("#gap-error")
+    assert eva.name in page.text_content("#gap-error")
+    assert page.get_attribute("#gap-result", "data-state") == "result"  # the last one stays
     others = [e for e in page.console.errors if "Failed to load resource" not in e]
     assert not others, others

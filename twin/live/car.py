@@ -6,7 +6,7 @@ Plain numpy: it takes decoded batches and returns output batches; the zenoh side
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,6 +16,8 @@ from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.params import Params
 from twin.sim.exponential import ExponentialStepper
+
+N_INPUTS = 11  # columns of TwinOutput.inputs
 
 
 @dataclass
@@ -30,6 +32,10 @@ class TwinOutput:
     forces_end_N: np.ndarray  # f1, f2 at the last sample
     stroke_end_m: np.ndarray  # l1, l2 at the last sample
     travel_end: np.ndarray  # travel position s (m), speed (m/s), acceleration (m/s^2)
+    # (n, 11) what the twin was driven by, row-aligned with measured: the sledge IMU
+    # (ax ay az m/s^2, gx gy gz rad/s), forces f1 f2 (N), travel s (m), v (m/s), a (m/s^2);
+    # the gap diagnosis needs them. Empty when a caller builds an output by hand.
+    inputs: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUTS)))
 
 
 @dataclass
@@ -96,4 +102,5 @@ class CarTwin:
         return TwinOutput(self.aligner.time_ns(k0), self.dt_ns, predicted.copy(),
                           measured - predicted, measured, self.stepper.x.copy(), q[-1].copy(),
                           forces[-1].copy(), Y[-1, L.Y_STROKE:L.Y_STROKE + 2].copy(),
-                          rows["travel"][-1].copy())
+                          rows["travel"][-1].copy(),
+                          np.hstack([rows["sledge"], forces, rows["travel"]]))

@@ -21,7 +21,8 @@ from twin.server.state import ServerState
 
 API_DESCRIPTION = """
 The digital twin of the MULTI car: parameter versions, the linearized model, stepped-sine
-identification runs, ride comfort (ISO 18738-1, VDI 2057), recordings and the live cars.
+identification runs, ride comfort (ISO 18738-1, VDI 2057), recordings, the live cars and
+the sim-to-real gap diagnosis.
 
 SI units throughout; every field names its unit. Mutating requests (POST, PUT, DELETE)
 need `Authorization: Bearer <token>` (printed by `twin serve` at start).
@@ -34,6 +35,8 @@ TAGS = [
     {"name": "comfort", "description": "Ride quality of a live car or a recording."},
     {"name": "recordings", "description": "Stored recordings, uploads, the bus recorder."},
     {"name": "live", "description": "Cars on the bus, their health, the browser stream."},
+    {"name": "gap", "description": "Sim-to-real gap diagnosis of a recording or a live car: "
+                                   "which unmodelled effect explains the residual."},
 ]
 
 
@@ -44,17 +47,18 @@ def web_dir() -> Path:
 
 def create_app(state: ServerState) -> FastAPI:
     from twin import __version__
-    from twin.server.routes import comfort, ident, live, model, params, recordings
+    from twin.server.routes import comfort, gap, ident, live, model, params, recordings
 
     app = FastAPI(title="MULTI digital twin", version=__version__,
                   description=API_DESCRIPTION, openapi_tags=TAGS)
     app.state.twin = state
+    app.state.gap = gap.GapService()
 
     @app.exception_handler(InputError)
     async def input_error(request: Request, exc: InputError) -> JSONResponse:
         return JSONResponse(status_code=422, content={"detail": str(exc)})
 
-    for module in (live, params, model, ident, comfort, recordings):
+    for module in (live, params, model, ident, comfort, recordings, gap):
         app.include_router(module.router)
 
     web = web_dir()

@@ -1,5 +1,6 @@
 """What the server keeps of the live twin: per car, the recent cabin acceleration
-(measured and predicted), the newest pose for the 3D view, and the browser streams.
+(measured and predicted), the raw inputs a gap diagnosis needs (the full cabin IMU, the
+sledge IMU, forces, travel), the newest pose for the 3D view, and the browser streams.
 
 The twin's worker thread appends (:meth:`LiveHub.on_output`); HTTP handlers and
 WebSocket loops read. Each car's samples go into a ring of ``buffer_s`` seconds; a
@@ -14,7 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.live.car import TwinOutput
+from twin.live.car import N_INPUTS, TwinOutput
+
+# what a gap diagnosis of a live window needs besides time: cabin IMU (6) and the twin's
+# inputs (sledge IMU 6, forces 2, travel 3), one ring so one append per batch
+GAP_WIDTH = 6 + N_INPUTS
 
 
 class SampleRing:
@@ -44,8 +49,12 @@ class SampleRing:
         begin = max(begin, self.oldest)
         if end <= begin:
             return self.data[:0].copy()
-        idx = np.arange(begin, end) % self.capacity
-        return self.data[idx]
+        # at most two contiguous pieces: slices copy several times faster than an index
+        # array (a two-minute gap window is 120 000 rows, read under the car's lock)
+        b, e = begin % self.capacity, (end - 1) % self.capacity + 1
+        if b < e:
+            return self.data[b:e].copy()
+        return np.concatenate([self.data[b:], self.data[:e]])
 
 
 @dataclass
@@ -62,23 +71,35 @@ class CarPose:
 
 
 class CarBuffer:
-    """One car: time, measured and predicted cabin specific force (ax, ay, az)."""
+    """One car: time, measured and predicted cabin specific force (ax, ay, az), and the
+    rows a gap diagnosis reads (:meth:`gap_data`)."""
 
-    def __init__(self, capacity: int, fs_hz: float):
+    def __init__(self, capacity: int, fs_hz: float, name: str = ""):
         self.fs_hz = fs_hz
+        self.name = name
         self.t_s = SampleRing(capacity, 1, np.float64)
         self.measured = SampleRing(capacity, 3)
         self.predicted = SampleRing(capacity, 3)
+        # float32 is ample: IMU noise is far above its 1e-6 m/s^2 step at 9.81, and a travel
+        # position of 500 m keeps 3e-5 m (force ripple's pole pitch is 24 mm)
+        self.gap_rows = SampleRing(capacity, GAP_WIDTH)
         self.pose: CarPose | None = None
         self.lock = threading.Lock()
 
     def append(self, out: TwinOutput) -> None:
         n = len(out.measured)
         t = (out.t0_ns + out.dt_ns * np.arange(n)) * 1e-9
+        rows = np.empty((n, GAP_WIDTH), np.float32)
+        rows[:, :6] = out.measured
+        if out.inputs.shape == (n, N_INPUTS):
+            rows[:, 6:] = out.inputs
+        else:  # an output built without its inputs: nothing to diagnose from
+            rows[:, 6:] = np.nan
         with self.lock:
             self.t_s.append(t[:, None])
             self.measured.append(out.measured[:, :3])
             self.predicted.append(out.predicted[:, :3])
+            self.gap_rows.append(rows)
             self.pose = CarPose(float(t[-1]), out.x_end, out.sledge_q_end, out.forces_end_N,
                                 out.stroke_end_m, out.travel_end, out.residual[-1, :3])
 
@@ -98,6 +119,31 @@ class CarBuffer:
         n = int(round(window_s * self.fs_hz))
         return self.window(self.total - n)[1:]
 
+    def gap_data(self, window_s: float):
+        """The last ``window_s`` seconds as a :class:`twin.gap.data.GapData` (float64),
+        from the newest stretch without a break in time: a twin restarted on new
+        parameters (or a replay restarted) leaves a jump the diagnosis must not span."""
+        from twin.gap.data import GapData
+        n = int(round(window_s * self.fs_hz))
+        with self.lock:
+            begin = max(self.total - n, self.t_s.oldest)
+            t = self.t_s.read(begin)[:, 0]
+            rows = self.gap_rows.read(begin)
+        rows = rows.astype(np.float64)
+        dt = 1.0 / self.fs_hz
+        # a row is a break after a jump in time or when its inputs are missing (NaN)
+        bad = np.zeros(len(t), bool)
+        bad[1:] = np.abs(np.diff(t) - dt) > 0.5 * dt
+        bad |= ~np.isfinite(rows).all(axis=1)
+        if bad.any():
+            last = int(np.flatnonzero(bad)[-1])
+            keep = last + 1 if not np.isfinite(rows[last]).all() else last
+            t, rows = t[keep:], rows[keep:]
+        name = car_name(self.name)
+        return GapData(t_s=t, fs_hz=self.fs_hz, cabin=rows[:, :6], sledge=rows[:, 6:12],
+                       forces_N=rows[:, 12:14], travel=rows[:, 14:17], source=f"live {name}",
+                       car=name or None)
+
 
 class LiveHub:
     """The cars the twin follows, as the server shows them."""
@@ -112,7 +158,8 @@ class LiveHub:
         if buf is None:
             fs_hz = 1e9 / out.dt_ns
             with self.lock:
-                buf = self.cars.setdefault(car, CarBuffer(int(self.buffer_s * fs_hz), fs_hz))
+                buf = self.cars.setdefault(car, CarBuffer(int(self.buffer_s * fs_hz), fs_hz,
+                                                          car))
         buf.append(out)
 
     def car(self, name: str) -> CarBuffer:

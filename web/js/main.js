@@ -7,6 +7,7 @@ import { initCars } from "./cars.js";
 import { initLive } from "./live.js";
 import { initComfort } from "./comfort.js";
 import { initIdent } from "./ident.js";
+import { initGap } from "./gap.js";
 import { initParams } from "./params.js";
 import { initRecordings } from "./recordings.js";
 import { initScene } from "./scene.js";
@@ -68,6 +69,7 @@ function main() {
   initLive();
   initComfort();
   initIdent();
+  initGap();
   initParams();
   initRecordings();
   initScene();

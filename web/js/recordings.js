@@ -1,9 +1,10 @@
-// Recordings: list, upload (with progress), download, delete, rate comfort; start and
-// stop recording the bus; the header pill shows an active recording.
+// Recordings: list, upload (with progress), download, delete, rate comfort, diagnose the
+// gap; start and stop recording the bus; the header pill shows an active recording.
 
 import { api, get, upload, emit, on } from "./api.js";
 import { $, $$, el, fmtBytes, fmtDuration, fmtUtc, showError, showOk, clearMsg, every, toast } from "./util.js";
 import { rateRecording } from "./comfort.js";
+import { diagnoseRecording } from "./gap.js";
 import { showTab } from "./tabs.js";
 import { playRecording } from "./scene.js";
 
@@ -25,7 +26,10 @@ function row(r) {
   del.addEventListener("click", () => remove(r.name));
   const rate = el("button", { type: "button", class: "link small", dataset: { comfort: r.name } }, "comfort");
   rate.addEventListener("click", () => { showTab("comfort"); rateRecording(r.name); });
-  const actions = [dl, " ", rate, " ", del];
+  const gap = el("button", { type: "button", class: "link small", dataset: { gap: r.name },
+    title: "sim-to-real gap diagnosis of this recording" }, "gap");
+  gap.addEventListener("click", () => { showTab("gap"); diagnoseRecording(r.name); });
+  const actions = [dl, " ", rate, " ", gap, " ", del];
   if (r.format === "mcap") {
     const play = el("button", { type: "button", class: "link small", dataset: { play: r.name } }, "3D");
     play.addEventListener("click", () => { showTab("scene"); playRecording(r.name); });
@@ -152,7 +156,7 @@ export function initRecordings() {
   $("#rec-upload-form").addEventListener("submit", doUpload);
   $("#rec-start-form").addEventListener("submit", startRec);
   $("#rec-stop").addEventListener("click", stopRec);
-  on("tab", (tab) => { if (tab === "recordings" || tab === "comfort" || tab === "ident") refreshRecordings(); });
+  on("tab", (tab) => { if (["recordings", "comfort", "ident", "gap"].includes(tab)) refreshRecordings(); });
   refreshRecordings();
   refreshActive();
   every(2000, refreshActive);

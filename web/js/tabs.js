@@ -3,7 +3,7 @@
 import { emit } from "./api.js";
 import { $$ } from "./util.js";
 
-const TABS = ["live", "comfort", "ident", "params", "recordings", "scene"];
+const TABS = ["live", "comfort", "ident", "gap", "params", "recordings", "scene"];
 let current = null;
 
 export function currentTab() {

@@ -1,0 +1,239 @@
+"""``/api/gap``: sim-to-real gap diagnosis (:mod:`twin.gap`) of a stored recording or of a
+live car's last window, one at a time, and the last result.
+
+A diagnosis is CPU bound (seconds to about a minute): it runs in a worker thread, and a
+second request while one runs gets 409 rather than queueing behind it (two would only
+halve each other's speed on the server that also runs the live twin).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, Body, HTTPException, Request
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+from starlette.concurrency import run_in_threadpool
+
+from twin.errors import InputError
+from twin.server.live_hub import car_name
+from twin.server.routes.common import (
+    INVALID,
+    NOT_FOUND,
+    UNAUTHORIZED,
+    Authorized,
+    State,
+    not_found,
+)
+from twin.server.timestamps import utc_iso
+
+router = APIRouter(prefix="/api/gap", tags=["gap"])
+log = logging.getLogger("twin.server")
+
+BUSY = {409: {"description": "a diagnosis is already running; `detail` says which"}}
+RESULT = {200: {"description": "the `multi-twin.gap.v1` object of `Diagnosis.to_dict()`, "
+                              "plus `server` (parameter version, request, times)"}}
+
+
+class RecordingSource(BaseModel):
+    """Diagnose a stored recording (MCAP of the bus, or a CSV interchange file with the
+    cabin and sledge IMUs, forces and travel)."""
+
+    model_config = ConfigDict(extra="forbid")
+    recording: str = Field(description="name of a stored recording (GET /api/recordings)",
+                           min_length=1, max_length=128, examples=["ride.mcap"])
+    car: str | None = Field(None, max_length=200, examples=["rottweil/car1"],
+                            description="tower/car, for an MCAP recording of several cars")
+
+
+class LiveWindow(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    car: str = Field(description="tower/car as GET /api/cars lists it", min_length=1,
+                     max_length=200, examples=["rottweil/car1"])
+    window_s: float = Field(120.0, gt=0, le=3600,
+                            description="the last this many seconds of sensor time (s), "
+                                        "at most what the server buffers ([live] buffer_s)")
+
+
+class LiveSource(BaseModel):
+    """Diagnose the last ``window_s`` seconds the live twin of a car has buffered."""
+
+    model_config = ConfigDict(extra="forbid")
+    live: LiveWindow
+
+
+def _shape(body) -> str | None:
+    """Which of the two bodies this is (None: neither, or both)."""
+    if isinstance(body, dict):
+        keys = {"recording", "live"} & set(body)
+        return keys.pop() if len(keys) == 1 else None
+    if isinstance(body, BaseModel):
+        return "live" if isinstance(body, LiveSource) else "recording"
+    return None
+
+
+SHAPES = "give either {\"recording\": name} or {\"live\": {\"car\": \"tower/car\", " \
+    "\"window_s\": s}}"
+
+GapRequest = Annotated[
+    Annotated[RecordingSource, Tag("recording")] | Annotated[LiveSource, Tag("live")],
+    Discriminator(_shape, custom_error_type="gap_body", custom_error_message=SHAPES),
+    Body(description=SHAPES, openapi_examples={
+        "recording": {"summary": "a stored recording", "value": {"recording": "ride.mcap"}},
+        "live": {"summary": "a live car's last two minutes",
+                 "value": {"live": {"car": "rottweil/car1", "window_s": 120}}}})]
+
+
+class GapService:
+    """One diagnosis at a time and the last result, for one app."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.running: dict | None = None  # what runs and since when (monotonic)
+        self.last: dict | None = None
+
+    def begin(self, what: dict) -> None:
+        """Claim the single slot or raise 409 (never waits)."""
+        if not self.lock.acquire(blocking=False):
+            now = self.running or {}
+            since = time.monotonic() - now.get("started", time.monotonic())
+            raise HTTPException(409, f"a gap diagnosis ({describe(now.get('request', {}))}) "
+                                     f"is running for {since:.0f} s: wait for its result "
+                                     f"(GET /api/gap/last) and try again")
+        self.running = {"request": what, "started": time.monotonic(),
+                        "started_utc": utc_iso()}
+
+    def end(self) -> None:
+        self.running = None
+        self.lock.release()
+
+    def status(self) -> dict:
+        now = self.running
+        if now is None:
+            return {"running": False, "last": None if self.last is None else {
+                "source": self.last.get("source"), "verdict": self.last.get("verdict"),
+                "finished_utc": self.last["server"]["finished_utc"]}}
+        return {"running": True, "request": now["request"], "started_utc": now["started_utc"],
+                "elapsed_s": round(time.monotonic() - now["started"], 3)}
+
+
+def service(request: Request) -> GapService:
+    return request.app.state.gap
+
+
+def describe(what: dict) -> str:
+    if "recording" in what:
+        return f"recording {what['recording']}"
+    if "live" in what:
+        return f"live {what['live'].get('car')}, last {what['live'].get('window_s')} s"
+    return "?"
+
+
+@router.post("", dependencies=[Authorized], responses=RESULT | UNAUTHORIZED | NOT_FOUND
+             | INVALID | BUSY, summary="diagnose the gap between twin and car")
+async def post_gap(body: GapRequest, request: Request, state=State) -> JSONResponse:
+    """Which unmodelled effect (parameter error, structural mode, delay, sensor
+    misalignment, force ripple, actuator lag, bearing nonlinearity, friction) best
+    explains where the measured cabin IMU departs from the twin, with the gap map (axis
+    x frequency band), the ranking of candidate effects, the gap before and after the
+    best one, and decimated signals. Runs with the parameter set in force; takes seconds
+    to about a minute. Data the diagnosis cannot use (too short, streams missing) is
+    refused with 422."""
+    svc = service(request)
+    what = body.model_dump(exclude_none=True)
+    version = state.params.current
+    # resolve the source before claiming the slot: an unknown name is a quick 404
+    if isinstance(body, RecordingSource):
+        try:
+            path = state.recordings.path(body.recording)  # InputError on a bad name
+        except KeyError:
+            raise not_found("recording", body.recording) from None
+        source = ("recording", path, body.recording, body.car)
+    else:
+        try:
+            buf = state.hub.car(body.live.car)
+        except KeyError:
+            raise not_found("car", body.live.car) from None
+        source = ("live", buf, body.live.window_s, None)
+    svc.begin(what)
+    job = {"started": False}
+    try:
+        # the slot is freed by the worker, so a client that goes away cannot free it
+        # while its diagnosis still occupies a core
+        result = await run_in_threadpool(_diagnose_and_end, svc, job, source, version)
+    except BaseException:
+        if not job["started"]:  # cancelled before the worker took it: it never will
+            svc.end()
+        raise
+    result["server"] = {"params_version": version.number, "request": what,
+                        "finished_utc": utc_iso()}
+    svc.last = result
+    return JSONResponse(result)
+
+
+def _diagnose_and_end(svc: GapService, job: dict, source: tuple, version) -> dict:
+    job["started"] = True
+    try:
+        return diagnose_source(source, version.params)
+    finally:
+        svc.end()
+
+
+def diagnose_source(source: tuple, params) -> dict:
+    from twin.gap import diagnose
+    kind, where, arg, car = source
+    if kind == "recording":
+        from twin.gap.data import read_gap_data
+        try:
+            data = read_gap_data(where, car=car)
+        except InputError as exc:  # name the recording as the user knows it
+            raise InputError(str(exc).replace(str(where), arg)) from None
+        data.source = arg
+    else:
+        data = where.gap_data(arg)
+        if len(data.t_s) < 2:
+            raise InputError(f"car {car_name(where.name)}: {len(data.t_s)} sample(s) "
+                             f"buffered so far")
+    started = time.monotonic()
+    out = json_safe(diagnose(data, params).to_dict())
+    log.info("gap diagnosis of %s: %s in %.1f s", data.source, out.get("verdict"),
+             time.monotonic() - started)
+    return out
+
+
+def json_safe(x):
+    """The dict as strict JSON takes it: numpy values to Python, NaN and inf to null."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+@router.get("/last", responses=RESULT | NOT_FOUND,
+            summary="the last diagnosis this server made")
+def last_gap(request: Request) -> JSONResponse:
+    last = service(request).last
+    if last is None:
+        raise HTTPException(404, "no gap diagnosis yet: POST /api/gap")
+    return JSONResponse(last)
+
+
+@router.get("/status", summary="whether a diagnosis is running")
+def gap_status(request: Request) -> dict:
+    """``running``; while one runs its ``request``, ``started_utc`` and ``elapsed_s`` (s);
+    else the ``last`` result's source, verdict and time."""
+    return service(request).status()
