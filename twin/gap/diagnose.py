@@ -25,7 +25,7 @@ import numpy as np
 
 from twin.gap import locate
 from twin.gap.data import AXES, GapData
-from twin.gap.effects import CANDIDATES, Fit
+from twin.gap.effects import CANDIDATES, Fit, accel_change
 from twin.gap.problem import Excess, Problem
 from twin.gap.settings import load_settings
 from twin.params import Params
@@ -143,6 +143,7 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
             found.append(ranking[0])
         while found and len(found) < cfg["max_effects"]:
             prob.target = residual - sum(r.fit.dy_bp for r in found)
+            prob.accel_shift = sum(accel_change(prob, r.fit) for r in found)
             left = prob.excess(None, prob.scored)
             if left.ratio <= cfg["second_excess"]:
                 break
@@ -153,6 +154,7 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
             found.append(nxt[0])
             _backfit(prob, residual, found)
     prob.target = residual
+    prob.accel_shift = np.zeros((1, 3))
     payload = _report(prob, before, rounds, found)
     payload["elapsed_s"] = time.perf_counter() - t_start
     from twin.gap.cli import finite
@@ -163,12 +165,18 @@ def _backfit(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:
     """Fit each found effect again with the others' changes taken out, in turn
     (``backfit_rounds`` times), then hold each out again the same way."""
     fits = [r.fit for r in found]
+
+    def others(k):
+        prob.target = residual - sum(f.dy_bp for j, f in enumerate(fits) if j != k)
+        prob.accel_shift = sum((accel_change(prob, f) for j, f in enumerate(fits) if j != k),
+                               np.zeros((1, 3)))
+
     for _ in range(prob.settings["ranking"]["backfit_rounds"]):
         for k, r in enumerate(found):
-            prob.target = residual - sum(f.dy_bp for j, f in enumerate(fits) if j != k)
+            others(k)
             fits[k] = CANDIDATES[r.effect].fit(prob, prob.scored)
     for k, r in enumerate(found):
-        prob.target = residual - sum(f.dy_bp for j, f in enumerate(fits) if j != k)
+        others(k)
         dy, folds = _held_out(prob, r.effect)
         found[k] = Ranked(r.effect, fits[k], dy, r.before, prob.excess(dy, prob.scored),
                           prob.excess(fits[k].dy_bp, prob.scored), r.score, folds)

@@ -84,8 +84,13 @@ def _shift(x: np.ndarray, samples: float, rows: np.ndarray | None = None) -> np.
 class Candidate:
     name = ""
     n_params = 0
+    input_side = False  # acts on the car's motion (so on P0's acceleration too)
 
     def fit(self, prob: Problem, mask: np.ndarray) -> Fit:
+        raise NotImplementedError
+
+    def redo(self, prob: Problem, params: dict) -> np.ndarray:
+        """The change of a fit's parameters again, with the problem's linear twin."""
         raise NotImplementedError
 
     def signature(self, prob: Problem, fit: Fit) -> list[str]:
@@ -99,6 +104,10 @@ class ParameterError(Candidate):
 
     name = "parameter_error"
     n_params = 6
+    input_side = True
+
+    def redo(self, prob, params):
+        return self.change(prob, np.array(params["c_rel_change"] + params["d_rel_change"]))
 
     def change(self, prob: Problem, theta: np.ndarray) -> np.ndarray:
         c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
@@ -158,8 +167,10 @@ class StructuralMode(Candidate):
     n_params = 5
 
     def _base(self, prob: Problem) -> np.ndarray:
+        """P0's acceleration as the mode feels it: the twin's, with the change the
+        other effects found make to it (an actuator lag changes what shakes the cabin)."""
         a = prob.a_p0
-        return prob.bandpass(a - np.median(a, axis=0))
+        return prob.bandpass(a - np.median(a, axis=0)) + prob.accel_shift
 
     @staticmethod
     def _filtered(base: np.ndarray, f_hz: float, zeta: float, fs: float) -> np.ndarray:
@@ -254,14 +265,20 @@ class Delay(Candidate):
     name = "delay"
     n_params = 2
 
+    input_side = True  # a late actuator or sledge stream (a late cabin IMU is not)
+
     def _parts(self, prob: Problem) -> dict[str, np.ndarray]:
-        if not hasattr(prob, "_delay_parts"):
+        cache = prob.__dict__.setdefault("_delay_parts", {})
+        if id(prob.lin) not in cache:
             du = prob.du
             forced = prob.input_change(du[:, FORCE_COLUMNS], FORCE_COLUMNS)
             sledge = prob.input_change(du[:, SLEDGE_COLUMNS], SLEDGE_COLUMNS)
-            prob._delay_parts = {"cabin": prob.predicted_bp, "actuator": forced,
-                                 "sledge": sledge}
-        return prob._delay_parts
+            cabin = prob.predicted_bp if prob.lin is prob.lin_cabin else np.zeros_like(forced)
+            cache[id(prob.lin)] = {"cabin": cabin, "actuator": forced, "sledge": sledge}
+        return cache[id(prob.lin)]
+
+    def redo(self, prob, params):
+        return self.change(prob, params["stream"], params["delay_s"])
 
     def change(self, prob, stream, delay_s, rows=None):
         part = self._parts(prob)[stream]
@@ -306,6 +323,10 @@ class ActuatorLag(Candidate):
 
     name = "actuator_lag"
     n_params = 1
+    input_side = True
+
+    def redo(self, prob, params):
+        return self.change(prob, params["bandwidth_hz"])
 
     def change(self, prob, bandwidth_hz):
         alpha = 1.0 - np.exp(-2 * np.pi * bandwidth_hz / prob.fs_hz)
@@ -342,13 +363,22 @@ class ForceRipple(Candidate):
 
     name = "force_ripple"
     n_params = 2
+    input_side = True
+
+    @staticmethod
+    def _regressors(prob):
+        k = 2 * np.pi / prob.params["pmlsm.pole_pitch_m"]
+        f, l = prob.forces, prob.strokes
+        return [prob.force_change(f * np.sin(k * l)), prob.force_change(f * np.cos(k * l))]
+
+    def redo(self, prob, params):
+        a, phi = params["amplitude"], params["phase_rad"]
+        return _combine((a * np.cos(phi), a * np.sin(phi)), self._regressors(prob))
 
     def fit(self, prob, mask):
         tau = prob.params["pmlsm.pole_pitch_m"]
         rows = prob.rows(mask)
-        k = 2 * np.pi / tau
-        f, l = prob.forces, prob.strokes
-        regs = [prob.force_change(f * np.sin(k * l)), prob.force_change(f * np.cos(k * l))]
+        regs = self._regressors(prob)
         A, B = _linear(prob, rows, regs)
         params = {"amplitude": float(np.hypot(A, B)), "phase_rad": float(np.arctan2(B, A)),
                   "period_m": tau}
@@ -368,6 +398,10 @@ class StiffnessNonlinearity(Candidate):
 
     name = "stiffness_nonlinearity"
     n_params = 1
+    input_side = True
+
+    def redo(self, prob, params):
+        return self.change(prob, params["kappa_per_rad2"])
 
     def change(self, prob, kappa):
         c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
@@ -402,6 +436,10 @@ class Friction(Candidate):
 
     name = "friction"
     n_params = 2
+    input_side = True
+
+    def redo(self, prob, params):
+        return self.change(prob, params["torque_Nm"], params["smoothing_rad_s"])
 
     def change(self, prob, T, w):
         dy = prob.lin.bearing_change(prob.base.X, np.zeros(3), np.full(3, T), np.full(3, w))
@@ -425,6 +463,19 @@ class Friction(Candidate):
         p = fit.params
         return [f"Coulomb friction {p['torque_Nm']:.3g} N m at the bearing "
                 f"(smoothed over {p['smoothing_rad_s']:.2g} rad/s)"]
+
+
+def accel_change(prob: Problem, fit: Fit) -> np.ndarray:
+    """(n, 3) the band-passed change of P0's acceleration (O axes) that a fitted effect
+    makes: the base a structural mode feels, when found together with it."""
+    cand = CANDIDATES[fit.effect]
+    if not cand.input_side or (fit.effect == "delay" and fit.params["stream"] == "cabin"):
+        return np.zeros((prob.n, 3))
+    prob.lin = prob.lin_p0
+    try:
+        return cand.redo(prob, fit.params)[:, :3]
+    finally:
+        prob.lin = prob.lin_cabin
 
 
 CANDIDATES: dict[str, Candidate] = {c.name: c for c in (

@@ -74,7 +74,9 @@ class Problem:
                                          an["filter_order"])
         self.decimate = an["decimate"]
         self.model = CarModel(params, "twin")
-        self.lin = LinearTwin(self.model, 1.0 / self.fs_hz, LINEAR_OUTPUTS)
+        self.lin = self.lin_cabin = LinearTwin(self.model, 1.0 / self.fs_hz, LINEAR_OUTPUTS)
+        self._lin_p0: LinearTwin | None = None
+        self.accel_shift = np.zeros((1, 3))  # what found effects change in P0's motion
         self.du = self.lin.input_deviation(self.run.U)
         self.base: LinearRun = self.lin.run(self.du)
         # without their medians (biases, gravity), so the filter starts near its rest
@@ -111,6 +113,14 @@ class Problem:
         h = np.abs(spectra.sos_response(self.bandpass.sos, f, self.fs_hz)) ** 2
         self.noise_var = (S * h[:, None]).sum(axis=0) * df  # (6,)
         self.weights = 1.0 / self.noise_var
+
+    @property
+    def lin_p0(self) -> LinearTwin:
+        """The linear twin with P0's acceleration as its outputs (made when needed)."""
+        if self._lin_p0 is None:
+            self._lin_p0 = LinearTwin(self.model, 1.0 / self.fs_hz,
+                                      np.arange(L.Y_A_P0, L.Y_A_P0 + 3))
+        return self._lin_p0
 
     # ---- losses ----------------------------------------------------------------------
     def rows(self, mask: np.ndarray) -> np.ndarray:
