@@ -67,7 +67,7 @@ class ServedTwin:
                              f"\n{self.proc.stderr}")
 
 
-def scenario_recording(path, scenario: str = "structural_mode", seconds: float = 40.0):
+def scenario_recording(path, scenario: str = "fig6_cabin_mode", seconds: float = 40.0):
     """An interchange CSV of the tower emulator's plant playing ``scenario`` (no bus): the
     cabin and sledge IMUs, forces and travel a gap diagnosis reads."""
     import warnings

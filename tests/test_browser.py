@@ -15,7 +15,7 @@ What each test checks:
 - without the token a change is refused with the token banner, a wrong token gets the
   server's 401 and the same banner, and a parameter edit the server refuses (422) shows
   its reason while the set in force stays;
-- the gap panel diagnoses a recording uploaded from the page (the ``structural_mode``
+- the gap panel diagnoses a recording uploaded from the page (the ``fig6_cabin_mode``
   scenario): verdict, a heatmap cell per axis and band (with the "after the fix"
   toggle), ranking rows, the per-axis NRMSE, and a signals plot with the measured, twin
   and twin-plus-effect series; the live car's last window is diagnosed from the same
@@ -351,7 +351,7 @@ def test_token_and_refusals_are_shown(page, server):
 
 
 def test_gap_diagnosis_of_an_uploaded_recording(page, server, tmp_path):
-    rec = scenario_recording(tmp_path / "gap-structural.csv", "structural_mode", 40.0)
+    rec = scenario_recording(tmp_path / "gap-structural.csv", "fig6_cabin_mode", 40.0)
     open_dashboard(page, server, "recordings")
     page.set_input_files("#rec-file", str(rec))
     page.click("#rec-upload")

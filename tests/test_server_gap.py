@@ -9,7 +9,7 @@ What each test checks:
 - before any diagnosis ``GET /api/gap/last`` is 404; a POST needs the token (401), a
   body of one of the two shapes (422 otherwise), a stored recording (404) or a car on
   the bus (404);
-- a 40 s recording of the ``structural_mode`` scenario (a 23 Hz cabin mode in y) gives
+- a 40 s recording of the ``fig6_cabin_mode`` scenario (a 23 Hz cabin mode in y) gives
   the ``multi-twin.gap.v1`` object: verdict, ranking, gap map shares summing to 1,
   per-axis NRMSE, signals, the parameter version in force; ``/last`` gives it back;
 - a file without the sledge IMU (an EVA-625 export) is refused with 422 naming it;
@@ -39,7 +39,7 @@ from twin.tower.scenario import load_scenario
 
 CAR = "rottweil/car1"
 EVA = next((Path(__file__).parent / "data" / "eva625").iterdir())
-REC = "structural_mode.csv"
+REC = "fig6_cabin_mode.csv"
 TOP_KEYS = {"schema", "source", "car", "duration_s", "fs_hz", "verdict", "found",
             "description", "where", "map", "ranking", "noise_floor", "gap", "segments",
             "steps", "conditions", "signals", "elapsed_s"}
@@ -47,7 +47,7 @@ TOP_KEYS = {"schema", "source", "car", "duration_s", "fs_hz", "verdict", "found"
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    return scenario_recording(tmp_path_factory.mktemp("rec") / REC, "structural_mode", 40.0)
+    return scenario_recording(tmp_path_factory.mktemp("rec") / REC, "fig6_cabin_mode", 40.0)
 
 
 @pytest.fixture(scope="module")
@@ -191,6 +191,7 @@ def test_a_recording_with_a_structural_mode(served):
     # the mode acts along y: the largest part of the gap is in ay, the fitted direction y
     assert body["where"][0]["axis"] == "ay", body["where"][0]
     assert abs(body["ranking"][0]["params"]["direction"][1]) > 0.9
+    assert body["found_params"]["structural_mode"]["f_hz"] == pytest.approx(23.0, rel=0.02)
     assert served.anonymous.get("/api/gap/last").json() == body
     status = served.anonymous.get("/api/gap/status").json()
     assert status["running"] is False and status["last"]["verdict"] == "structural_mode"
