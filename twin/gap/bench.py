@@ -74,10 +74,10 @@ def run_on_one_core(repeats: int, duration_s: float) -> dict:
 
 def report(args: argparse.Namespace) -> int:
     from twin.cli import print_json
-    from twin.gap.cli import finite
+    from twin.jsonsafe import json_safe
     r = run_on_one_core(args.repeats, args.duration_s)
     if args.json:
-        print_json(finite(r))
+        print_json(json_safe(r))
         return 0
     print(f"gap diagnosis of {r['duration_s']:.0f} s at 1 kHz ({r['samples']} samples), "
           f"on {r['cpus']} core, median of {r['repeats']}:")
@@ -94,5 +94,5 @@ if __name__ == "__main__":
     import sys
     import warnings
     warnings.simplefilter("ignore")
-    from twin.gap.cli import finite
-    print(json.dumps(finite(run(int(sys.argv[1]), float(sys.argv[2])))))
+    from twin.jsonsafe import json_safe
+    print(json.dumps(json_safe(run(int(sys.argv[1]), float(sys.argv[2])))))

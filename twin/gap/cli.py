@@ -4,12 +4,12 @@ its blind check on emulator recordings with hidden effects."""
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 from pathlib import Path
 
 from twin.errors import InputError
+from twin.jsonsafe import json_safe
 
 BENCHMARK = "benchmark"
 
@@ -38,17 +38,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def finite(obj):
-    """``obj`` with every non-finite float as None (JSON has no inf or NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite(v) for v in obj]
-    return obj
-
-
 def run(args: argparse.Namespace) -> int:
     from twin.cli import print_json
     if args.file == BENCHMARK and not Path(BENCHMARK).exists():
@@ -58,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from twin.gap.settings import load_settings
     settings = load_settings(args.settings)
     data = read_gap_data(args.file, args.car)
-    result = finite(diagnose(data, params_mod.load(args.params), settings).to_dict())
+    result = json_safe(diagnose(data, params_mod.load(args.params), settings).to_dict())
     if args.out:
         import json
         Path(args.out).write_text(json.dumps(result, indent=1))
@@ -83,7 +72,7 @@ def run_benchmark(args: argparse.Namespace) -> int:
     else:
         with tempfile.TemporaryDirectory(prefix="twin-gap-bench-") as tmp:
             summary = bench(args.size, tmp, args.jobs, args.seed, log=log)
-    summary = finite(summary)
+    summary = json_safe(summary)
     if args.json:
         print_json(summary)
     else:

@@ -157,8 +157,8 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
     prob.accel_shift = np.zeros((1, 3))
     payload = _report(prob, before, rounds, found)
     payload["elapsed_s"] = time.perf_counter() - t_start
-    from twin.gap.cli import finite
-    return Diagnosis(finite(payload))
+    from twin.jsonsafe import json_safe
+    return Diagnosis(json_safe(payload))
 
 
 def _backfit(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:

@@ -171,6 +171,7 @@ from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
 from twin.errors import InputError
+from twin.jsonsafe import json_safe
 from twin.server.timestamps import utc_iso
 
 log = logging.getLogger("twin.server.ident_runs")
@@ -249,22 +250,6 @@ def run_settings(cfg: dict | None) -> dict:
                              f"{'>= 0' if key in _ZERO_OK else '> 0'}, got {value!r}")
         out[key] = int(value) if key in _INT_KEYS else float(value)
     return out
-
-
-def _json_safe(obj):
-    """A copy with plain floats and ints, and None for NaN and infinities (a poorly
-    identified parameter's interval can overflow), so strict JSON can carry it."""
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 def _utc_now() -> str:
@@ -645,7 +630,7 @@ class IdentRunManager:
                 result = fit(responses, params, self.ident_cfg["fit"])
         except Exception as exc:
             # keep what was measured: a fit can be tried again on it (twin ident fit)
-            run.result = _json_safe({"responses": [r.to_dict() for r in responses],
+            run.result = json_safe({"responses": [r.to_dict() for r in responses],
                                      "fit": None, "fitted": None, "adoptable_values": None,
                                      "adopt_url": None})
             steps = ", ".join(f"{f:.4g}" for r in responses for f in r.f_hz)
@@ -668,7 +653,7 @@ class IdentRunManager:
         run.adoptable = {C_KEY: [float(v) for v in result.c],
                          D_KEY: [float(v) for v in result.d]}
         run.warnings = run.warnings + list(result.warnings)
-        run.result = _json_safe({
+        run.result = json_safe({
             "responses": [r.to_dict() for r in responses], "fit": result.to_dict(),
             "fitted": fitted, "adoptable_values": copy.deepcopy(run.adoptable),
             "adopt_url": f"/api/ident/runs/{run.id}/adopt"})

@@ -9,18 +9,17 @@ halve each other's speed on the server that also runs the live twin).
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from typing import Annotated
 
-import numpy as np
 from fastapi import APIRouter, Body, HTTPException, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 from starlette.concurrency import run_in_threadpool
 
 from twin.errors import InputError
+from twin.jsonsafe import json_safe
 from twin.server.live_hub import car_name
 from twin.server.routes.common import (
     INVALID,
@@ -204,23 +203,6 @@ def diagnose_source(source: tuple, params) -> dict:
     log.info("gap diagnosis of %s: %s in %.1f s", data.source, out.get("verdict"),
              time.monotonic() - started)
     return out
-
-
-def json_safe(x):
-    """The dict as strict JSON takes it: numpy values to Python, NaN and inf to null."""
-    if isinstance(x, dict):
-        return {str(k): json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return json_safe(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    return x
 
 
 @router.get("/last", responses=RESULT | NOT_FOUND,
