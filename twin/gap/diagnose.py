@@ -7,8 +7,8 @@ effect explains it on held-out experiments, and how far it shrinks with it.
 3. Every candidate (:mod:`twin.gap.effects`) is fitted on all experiments; the
    ``screen`` best of them (and ``parameter_error``, the explanation every other must
    beat) are fitted again with each experiment group held out in turn, and scored on
-   the group they did not see. The score is the held-out excess left, plus a penalty
-   per parameter of ``penalty_per_param`` times the excess before.
+   the group they did not see. The score is the held-out excess left, plus
+   ``penalty_per_param`` (in the same noise-floor units) per parameter.
 4. Verdict: ``none`` when the held-out excess is within ``none_excess`` of the floor;
    the best candidate when it closes at least ``min_shrink`` of the excess; else
    ``unexplained``, described by the largest cell of the gap map. After a winner, the
@@ -110,8 +110,7 @@ def rank(prob: Problem, exclude: tuple[str, ...] = ()) -> list[Ranked]:
     for name in checked:
         dy, folds = _held_out(prob, name)
         after = prob.excess(dy, prob.scored)
-        score = max(after.ratio, 0.0) + cfg["penalty_per_param"] * fits[name].n_params \
-            * max(before.ratio, 0.0)
+        score = max(after.ratio, 0.0) + cfg["penalty_per_param"] * fits[name].n_params
         out.append(Ranked(name, fits[name], dy, before, after, in_sample[name], score, folds))
     out.sort(key=lambda r: r.score)
     for name in order:
