@@ -166,8 +166,12 @@ def live_run(tmp_path, seconds, speed, scenario=None, record_keys=None, tag="liv
         em = twin("emulate", *scenario_args, "--hub", hub, "--duration", seconds, "--speed",
                   speed, "--wait", "30", "--peers", "2", "--json")
         em.wait_line("twin emulate:")
-        live = twin("live", "--hub", hub, "--json")
+        # the recorder first: a twin that joins after it learns its subscription as it
+        # connects, so none of its first outputs go out before the recorder's route is
+        # there (the other way round, a loaded machine lost 78 of 1000 in CI)
         rec = twin("record", out, "--hub", hub, *keys_args, "--json")
+        rec.wait_line("recording")
+        live = twin("live", "--hub", hub, "--json")
         em.wait_line("subscribers ready")
         em.json(timeout_s=60)
         live.interrupt()
