@@ -120,6 +120,23 @@ def rank(prob: Problem, exclude: tuple[str, ...] = ()) -> list[Ranked]:
     return out
 
 
+def _set_context(prob: Problem, residual: np.ndarray, fits: list[Fit]) -> None:
+    """What the effects already found mean for the next fit: the residual they leave,
+    the change they make to P0's motion (a structural mode feels it), and, for an effect
+    of the IMU itself, how it reads every other change (sensed) while the found effects
+    on the car's motion shift what a sensor effect acts on."""
+    sensor = [(f, CANDIDATES[f.effect].transform(prob, f.params)) for f in fits]
+    sensor = [(f, t) for f, t in sensor if t is not None]
+    prob.sense = sensor[0][1] if sensor else None
+    car = [f for f in fits if all(f is not g for g, _ in sensor)]
+    prob.pred_shift = sum((f.dy_bp for f in car), np.zeros((1, 6)))
+    prob.accel_shift = sum((accel_change(prob, f) for f in car), np.zeros((1, 3)))
+    # a sensor effect's own part: what it does to the twin's prediction alone (its fit's
+    # change, made on the shifted prediction, holds the car effects' sensed change too)
+    own = [t(prob.predicted_bp) - prob.predicted_bp for _, t in sensor]
+    prob.target = residual - sum(car_f.dy_bp for car_f in car) - sum(own, np.zeros((1, 6)))
+
+
 def _accept(best: Ranked | None, cfg: dict) -> bool:
     return best is not None and best.before.ratio > cfg["none_excess"] \
         and best.shrink >= cfg["min_shrink"] and np.isfinite(best.score)
@@ -141,8 +158,7 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
         if _accept(ranking[0], cfg):
             found.append(ranking[0])
         while found and len(found) < cfg["max_effects"]:
-            prob.target = residual - sum(r.fit.dy_bp for r in found)
-            prob.accel_shift = sum(accel_change(prob, r.fit) for r in found)
+            _set_context(prob, residual, [r.fit for r in found])
             left = prob.excess(None, prob.scored)
             if left.ratio <= cfg["second_excess"]:
                 break
@@ -152,8 +168,7 @@ def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Dia
                 break
             found.append(nxt[0])
             _backfit(prob, residual, found)
-    prob.target = residual
-    prob.accel_shift = np.zeros((1, 3))
+    _set_context(prob, residual, [])
     payload = _report(prob, before, rounds, found)
     payload["elapsed_s"] = time.perf_counter() - t_start
     from twin.jsonsafe import json_safe
@@ -166,9 +181,7 @@ def _backfit(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:
     fits = [r.fit for r in found]
 
     def others(k):
-        prob.target = residual - sum(f.dy_bp for j, f in enumerate(fits) if j != k)
-        prob.accel_shift = sum((accel_change(prob, f) for j, f in enumerate(fits) if j != k),
-                               np.zeros((1, 3)))
+        _set_context(prob, residual, [f for j, f in enumerate(fits) if j != k])
 
     for _ in range(prob.settings["ranking"]["backfit_rounds"]):
         for k, r in enumerate(found):

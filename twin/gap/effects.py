@@ -58,7 +58,8 @@ def _lsq(fun, x0, bounds=(-np.inf, np.inf), max_nfev=60, x_scale=1.0):
 
 def _linear(prob: Problem, rows: np.ndarray, regressors: list[np.ndarray]) -> np.ndarray:
     """Coefficients of band-passed changes that best explain the target at ``rows``."""
-    A = np.column_stack([prob.weighted_residual(None, rows, target=r) for r in regressors])
+    A = np.column_stack([prob.weighted_residual(None, rows, target=prob.sensed(r))
+                         for r in regressors])
     b = prob.weighted_residual(None, rows)
     coef, *_ = np.linalg.lstsq(A, b, rcond=None)
     return coef
@@ -92,6 +93,11 @@ class Candidate:
     def redo(self, prob: Problem, params: dict) -> np.ndarray:
         """The change of a fit's parameters again, with the problem's linear twin."""
         raise NotImplementedError
+
+    def transform(self, prob: Problem, params: dict):
+        """For an effect of the cabin IMU itself: how it reads any change of the motion
+        (a callable on (n, 6) changes); None for effects on the car."""
+        return None
 
     def signature(self, prob: Problem, fit: Fit) -> list[str]:
         """What the fitted parameters say, in words."""
@@ -131,7 +137,7 @@ class ParameterError(Candidate):
         rows = prob.rows(mask)
         # Gauss-Newton with the Jacobian at the twin's own parameters (the change is
         # nearly linear in them for errors of some per cent): one run per iteration
-        J = np.column_stack([prob.weighted_residual(None, rows, target=s)
+        J = np.column_stack([prob.weighted_residual(None, rows, target=prob.sensed(s))
                              for s in self._sensitivities(prob)])
         theta = np.zeros(6)
         r = prob.weighted_residual(None, rows)
@@ -239,8 +245,13 @@ class SensorMisalignment(Candidate):
     @staticmethod
     def change(prob, rpy):
         R = rpy_matrix(rpy) - np.eye(3)
-        p = prob.predicted_bp
+        p = prob.sensor_input
         return np.hstack([p[:, 0:3] @ R, p[:, 3:6] @ R])
+
+    def transform(self, prob, params):
+        """How the rotated IMU reads a change of the motion."""
+        R = rpy_matrix(params["rpy_rad"])
+        return lambda dy: np.hstack([dy[:, 0:3] @ R, dy[:, 3:6] @ R])
 
     def fit(self, prob, mask):
         rows = prob.rows(mask)
@@ -273,14 +284,26 @@ class Delay(Candidate):
             du = prob.du
             forced = prob.input_change(du[:, FORCE_COLUMNS], FORCE_COLUMNS)
             sledge = prob.input_change(du[:, SLEDGE_COLUMNS], SLEDGE_COLUMNS)
-            cabin = prob.predicted_bp if prob.lin is prob.lin_cabin else np.zeros_like(forced)
-            cache[id(prob.lin)] = {"cabin": cabin, "actuator": forced, "sledge": sledge}
-        return cache[id(prob.lin)]
+            cache[id(prob.lin)] = {"actuator": forced, "sledge": sledge}
+        parts = dict(cache[id(prob.lin)])
+        parts["cabin"] = prob.sensor_input if prob.lin is prob.lin_cabin \
+            else np.zeros_like(parts["actuator"])
+        return parts
+
+    def transform(self, prob, params):
+        """How a late cabin IMU reads a change of the motion: late (None when the late
+        stream is an input, not the IMU)."""
+        if params["stream"] != "cabin":
+            return None
+        samples = params["delay_s"] * prob.fs_hz
+        return lambda dy: _shift(dy, samples)
 
     def redo(self, prob, params):
         return self.change(prob, params["stream"], params["delay_s"])
 
     def change(self, prob, stream, delay_s, rows=None):
+        if prob.sense is not None:
+            rows = None  # the IMU reads the change through a filter: it needs all samples
         part = self._parts(prob)[stream]
         samples = delay_s * prob.fs_hz
         # a late cabin IMU reads y(t - d); late inputs act at t + d of their stamps

@@ -77,6 +77,8 @@ class Problem:
         self.lin = self.lin_cabin = LinearTwin(self.model, 1.0 / self.fs_hz, LINEAR_OUTPUTS)
         self._lin_p0: LinearTwin | None = None
         self.accel_shift = np.zeros((1, 3))  # what found effects change in P0's motion
+        self.pred_shift = np.zeros((1, 6))  # ... and in the cabin IMU's prediction
+        self.sense = None  # the sensor effect found: how the IMU reads a change
         self.du = self.lin.input_deviation(self.run.U)
         self.base: LinearRun = self.lin.run(self.du)
         # without their medians (biases, gravity), so the filter starts near its rest
@@ -128,17 +130,29 @@ class Problem:
         idx = np.flatnonzero(mask)
         return idx[::self.decimate]
 
+    def sensed(self, dy_bp: np.ndarray) -> np.ndarray:
+        """A change of the car's motion as the cabin IMU reads it: through the sensor
+        effect found already (a rotated or late IMU reads every change rotated or late)."""
+        return dy_bp if self.sense is None else self.sense(dy_bp)
+
+    @property
+    def sensor_input(self) -> np.ndarray:
+        """What a sensor-side effect acts on: the twin's prediction with the changes the
+        found input-side effects make to the car's motion."""
+        return self.predicted_bp + self.pred_shift
+
     def weighted_residual(self, dy_bp: np.ndarray | None, rows: np.ndarray,
                           target: np.ndarray | None = None) -> np.ndarray:
-        """sqrt(w) (target - dy) at ``rows``, flattened: the least-squares vector."""
+        """sqrt(w) (target - dy) at ``rows``, flattened: the least-squares vector (a
+        change ``dy_bp`` is read through :meth:`sensed`)."""
         t = self.target if target is None else target
-        r = t[rows] if dy_bp is None else t[rows] - dy_bp[rows]
+        r = t[rows] if dy_bp is None else t[rows] - self.sensed(dy_bp)[rows]
         return (r * np.sqrt(self.weights)).ravel()
 
     def excess(self, dy_bp: np.ndarray | None, mask: np.ndarray,
                target: np.ndarray | None = None) -> Excess:
         t = self.target if target is None else target
-        r = t[mask] if dy_bp is None else t[mask] - dy_bp[mask]
+        r = t[mask] if dy_bp is None else t[mask] - self.sensed(dy_bp)[mask]
         return Excess((r ** 2).mean(axis=0) / self.noise_var,
                       (self.measured_bp[mask] ** 2).mean(axis=0) / self.noise_var)
 
