@@ -143,7 +143,11 @@ class LinearTwin:
         self.B = input_jacobian(model, self.x_eq, self.U_eq, self.cols)
         self.D = self._output_input_jacobian()
         self.B_tau, self.D_tau = self._torque_input()
-        self.set_feedback(np.zeros((N_BEARING, nx)))
+        Phi, G0, G1, _ = discretize(self.A, np.hstack([self.B, self.B_tau]), dt_s)
+        m = self.B.shape[1]
+        self.Phi = Phi
+        self.G0, self.G1 = np.ascontiguousarray(G0[:, :m]), np.ascontiguousarray(G1[:, :m])
+        self.G_tau = np.ascontiguousarray(G0[:, m:])  # the torque held over a step
 
     def _output_input_jacobian(self) -> np.ndarray:
         cols = []
@@ -174,17 +178,6 @@ class LinearTwin:
             D_tau.append(-(out[0][1] - out[1][1])[self.outputs] / (2 * h * v))
         return np.column_stack(B_tau), np.column_stack(D_tau)
 
-    def set_feedback(self, K_fb: np.ndarray) -> None:
-        """A linear bearing torque tau = -K_fb dx (a stiffness and damping change),
-        folded into the model and discretized exactly."""
-        A = self.A - self.B_tau @ K_fb
-        self.Cf = np.ascontiguousarray(self.C - self.D_tau @ K_fb)
-        Phi, G0, G1, Gr = discretize(A, np.hstack([self.B, self.B_tau]), self.dt_s)
-        m = self.B.shape[1]
-        self.Phi = Phi
-        self.G0, self.G1 = np.ascontiguousarray(G0[:, :m]), np.ascontiguousarray(G1[:, :m])
-        self.G_tau = np.ascontiguousarray(G0[:, m:])  # the torque held over a step
-
     def input_deviation(self, U: np.ndarray) -> np.ndarray:
         """(n, len(TWIN_INPUTS)) inputs minus the equilibrium's, in the model's order."""
         return np.ascontiguousarray(U[:, self.cols] - self.U_eq[self.cols])
@@ -198,7 +191,7 @@ class LinearTwin:
         du = np.ascontiguousarray(du, dtype=float)
         Y = np.empty((len(du), len(self.outputs)))
         X = np.empty((len(du), self.model.nx))
-        lti_run(self.Phi, G0, G1, self.Cf, D, du, Y, X)
+        lti_run(self.Phi, G0, G1, self.C, D, du, Y, X)
         return LinearRun(Y, X)
 
     def run_torque(self, tau: np.ndarray) -> LinearRun:
@@ -206,7 +199,7 @@ class LinearTwin:
         tau = np.ascontiguousarray(tau, dtype=float)
         Y = np.empty((len(tau), len(self.outputs)))
         X = np.empty((len(tau), self.model.nx))
-        lti_run(self.Phi, self.G_tau, np.zeros_like(self.G_tau), self.Cf,
+        lti_run(self.Phi, self.G_tau, np.zeros_like(self.G_tau), self.C,
                 np.ascontiguousarray(self.D_tau), tau, Y, X)
         return LinearRun(Y, X)
 
@@ -231,7 +224,7 @@ class LinearTwin:
         Y = np.empty((len(Xb), len(self.outputs)))
         w = np.where(np.asarray(friction_w) > 0, friction_w, 1.0).astype(float)
         kappa_c = np.asarray(kappa_c, float)
-        bearing_delta_run(self.Phi, self.G_tau, self.Cf, np.ascontiguousarray(self.D_tau),
+        bearing_delta_run(self.Phi, self.G_tau, self.C, np.ascontiguousarray(self.D_tau),
                           np.ascontiguousarray(Xb), self.q_eq, kappa_c,
                           np.asarray(friction_T, float), w, self.static_shift(kappa_c), Y)
         return Y
