@@ -235,7 +235,7 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
         "ranking": ranking,
         "rounds": [[_ranked_dict(prob, r) for r in rnd] for rnd in rounds[1:]],
         "noise_floor": before.floor,
-        "gap": _gap_figures(prob, before, after, held_out_dy, where),
+        "gap": _gap_figures(prob, before, after, held_out_dy, where, emap, emap_after),
         "segments": locate.segment_shares(prob, residual),
         "steps": locate.step_mismatch(prob, residual, detect),
         "conditions": locate.conditions(prob, residual),
@@ -268,7 +268,7 @@ def _nrmse(prob: Problem, res: np.ndarray) -> dict[str, float]:
     return {a: float(e / s) if s > 0 else None for a, e, s in zip(AXES, err, sig, strict=True)}
 
 
-def _gap_figures(prob, before: Excess, after: Excess, dy, where) -> dict:
+def _gap_figures(prob, before: Excess, after: Excess, dy, where, emap, emap_after) -> dict:
     res = prob.residual_bp
     out = {"before": before.gap, "after": after.gap, "excess_before": before.ratio,
            "excess_after": after.ratio, "nrmse_before": _nrmse(prob, res),
@@ -277,10 +277,9 @@ def _gap_figures(prob, before: Excess, after: Excess, dy, where) -> dict:
         a = AXES.index(where[0]["axis"])
         lo, hi = where[0]["f_lo_hz"], where[0]["f_hi_hz"]
         band = (prob.bands[:, 0] >= lo - 1e-9) & (prob.bands[:, 1] <= hi + 1e-9)
-        before_map = locate.gap_map(prob, res)[a, band].sum()
-        after_map = locate.gap_map(prob, res - dy)[a, band].sum()
         out["band"] = {"axis": where[0]["axis"], "f_lo_hz": lo, "f_hi_hz": hi,
-                       "excess_before": float(before_map), "excess_after": float(after_map)}
+                       "excess_before": float(emap[a, band].sum()),
+                       "excess_after": float(emap_after[a, band].sum())}
     out.update(_a95(prob, dy))
     return out
 
