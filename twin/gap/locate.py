@@ -65,12 +65,18 @@ def segment_shares(prob: Problem, residual_bp: np.ndarray) -> list[dict]:
             for s, v in zip(prob.segments, sh, strict=True)]
 
 
-def _binned(values: np.ndarray, e: np.ndarray, edges, labels, fs_hz: float) -> list[dict]:
+def _share_rows(e: np.ndarray, parts: list[tuple[str, np.ndarray]], fs_hz: float
+                ) -> list[dict]:
+    """Each part's (label, sample mask) share of the positive excess, and its length."""
+    parts = [(label, m) for label, m in parts if m.any()]
+    sh = shares([max(float(e[m].sum()), 0.0) for _, m in parts])
+    return [{"label": label, "share": float(v), "seconds": float(m.sum() / fs_hz)}
+            for (label, m), v in zip(parts, sh, strict=True)]
+
+
+def _binned(values, edges, labels) -> list[tuple[str, np.ndarray]]:
     idx = np.digitize(values, edges[1:-1])
-    sums = np.array([e[idx == k].sum() for k in range(len(labels))])
-    sh = shares(sums)
-    return [{"label": lab, "share": float(v), "seconds": float((idx == k).sum() / fs_hz)}
-            for k, (lab, v) in enumerate(zip(labels, sh, strict=True)) if (idx == k).any()]
+    return [(label, idx == k) for k, label in enumerate(labels)]
 
 
 def conditions(prob: Problem, residual_bp: np.ndarray) -> dict[str, list[dict]]:
@@ -79,39 +85,28 @@ def conditions(prob: Problem, residual_bp: np.ndarray) -> dict[str, list[dict]]:
     fs = prob.fs_hz
     e = sample_excess(prob, residual_bp)[prob.start:]
     data = prob.data.slice(prob.start, prob.n)
-    out: dict[str, list[dict]] = {}
-    seg_kind = np.full(prob.n, "rest", dtype=object)
-    seg_act = np.zeros(prob.n, dtype=int)
-    seg_amp = np.zeros(prob.n)
+    exciting = np.zeros(prob.n, dtype=bool)
+    act = np.zeros(prob.n, dtype=int)
+    amp = np.zeros(prob.n)
     for s in prob.segments:
-        seg_kind[s.start:s.stop] = s.kind
-        seg_act[s.start:s.stop] = s.actuator
-        seg_amp[s.start:s.stop] = s.amplitude_N
-    kind, act, amp = seg_kind[prob.start:], seg_act[prob.start:], seg_amp[prob.start:]
-    for name, mask_of in (("actuator", lambda v: act == v),):
-        rows = []
-        for v in (1, 2):
-            m = mask_of(v) & (kind == "excitation")
-            if m.any():
-                rows.append((f"actuator {v}", max(float(e[m].sum()), 0.0), m.sum() / fs))
-        sh = shares([r[1] for r in rows])
-        out[name] = [{"label": r[0], "share": float(v), "seconds": float(r[2])}
-                     for r, v in zip(rows, sh, strict=True)]
-    amps = sorted({round(float(a)) for a in amp[kind == "excitation"]})
-    rows = [(f"{a} N", max(float(e[(kind == "excitation") & (np.round(amp) == a)].sum()), 0.0),
-             ((kind == "excitation") & (np.round(amp) == a)).sum() / fs) for a in amps]
-    sh = shares([r[1] for r in rows])
-    out["amplitude"] = [{"label": r[0], "share": float(v), "seconds": float(r[2])}
-                        for r, v in zip(rows, sh, strict=True)]
+        if s.kind == "excitation":
+            exciting[s.start:s.stop] = True
+            act[s.start:s.stop] = s.actuator
+            amp[s.start:s.stop] = round(s.amplitude_N)
+    exciting, act, amp = exciting[prob.start:], act[prob.start:], amp[prob.start:]
+    out = {"actuator": _share_rows(e, [(f"actuator {v}", exciting & (act == v))
+                                       for v in (1, 2)], fs),
+           "amplitude": _share_rows(e, [(f"{a:.0f} N", exciting & (amp == a))
+                                        for a in sorted(set(amp[exciting]))], fs)}
     speed = np.abs(data.travel[:, 1])
-    out["speed"] = _binned(speed, e, [0, 0.01, 0.5, 1.0, np.inf],
-                           ["standing", "0.01-0.5 m/s", "0.5-1 m/s", "above 1 m/s"], fs)
+    out["speed"] = _share_rows(e, _binned(speed, [0, 0.01, 0.5, 1.0, np.inf],
+                                          ["standing", "0.01-0.5 m/s", "0.5-1 m/s",
+                                           "above 1 m/s"]), fs)
     s = data.travel[:, 0]
     if np.ptp(s) > 1.0:
         edges = np.linspace(s.min(), s.max() + 1e-9, 6)
-        out["position"] = _binned(s, e, edges, [f"{a:.1f}-{b:.1f} m"
-                                                for a, b in zip(edges[:-1], edges[1:],
-                                                                strict=True)], fs)
+        labels = [f"{a:.1f}-{b:.1f} m" for a, b in zip(edges[:-1], edges[1:], strict=True)]
+        out["position"] = _share_rows(e, _binned(s, edges, labels), fs)
     return out
 
 
