@@ -25,7 +25,7 @@ Effects on the inputs and in the mechanics change the linear twin's response
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize, signal
@@ -47,7 +47,6 @@ class Fit:
     params: dict
     n_params: int
     dy_bp: np.ndarray
-    notes: list[str] = field(default_factory=list)
 
 
 def _lsq(fun, x0, bounds=(-np.inf, np.inf), max_nfev=60, x_scale=1.0):
