@@ -38,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="largest upload accepted (default [http] max_upload_bytes)")
     p.add_argument("--params", metavar="TOML", help="parameter set to start from")
     p.add_argument("--scenario", help="embedded emulator's scenario (default demo)")
+    p.add_argument("--plant", choices=("native", "mujoco"), default=None,
+                   help="embedded emulator's plant (default: the scenario's [plant] model)")
     p.add_argument("--emulator-speed", type=float, metavar="X",
                    help="embedded emulator's speed, times real time (default 1)")
     p.add_argument("--emulator-cars", type=int, default=1, metavar="N",
@@ -67,6 +69,7 @@ def settings(args: argparse.Namespace) -> dict:
     for (section, key), value in overrides.items():
         if value is not None:
             cfg[section][key] = value
+    cfg["embedded"]["plant"] = getattr(args, "plant", None)  # passed on as --plant
     if args.no_emulator or args.no_bus:
         cfg["embedded"]["emulator"] = False
     for section, key in (("http", "port"), ("viser", "port")):
@@ -87,6 +90,8 @@ def start_emulator(cfg: dict, hub: str, bus_toml: str | None, cars: int) -> subp
            "--hub", hub]
     if cars != 1:
         cmd += ["--cars", str(cars)]
+    if cfg["embedded"].get("plant"):
+        cmd += ["--plant", cfg["embedded"]["plant"]]
     if bus_toml:
         cmd += ["--bus", bus_toml]
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)

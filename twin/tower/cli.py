@@ -18,6 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("emulate", help="the tower emulator: plays the car's hardware")
     e.add_argument("--scenario", default=None, help="scenario TOML (default: demo)")
     e.add_argument("--params", default=None, help="parameter set of the emulated plant")
+    e.add_argument("--plant", choices=("native", "mujoco"), default=None,
+                   help="the plant's mechanics: the native free-sledge model or the car "
+                        "built in MuJoCo (default: the scenario's [plant] model)")
     e.add_argument("--speed", type=float, default=1.0,
                    help="times real time (0: as fast as possible)")
     e.add_argument("--udp", type=int, default=None, metavar="PORT",
@@ -61,6 +64,8 @@ def run_emulate(args: argparse.Namespace) -> int:
     from twin.tower.scenario import load_scenario
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     scenario = load_scenario(args.scenario)
+    if args.plant is not None:
+        scenario.values["plant"]["model"] = args.plant
     params = _quiet_params(args.params)
     if args.to_file:
         if not args.duration:

@@ -21,7 +21,7 @@ from twin.bus.keys import CarKeys
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
 from twin.tower import udp
 from twin.tower.excitation import ScenarioExcitation
-from twin.tower.plant import SensorBlock, TowerPlant
+from twin.tower.plant import SensorBlock, TowerPlant, make_plant
 from twin.tower.safety import CommandChannel
 from twin.tower.scenario import Scenario
 
@@ -54,7 +54,7 @@ class Emulator:
     def __init__(self, scenario: Scenario, session=None, udp_target=None, params=None,
                  tower: str | None = None, car: str | None = None):
         self.scenario = scenario
-        self.plant = TowerPlant(scenario, params)
+        self.plant = make_plant(scenario, params)  # [plant] model: native or mujoco
         self.keys = CarKeys(tower or scenario["car"]["tower"], car or scenario["car"]["car"])
         self.drops = DropLog()
         safety = scenario["safety"]

@@ -39,6 +39,17 @@ class SensorBlock:
     truth_sledge: np.ndarray  # (n, 18): the sledge's q, q', q'' (not published)
 
 
+def make_plant(scenario: Scenario, params: params_mod.Params | None = None):
+    """The scenario's plant (``[plant] model``): :class:`TowerPlant` ("native", the
+    free-sledge model of twin.model.multibody) or
+    :class:`~twin.tower.mujoco_plant.MujocoPlant` ("mujoco", the car built in MuJoCo;
+    imported only then, so the native path does not need mujoco)."""
+    if scenario["plant"]["model"] == "mujoco":
+        from twin.tower.mujoco_plant import MujocoPlant
+        return MujocoPlant(scenario, params)
+    return TowerPlant(scenario, params)
+
+
 class TowerPlant:
     """The emulated car. ``advance(f_cmd)`` runs one block of len(f_cmd) samples."""
 

@@ -23,7 +23,7 @@ NUM, INT, STR, VEC3, LIST = "num", "int", "str", "vec3", "list"
 AXES = "axes"  # per bearing axis (alpha_b, beta_b, gamma_b): one number for all, or three
 SCHEMA: dict[str, dict[str, str]] = {
     "car": {"tower": STR, "car": STR},
-    "plant": {"drive": STR},
+    "plant": {"drive": STR, "model": STR, "structural_mode_mass_kg": NUM},
     "sensors": {"fs_hz": NUM, "batch_samples": INT, "accel_noise_m_s2": NUM,
                 "gyro_noise_rad_s": NUM, "accel_bias_m_s2": VEC3, "gyro_bias_rad_s": VEC3,
                 "accel_lsb_m_s2": NUM, "gyro_lsb_rad_s": NUM, "force_noise_N": NUM,
@@ -48,6 +48,13 @@ EFFECTS: dict[str, dict[str, str]] = {
     # Coulomb friction at the bearing, -torque_Nm tanh(q' / smoothing_rad_s) per axis
     "friction": {"torque_Nm": AXES, "smoothing_rad_s": NUM},
 }
+# keys an effect may leave out (the default is named in the comment)
+EFFECTS_OPTIONAL: dict[str, dict[str, str]] = {
+    # the modal mass of the MuJoCo plant's structural mode (default plant.structural_mode_
+    # mass_kg); the native plant's mode is a filter on the reading and has no mass
+    "structural_mode": {"mass_kg": NUM},
+}
+PLANT_MODELS = ("native", "mujoco")
 NON_NEGATIVE = {"accel_noise_m_s2", "gyro_noise_rad_s", "accel_lsb_m_s2", "gyro_lsb_rad_s",
                 "force_noise_N", "jitter_ms", "dropout_probability", "roughness_m",
                 "amplitude_N", "start_s", "zeta", "delay_s", "amplitude", "phase_rad",
@@ -168,9 +175,13 @@ def _validate(raw: dict, where: str) -> Scenario:
         if name not in EFFECTS:
             raise InputError(f"{where}: unknown effect 'effects.{name}' "
                              f"(known: {', '.join(EFFECTS)})")
-        section_table(raw, f"effects.{name}", EFFECTS[name], where)
+        keys = dict(EFFECTS[name])
+        if isinstance(eff, dict):
+            keys.update({k: kind for k, kind in EFFECTS_OPTIONAL.get(name, {}).items()
+                         if k in eff})
+        section_table(raw, f"effects.{name}", keys, where)
         effects[name] = {k: _check(where, f"effects.{name}.{k}", kind, eff[k])
-                         for k, kind in EFFECTS[name].items()}
+                         for k, kind in keys.items()}
     for key in raw:
         if key not in (*SCHEMA, "effects", "schema", "name", "seed"):
             raise InputError(f"{where}: unknown key '{key}'")
@@ -182,6 +193,9 @@ def _validate(raw: dict, where: str) -> Scenario:
 def _check_semantics(v: dict, effects: dict, where: str) -> None:
     if v["plant"]["drive"] not in ("pi", "ideal"):
         raise InputError(f"{where}: key 'plant.drive': 'pi' or 'ideal'")
+    if v["plant"]["model"] not in PLANT_MODELS:
+        raise InputError(f"{where}: key 'plant.model': {' or '.join(map(repr, PLANT_MODELS))}"
+                         f" (got {v['plant']['model']!r})")
     if v["sensors"]["batch_samples"] < 1:
         raise InputError(f"{where}: key 'sensors.batch_samples': must be >= 1")
     if v["bridge"]["dropout_probability"] >= 1:
