@@ -323,8 +323,11 @@ def test_ident_live_run_lifecycle_and_adopt(served):
     assert res["responses"][0]["f_hz"] == pytest.approx([5.0, 5.5, 6.0], rel=1e-3)
     assert set(res["fit"]["params"]) and res["fitted"][0]["f_hz"]
     assert run["id"] in [x["id"] for x in served.anonymous.get("/api/ident/runs").json()]
-    adopted = served.client.post(res["adopt_url"])
+    # an unusable fit is refused unless forced (tests/test_ident_adopt.py)
+    assert isinstance(res["usable"], bool)
+    adopted = served.client.post(res["adopt_url"], json={"force": not res["usable"]})
     assert adopted.status_code == 201, adopted.text
+    assert adopted.json()["forced"] is (not res["usable"])
     assert adopted.json()["version"] > start_version and adopted.json()["changed"]
     served.client.post(f"/api/params/versions/{start_version}/activate")
 

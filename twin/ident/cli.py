@@ -92,9 +92,13 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.plot:
         from twin.ident.plot import bode
         bode(responses, args.plot, result)
+    from twin.ident.usability import judge, start_modes_hz
+    out = result.to_dict()
+    verdict = judge(out, start_modes_hz(params), cfg["adopt"], cfg["fit"]["peak_search_rel"])
     if args.json:
         from twin.cli import print_json
-        print_json(result.to_dict())
+        print_json({**out, "usable": verdict["usable"],
+                    "unusable_reasons": verdict["reasons"]})
         return 0
     print(f"fit ({'tied: ' + result.tied if result.tied else 'free'}), chi2 {result.cost:.4g} "
           f"for {result.dof} dof, {result.wall_s:.3f} s")
@@ -108,6 +112,8 @@ def run_fit(args: argparse.Namespace) -> int:
         print(f"  mode {j + 1}: {m.f_hz:.4f} Hz, zeta {m.zeta:.4f}")
     for w in result.warnings:
         print(f"  warning: {w}")
+    print("usable: yes" if verdict["usable"]
+          else f"usable: no ({'; '.join(verdict['reasons'])})")
     return 0
 
 

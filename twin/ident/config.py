@@ -27,6 +27,7 @@ SCHEMA: dict[str, dict[str, type]] = {
             "max_nfev": int, "tied_form": str, "stderr_floor_rel": float,
             "relinearize": int},
     "synth": {"oversample": int},
+    "adopt": {"max_chi2_per_dof": float, "max_ci_half_width_rel": float},
 }
 NONNEGATIVE = {("plan", "guard_periods"), ("detect", "guard_periods"), ("detect", "settle_s"),
                ("noise", "imu_rms_mps2"), ("noise", "force_rms_N"), ("noise", "seed"),

@@ -23,17 +23,19 @@ keys, and keeps the commands ``lead_s`` of sensor time ahead of the newest senso
 so far, see ``min_lead_wall_s`` and ``lead_gap_factor``). It works the same with the
 emulator at ``--speed 1`` or 5, and with a real tower.
 
-The measured forces (actuator state, force column) and the cabin IMU's ax, ay, az are
-aligned by sample time (sample index = (t0_ns - first t0_ns) / dt_ns, counted on per
-stream so that the header's rounded interval cannot drift), then
-:func:`twin.ident.correlation.estimate` correlates every step over its measurement window
-and :func:`twin.ident.fit.fit` fits c and d. The windows come from the timeline, not from
-the detection of steps in the data that a recording needs: each undisturbed step's plan
-periods after its settle time, where the tower played it (``info["windows"]``). The
-detection takes a step's hold for the periods within 1 % of its largest amplitude, and a
-real drive's measured force rings above its steady amplitude after the ramp in (the
-emulator's by 1 to 3 % at 9 to 12 Hz, near the car's second and third modes), which left
-whole steps out of the responses. Progress is the plan position of the newest sample
+The measured forces (actuator state, force column), the cabin IMU's ax, ay, az and the
+sledge IMU's six channels are aligned by sample time (sample index = (t0_ns - first
+t0_ns) / dt_ns, counted on per stream so that the header's rounded interval cannot
+drift), then :func:`twin.ident.correlation.estimate` correlates every step over its
+measurement window and :func:`twin.ident.fit.fit` fits c and d (through
+:mod:`twin.server.ident_analysis`: the sledge IMU, and the idle actuator checked against
+its own loop's answer). The windows come from the timeline, not from the detection of
+steps in the data that a recording needs: each undisturbed step's plan periods after its
+settle time, where the tower played it (``info["windows"]``). The detection takes a
+step's hold for the periods within 1 % of its largest amplitude, and a real drive's
+measured force rings above its steady amplitude after the ramp in (the emulator's by 1
+to 3 % at 9 to 12 Hz, near the car's second and third modes), which left whole steps out
+of the responses. Progress is the plan position of the newest sample
 measured (a step played again shows its own number; ``replays`` counts them).
 
 The tower acknowledges nothing, so where it plays the timeline is estimated: from the
@@ -71,7 +73,9 @@ actuator), ``fit`` (the ``twin ident fit --json`` object), ``fitted`` (the fitte
 response at the measured frequencies per actuator, ``{"actuator", "f_hz", "ax": [[re, im],
 ...], "ay", "az"}``, from the fit's own linearization), ``adoptable_values`` (what
 :meth:`IdentRunManager.adoptable_values` returns: the fitted c and d under their
-parameter keys) and ``adopt_url``. NaN and infinities become None (strict JSON). When
+parameter keys), ``usable`` and ``unusable_reasons`` (:func:`twin.ident.usability.judge`:
+adopting an unusable fit needs ``force``, :mod:`twin.server.ident_adopt`) and
+``adopt_url``. NaN and infinities become None (strict JSON). When
 the fit itself fails the run is ``failed`` and ``result`` keeps the responses with
 ``fit``, ``fitted`` and ``adoptable_values`` None.
 
@@ -447,6 +451,7 @@ class Run:
         else:  # the list: the fitted values, not the arrays
             fit = self.result["fit"] or {}
             out["result"] = {"params": fit.get("params"), "modes": fit.get("modes"),
+                             "usable": self.result.get("usable"),
                              "adopt_url": self.result["adopt_url"]}
         return out
 
@@ -559,6 +564,12 @@ class IdentRunManager:
             raise RunConflict(f"run {run_id} is {run.status}, not done: nothing to adopt")
         return copy.deepcopy(run.adoptable)
 
+    def note_adopted(self, run_id: str, record: dict) -> None:
+        """Keep an adoption of the run's fit in its ``info["adopted"]`` (a list: a run may
+        be adopted again after another set was activated)."""
+        run = self._run(run_id)
+        run.note(adopted=run.info.get("adopted", []) + [dict(record)])
+
     def close(self, timeout_s: float = 10.0) -> None:
         """Abort the runs still at work and wait for their threads (at most ``timeout_s``)."""
         with self._lock:
@@ -609,13 +620,21 @@ class IdentRunManager:
 
     # -- estimate and fit ----------------------------------------------------------------
     def _analyse(self, run: Run, params, f1, f2, Y, fs_hz: float, where: str,
-                 windows=None) -> None:
+                 windows=None, sledge=None) -> None:
         """Responses and fit; ``windows`` (a live run's, from its timeline) or None: the
-        detection finds the steps in the data (a recording)."""
-        from twin.ident.correlation import estimate
+        detection finds the steps in the data (a recording). ``sledge``: the sledge IMU
+        (n, 6), aligned with the forces, or None. A live run checks its idle actuator
+        against that actuator's own loop (:func:`twin.server.ident_analysis.check_idle`)."""
         from twin.ident.fit import C_KEY, D_KEY, fit
+        from twin.server import ident_analysis
 
-        responses = estimate(f1, f2, Y, fs_hz, self.ident_cfg["detect"], where, windows)
+        detect = self.ident_cfg["detect"]
+        if windows is not None:
+            run.note(idle=ident_analysis.check_idle(
+                windows, (f1, f2), fs_hz, detect["other_actuator_max_ratio"], where))
+        run.note(sledge_imu=sledge is not None and ident_analysis.estimate_accepts_sledge())
+        responses = ident_analysis.estimate(f1, f2, Y, fs_hz, detect, where, windows, sledge,
+                                            idle_checked=windows is not None)
         responses = [r for r in responses if r.actuator in run.request.actuators]
         if not responses:
             raise _RunFailedError(f"{where}: no steps of actuator {run.request.actuator} found")
@@ -653,14 +672,19 @@ class IdentRunManager:
         run.adoptable = {C_KEY: [float(v) for v in result.c],
                          D_KEY: [float(v) for v in result.d]}
         run.warnings = run.warnings + list(result.warnings)
+        fit_dict = json_safe(result.to_dict())
+        judged = ident_analysis.verdict(fit_dict, params, self.ident_cfg)
         run.result = json_safe({
-            "responses": [r.to_dict() for r in responses], "fit": result.to_dict(),
+            "responses": [r.to_dict() for r in responses], "fit": fit_dict,
             "fitted": fitted, "adoptable_values": copy.deepcopy(run.adoptable),
+            "usable": judged["usable"], "unusable_reasons": judged["reasons"],
             "adopt_url": f"/api/ident/runs/{run.id}/adopt"})
 
     # -- recording runs --------------------------------------------------------------------
     def _recording(self, run: Run, params) -> None:
-        from twin.ident.records import read
+        from twin.ident.records import from_columns
+        from twin.interchange import read_csv
+        from twin.server.ident_analysis import recording_sledge
 
         req = run.request
         run.progress = {"step": 1, "of": 3, "f_hz": None, "stage": "reading"}
@@ -669,15 +693,18 @@ class IdentRunManager:
             from twin.record.csv_io import export_csv
             with tempfile.TemporaryDirectory(prefix="twin-ident-") as tmp:
                 export_csv(path, Path(tmp) / "export.csv", req.car)
-                data = read(Path(tmp) / "export.csv")
+                columns = read_csv(Path(tmp) / "export.csv").columns
         else:
-            data = read(path)
+            columns = read_csv(path).columns
+        data = from_columns(columns, str(path))
+        sledge = recording_sledge(columns)
         if run.abort_event.is_set():
             raise _RunAbortedError
         run.note(samples=int(len(data.f1)), fs_hz=data.fs_hz,
                  duration_s=round(len(data.f1) / data.fs_hz, 3))
         run.progress = {"step": 2, "of": 3, "f_hz": None, "stage": "estimating"}
-        self._analyse(run, params, data.f1, data.f2, data.Y, data.fs_hz, req.recording)
+        self._analyse(run, params, data.f1, data.f2, data.Y, data.fs_hz, req.recording,
+                      sledge=sledge)
 
     # -- live runs -----------------------------------------------------------------------
     def _live(self, run: Run, params) -> None:
@@ -728,13 +755,13 @@ class IdentRunManager:
                     self._abort_sequence(run, coll)
             if run.abort_event.is_set():
                 raise _RunAbortedError
-            f1, f2, Y, windows = self._measured(run, coll, tl)
+            f1, f2, Y, S, windows = self._measured(run, coll, tl)
         finally:
             for p in pubs.values():
                 p.undeclare()
             coll.close()
             run.note(drops={f"{k}: {r}": n for (k, r), n in drops.counts.items()})
-        self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}", windows)
+        self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}", windows, S)
 
     def _plan(self, req: RunRequest, params):
         from twin.ident.plan import Plan, make_plan, slowest_time_constant_s
@@ -743,8 +770,10 @@ class IdentRunManager:
 
         plan_cfg = dict(self.ident_cfg["plan"], amplitude_N=req.amplitude_N)
         tau = slowest_time_constant_s(linearize(CarModel(params)).modes())
-        settle = max(plan_cfg["settle_time_constants"] * tau,
-                     self.ident_cfg["detect"]["settle_s"])
+        floor = self.ident_cfg["detect"]["settle_s"]  # seconds, or "auto": the plan's own
+        settle = plan_cfg["settle_time_constants"] * tau
+        if not isinstance(floor, str):
+            settle = max(settle, floor)
         settle = math.ceil(settle * 10) / 10
         steps = []
         for f in req.frequencies_hz:  # make_plan's rules, one frequency at a time
@@ -1042,8 +1071,9 @@ class IdentRunManager:
                         "force_at_reset_N": forces() if cur is not None else {}})
 
     def _measured(self, run: Run, coll: _Collector, tl: _Timeline):
-        """Forces and cabin IMU over the run, aligned, gaps bridged linearly; and the
-        measurement windows of the steps played undisturbed (:meth:`_windows`)."""
+        """Forces, cabin IMU and sledge IMU (n, 6) over the run, aligned, gaps bridged
+        linearly; and the measurement windows of the steps played undisturbed
+        (:meth:`_windows`)."""
         s = self.settings
         fs = tl.fs
         ends = [e.k0 + e.end for e in tl.entries if e.k0 is not None]
@@ -1052,7 +1082,8 @@ class IdentRunManager:
         f1 = coll.window("f1", i0, i1)[:, 0]
         f2 = coll.window("f2", i0, i1)[:, 0]
         Y = coll.window("cabin", i0, i1)
-        cols = [f1, f2, *Y.T]
+        S = coll.window("sledge", i0, i1)
+        cols = [f1, f2, *Y.T, *S.T]
         missing = max(int((~np.isfinite(c)).sum()) for c in cols)
         run.note(samples=i1 - i0, gaps_samples=missing, duration_s=round((i1 - i0) / fs, 3))
         if missing > s["max_gap_fraction"] * (i1 - i0):
@@ -1067,9 +1098,9 @@ class IdentRunManager:
                 c = c.copy()
                 c[bad] = np.interp(np.flatnonzero(bad), good, c[good])
             out.append(c)
-        f1, f2, Y = out[0], out[1], np.column_stack(out[2:])
+        f1, f2, Y, S = out[0], out[1], np.column_stack(out[2:5]), np.column_stack(out[5:])
         windows = self._windows(run, tl, (f1, f2), i0)
-        return f1, f2, Y, windows
+        return f1, f2, Y, S, windows
 
     def _windows(self, run: Run, tl: _Timeline, forces, i0: int) -> list:
         """The measurement window of every entry played undisturbed, from the timeline
@@ -1105,7 +1136,7 @@ class IdentRunManager:
         run.note(windows=[{"actuator": w.actuator, "f_hz": w.f_hz, "start_s":
                            round(w.start / fs, 3), "n_periods": w.n_periods,
                            "amplitude_N": round(w.amplitude_N, 2)} for w in windows])
-        return windows  # estimate() checks that the idle actuator stays idle
+        return windows
 
 
 @dataclass
@@ -1166,13 +1197,14 @@ class _Timeline:
 class _Collector:
     """The car's sensor streams a live run needs, on the sensor clock.
 
-    Forces of both actuators (the idle one too: the detection checks it stays idle), the
-    cabin IMU's ax, ay, az, the travel speed and whether someone aborted the car.
+    Forces of both actuators (the idle one too: its loop answers the motion), the cabin
+    IMU's ax, ay, az, the sledge IMU's six channels (the motion the car's bearing sits
+    on), the travel speed and whether someone aborted the car.
     Sample indices count from the first sample received (any stream); within a stream a
     batch that continues the previous one within half an interval takes the next index.
     """
 
-    REQUIRED = ("f1", "f2", "cabin")
+    REQUIRED = ("f1", "f2", "cabin", "sledge")
 
     def __init__(self, session, keys: CarKeys, drops: DropLog):
         self.cond = threading.Condition()
@@ -1189,7 +1221,8 @@ class _Collector:
         self._subs = []
         streams = [("f1", keys.actuator_state(1), _STATE, [0]),
                    ("f2", keys.actuator_state(2), _STATE, [0]),
-                   ("cabin", keys.imu("cabin"), _IMU, [0, 1, 2])]
+                   ("cabin", keys.imu("cabin"), _IMU, [0, 1, 2]),
+                   ("sledge", keys.imu("sledge"), _IMU, [0, 1, 2, 3, 4, 5])]
         for name, key, kind, cols in streams:
             guard = StreamGuard(key, drops, kind)
             self._subs.append(session.declare_subscriber(

@@ -98,7 +98,8 @@ def modal_mass_kg(scenario) -> float | None:
 
 def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
                effects: dict | None = None, mode_mass_kg: float | None = None,
-               integrator: str = "RK4", substeps: int = SUBSTEPS) -> str:
+               integrator: str = "RK4", substeps: int = SUBSTEPS,
+               cubic_in_joints: bool = False) -> str:
     """The MJCF text of the car.
 
     Parameters
@@ -113,7 +114,10 @@ def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
         The scenario's effects; those that are mechanics here: ``structural_mode`` (a
         modal body of ``mode_mass_kg`` on a slide joint at the cabin IMU, taken out of
         m_bc so the car's total mass and inertia stay), ``actuator_lag`` (first-order
-        actuator dynamics), ``friction`` (joint frictionloss on the bearing hinges).
+        actuator dynamics), ``friction`` (joint frictionloss on the bearing hinges) and,
+        with ``cubic_in_joints``, ``stiffness_nonlinearity`` as the hinges' polynomial
+        stiffness c_j q + c_j kappa_j q^3 (MuJoCo >= 3.4; otherwise the plant adds the
+        cubic term in the passive callback).
     """
     if sledge not in ("free", "held"):
         raise ValueError(f"sledge {sledge!r}: 'free' or 'held'")
@@ -124,6 +128,9 @@ def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
     c, d = v["bearing.c_Nm_per_rad"], v["bearing.d_Nms_per_rad"]
     fr = effects.get("friction")
     fric = fr["torque_Nm"] if fr is not None else [0.0] * 3
+    nl = effects.get("stiffness_nonlinearity") if cubic_in_joints else None
+    cubic = (np.asarray(c) * np.asarray(nl["cubic_ratio"]) / nl["reference_rad"] ** 2
+             if nl is not None else None)
     out = ['<mujoco model="multi_car">',
            '  <compiler angle="radian" autolimits="true" boundmass="0" boundinertia="0"/>',
            f'  <option timestep="{h:.17g}" integrator="{integrator}" gravity="0 0 {-g:.17g}">',
@@ -150,9 +157,10 @@ def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
     out.append(f'      <site name="sledge_imu" pos="{_v(su)}" '
                f'quat="{_v(_quat(v["imu.sledge.mount_rpy_rad"]))}"/>')
     out.append(f'      <body name="frame" pos="{_v(pts["Cs_to_Bs"])}">')
-    for name, ax, cj, dj, fj in zip(BEARING_JOINTS, AXES, c, d, fric, strict=True):
+    for j, (name, ax, dj, fj) in enumerate(zip(BEARING_JOINTS, AXES, d, fric, strict=True)):
+        stiff = _v([c[j]] if cubic is None else [c[j], 0.0, cubic[j]])
         out.append(f'        <joint name="{name}" type="hinge" axis="{_v(ax)}" '
-                   f'stiffness="{cj:.17g}" damping="{dj:.17g}" springref="0" '
+                   f'stiffness="{stiff}" damping="{dj:.17g}" springref="0" '
                    f'frictionloss="{fj:.17g}"/>')
     m_bc = v["bodies.frame_cabin.mass_kg"]
     I_bc = np.asarray(v["bodies.frame_cabin.inertia_kgm2"], float)

@@ -18,8 +18,10 @@ effects are physics here, not the candidate formulas the native plant applies:
     constraint: its softness (default solref) is the smoothing, so ``smoothing_rad_s``
     is not used.
 ``stiffness_nonlinearity``
-    the cubic torque -c_j kappa_j q_j^3, kappa_j = cubic_ratio_j / reference_rad^2, added
-    to the passive forces in MuJoCo's passive callback.
+    the cubic torque -c_j kappa_j q_j^3, kappa_j = cubic_ratio_j / reference_rad^2: the
+    bearing hinges' polynomial stiffness where MuJoCo has it (>= 3.4), else added to the
+    passive forces in MuJoCo's passive callback (process-global: one dispatcher by
+    model, installed once, chained to whatever was there, suspended while compiling).
 ``delay``, ``sensor_misalignment``, ``force_ripple``
     in the sensor and force models (:mod:`twin.tower.effects`); the ripple scales the
     actuator's gain at the last sample's stroke.
@@ -31,6 +33,7 @@ first-order (each internal step takes the value at its midpoint).
 
 from __future__ import annotations
 
+import contextlib
 import weakref
 
 import numpy as np
@@ -65,6 +68,21 @@ def _dispatch_passive(m, d) -> None:
         _CHAINED[0](m, d)
 
 
+@contextlib.contextmanager
+def _passive_suspended():
+    """The callback chain as before ours while compiling: the compiler's mj_forward
+    hands the callback a model Python has no object for yet, which fails."""
+    import mujoco
+    ours = mujoco.get_mjcb_passive() is _dispatch_passive
+    if ours:
+        mujoco.set_mjcb_passive(_CHAINED[0] if _CHAINED else None)
+    try:
+        yield
+    finally:
+        if ours:
+            mujoco.set_mjcb_passive(_dispatch_passive)
+
+
 def register_passive(model, handler) -> None:
     """Call ``handler(m, d)`` from MuJoCo's passive-force callback for ``model`` only;
     other models keep whatever callback was installed before (installed once)."""
@@ -92,10 +110,14 @@ class MujocoPlant:
         Internal MuJoCo steps per sample.
     integrator : str
         MuJoCo integrator (RK4: the modes and responses to 0.01 % at 4 substeps).
+    cubic_callback : bool, optional
+        The bearing's cubic stiffness in the passive callback (True) or as the joints'
+        polynomial stiffness (False); default: the polynomial where MuJoCo has it.
     """
 
     def __init__(self, scenario: Scenario, params: params_mod.Params | None = None,
-                 sledge: str = "free", substeps: int = SUBSTEPS, integrator: str = "RK4"):
+                 sledge: str = "free", substeps: int = SUBSTEPS, integrator: str = "RK4",
+                 cubic_callback: bool | None = None):
         import mujoco
         self._mj = mujoco
         self.scenario = scenario
@@ -107,13 +129,17 @@ class MujocoPlant:
         rng = np.random.default_rng(scenario.seed)
         eff = scenario.effects
         self.mode_mass_kg = modal_mass_kg(scenario)
+        poly = (hasattr(mujoco.MjModel, "jnt_stiffnesspoly")  # MuJoCo >= 3.4
+                if cubic_callback is None else not cubic_callback)
         self.xml = build_mjcf(self.params, self.dt_s, sledge, eff, self.mode_mass_kg,
-                              integrator, self.substeps)
-        self.model = mujoco.MjModel.from_xml_string(self.xml)
+                              integrator, self.substeps, cubic_in_joints=poly)
+        with _passive_suspended():
+            self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.free = sledge == "free"
         self._index_model()
-        self._install_cubic(eff.get("stiffness_nonlinearity"))
+        if not poly:
+            self._install_cubic(eff.get("stiffness_nonlinearity"))
         self.drives = [make_drive(self.params, scenario["plant"]["drive"]) for _ in range(2)]
         rail = scenario["rail"]
         self.rails = RailProfiles(rail["roughness_m"], rail["correlation_length_m"],

@@ -314,6 +314,15 @@ function renderRun(run) {
   $("#ident-abort").disabled = !active;
   const adoptable = run.status === "done" && run.result && run.result.adopt_url;
   $("#ident-adopt").disabled = !adoptable;
+  // the server refuses an unusable fit unless forced: say why, and offer to force it
+  const unusable = adoptable && run.result.usable === false;
+  const why = $("#ident-unusable");
+  why.hidden = !unusable;
+  why.replaceChildren(...(unusable ? [el("strong", {}, "fit not usable: "),
+    el("ul", { class: "warning-list small" }, (run.result.unusable_reasons || []).map((r) => el("li", {}, r)))] : []));
+  $("#ident-adopt").textContent = unusable ? "Adopt anyway" : "Adopt fitted parameters";
+  $("#ident-adopt").classList.toggle("danger", !!unusable);
+  $("#ident-adopt").classList.toggle("primary", !unusable);
   const errBox = $("#ident-run-error");
   if (run.error) showError(errBox, new Error(run.error), `${run.status}: `); else clearMsg(errBox);
   if (prevId !== run.id) clearMsg($("#ident-adopt-result"));
@@ -466,8 +475,9 @@ async function adopt() {
   btn.disabled = true;
   clearMsg($("#ident-adopt-result"));
   try {
-    const set = await api("POST", current.result.adopt_url);
-    showOk($("#ident-adopt-result"), `adopted: parameter version ${set && set.version != null ? set.version : "?"} is in force` +
+    const force = current.result.usable === false;
+    const set = await api("POST", current.result.adopt_url, force ? { json: { force: true } } : {});
+    showOk($("#ident-adopt-result"), `adopted${set && set.forced ? " (forced)" : ""}: parameter version ${set && set.version != null ? set.version : "?"} is in force` +
       (set && set.note ? ` (${set.note})` : ""));
     $("#ident-adopt-result").dataset.version = String(set?.version ?? "");
     emit("params-changed", set);

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from twin.server.routes.common import CONFLICT, INVALID, NOT_FOUND, UNAUTHORIZED, Authorized, State
 
@@ -76,13 +76,25 @@ def abort_run(run_id: str, state=State) -> dict:
     return manager(state).abort(run_id)
 
 
+class AdoptRequest(BaseModel):
+    """Optional body of the adopt request; no body: not forced."""
+
+    model_config = ConfigDict(extra="forbid")  # a misspelt "force" must not pass unforced
+    force: bool = Field(False, description="adopt a fit its own diagnostics call unusable "
+                                           "(the run's unusable_reasons); recorded as forced")
+
+
 @router.post("/{run_id}/adopt", status_code=201, dependencies=[Authorized],
-             responses=UNAUTHORIZED | NOT_FOUND | CONFLICT,
+             responses=UNAUTHORIZED | NOT_FOUND | CONFLICT | INVALID,
              summary="the fitted values as a new parameter version")
-def adopt_run(run_id: str, state=State) -> dict:
-    run = _run(state, run_id)
-    if run["status"] != "done":
-        raise HTTPException(409, f"run {run_id} is {run['status']}: only a finished run "
-                                 f"can be adopted")
-    values = manager(state).adoptable_values(run_id)
-    return state.params.update(values, f"adopted from identification run {run_id}").to_dict()
+def adopt_run(run_id: str, request: AdoptRequest | None = None, state=State) -> dict:
+    """409 when the run is not done, or when its fit is unusable (the reasons in
+    ``detail``; the run's ``result.unusable_reasons``) and ``force`` is not set."""
+    from twin.server.ident_adopt import AdoptRefused, adopt
+    from twin.server.ident_runs import RunConflict
+    _run(state, run_id)
+    try:
+        return adopt(manager(state), state.params, run_id,
+                     force=request is not None and request.force)
+    except (RunConflict, AdoptRefused) as exc:
+        raise HTTPException(409, str(exc)) from None
