@@ -1,4 +1,4 @@
-"""``twin bench model|comfort|ident|live|serve|gap``: benchmarks that print figures."""
+"""``twin bench model|comfort|ident|live|serve|gap|plant``: benchmarks that print figures."""
 
 from __future__ import annotations
 
@@ -33,6 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     g = bsub.add_parser("gap", help="gap diagnosis of a five-minute 1 kHz recording on one core")
     gap_bench.add_arguments(g)
     g.set_defaults(func=gap_bench.report)
+    from twin.tower import bench as plant_bench
+    t = bsub.add_parser("plant", help="the tower emulator's plants, native and MuJoCo: "
+                                      "sensor seconds per wall second")
+    plant_bench.add_arguments(t)
+    t.set_defaults(func=plant_bench.report)
 
 
 def _comfort(args: argparse.Namespace) -> int:
