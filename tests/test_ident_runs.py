@@ -499,3 +499,46 @@ def test_commands_beyond_the_force_limit_fail_the_run(standstill):
     print(f"\nforce limit: run {r['status']} {took:.2f} s wall after the start: {r['error']}")
     assert r["status"] == "failed" and "force or frequency limit" in r["error"]
     assert took < 20
+
+
+def test_live_run_near_the_upper_modes_takes_the_idle_loop_for_what_it_is(standstill):
+    """Actuator 1 at 11 and 11.5 Hz, near the second and third modes: the idle drive 2,
+    commanded zero, answers the stroke by back-EMF with 5 % of the driven force at the
+    step's frequency. The recordings' rule (idle RMS at most 5 % of the active) failed
+    the run ("both actuators active at once"); the live run knows it commanded zero and
+    checks only what the idle force does besides its loop's answer."""
+    _, mgr, _, _ = standstill
+    run = mgr.start({"car": CAR, "actuator": "1", "frequencies_hz": [11.0, 11.5],
+                     "amplitude_N": 200.0})
+    r = wait_final(mgr, run["id"], 120)
+    idle = r["info"].get("idle", [])
+    shares = [(x["f_hz"], x["idle_answer_rel"], x["idle_rest_rel"]) for x in idle]
+    print(f"\nlive run 11, 11.5 Hz: {r['status']} {r['error'] or ''}; idle actuator "
+          f"(f, its answer, the rest, as shares of the driven RMS): {shares}")
+    assert r["status"] == "done", r["error"]
+    assert measured_steps(r) == [11.0, 11.5]
+    assert max(x["idle_answer_rel"] for x in idle) > 0.04   # measured 0.053 at 11 Hz
+    assert all(x["idle_rest_rel"] < 0.01 for x in idle)     # measured 0.003
+
+
+def test_the_live_idle_check_refuses_a_second_excitation():
+    """check_idle on made-up forces: a loop's answer at the step's frequency of 8 % of the
+    driven force passes; 20 N at 7 Hz on top of it (someone else's command) is refused,
+    naming the actuator and the step."""
+    from twin.ident.correlation import Window
+    from twin.server.ident_analysis import check_idle
+
+    fs, f, n = 1000.0, 11.0, 2000
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(1)
+    f1 = 200 * np.sin(2 * np.pi * f * t) + 0.5 * rng.standard_normal(n)
+    answer = 16 * np.sin(2 * np.pi * f * t + 1.0) + 0.5 * rng.standard_normal(n)
+    w = [Window(1, f, 0, 22, n, 200.0)]
+    ok = check_idle(w, (f1, answer), fs, 0.05, "car x/y")
+    assert ok[0]["idle_answer_rel"] == pytest.approx(0.08, rel=0.02)
+    assert ok[0]["idle_rest_rel"] < 0.01
+    foreign = answer + 20 * np.sin(2 * np.pi * 7.0 * t)
+    with pytest.raises(InputError, match=r"^car x/y: actuator 2, commanded zero during the "
+                                         r"11 Hz step of actuator 1, measured 14.\d N RMS "
+                                         r"besides its loop's answer"):
+        check_idle(w, (f1, foreign), fs, 0.05, "car x/y")
