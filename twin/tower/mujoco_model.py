@@ -45,7 +45,8 @@ from twin.model.layout import rpy_matrix
 EQ_DAMPRATIO = 1.0
 EQ_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 ROLLER_ANCHOR_M = 1000.0
-SUBSTEPS = 4  # internal steps per sample (1 kHz -> 0.25 ms; accuracy checked in tests)
+SUBSTEPS = 2  # internal RK4 steps per sample (1 kHz -> 0.5 ms: modes and responses within
+             # 3e-5 of the twin's, checked in tests; 4 halve the speed for 1e-6)
 SLEDGE_JOINTS = ("x_s", "y_s", "z_s", "alpha_s", "beta_s", "gamma_s")
 BEARING_JOINTS = ("alpha_b", "beta_b", "gamma_b")
 AXES = ((1, 0, 0), (0, 1, 0), (0, 0, 1))

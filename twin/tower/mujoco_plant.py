@@ -109,7 +109,7 @@ class MujocoPlant:
     substeps : int
         Internal MuJoCo steps per sample.
     integrator : str
-        MuJoCo integrator (RK4: the modes and responses to 0.01 % at 4 substeps).
+        MuJoCo integrator (RK4: the modes and responses within 3e-5 of the twin at 2 substeps).
     cubic_callback : bool, optional
         The bearing's cubic stiffness in the passive callback (True) or as the joints'
         polynomial stiffness (False); default: the polynomial where MuJoCo has it.
@@ -166,6 +166,7 @@ class MujocoPlant:
         self._u = np.zeros(2)      # force input of the last sample (ctrl), N
         self._acc = 0.0            # travel acceleration of the last sample, m/s^2
         self._rail_f = np.zeros(self.model.nv)  # rail generalized force, last sample
+        self._rail_key = None      # the roller forces it was made of, N
         self._forward(self._u, 0.0, self._rail_f)
 
     # ---- model bookkeeping ------------------------------------------------------
@@ -236,6 +237,9 @@ class MujocoPlant:
             return np.zeros(self.model.nv)
         mj, m, d = self._mj, self.model, self.data
         f = self.params["guide.k_N_per_m"] * off + self.params["guide.d_Ns_per_m"] * rate
+        if self._rail_key is not None and np.array_equal(f, self._rail_key):
+            return self._rail_f  # a car at rest: the same preload (a Jacobian per roller saved)
+        self._rail_key = f
         out = np.zeros(m.nv)
         for j, site in enumerate(self.roller_sites):
             mj.mj_jacSite(m, d, self._jac, None, site)
