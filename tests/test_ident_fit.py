@@ -112,6 +112,8 @@ def test_cli_fit_json_and_bad_file(tmp_path, record, truth):
                            "--json"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
+    assert {"responses", "linearity", "warnings"} <= set(out)
+    out = out["responses"][0]
     assert out["actuator"] == 2 and {"f_hz", "ax", "ay", "az", "stderr", "thd"} <= set(out)
     bad = tmp_path / "bad.csv"
     text = path.read_text().splitlines()

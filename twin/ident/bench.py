@@ -60,13 +60,17 @@ def run(repeats: int = 5) -> dict:
     t0 = time.perf_counter()
     model = ResponseModel(start)
     linearize_s = time.perf_counter() - t0
+    from twin.ident.settle import target_settle_s
+    settle = target_settle_s(start, cfg["plan"])  # detect.settle_s "auto": once per start
     est, fits, base, det = [], [], [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        resp = estimate(data.f1, data.f2, data.Y, data.fs_hz, cfg["detect"])
+        resp = estimate(data.f1, data.f2, data.Y, data.fs_hz, cfg["detect"],
+                        settle_target_s=settle)
         est.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        windows = find_windows(data.f1, data.f2, data.fs_hz, cfg["detect"])
+        windows = find_windows(data.f1, data.f2, data.fs_hz, cfg["detect"],
+                               settle_target_s=settle)
         det.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         _fft_baseline(data, windows)

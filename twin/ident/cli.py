@@ -37,9 +37,12 @@ def register(subparsers) -> None:
 
 
 def _common(p) -> None:
-    p.add_argument("file", help="recording: interchange CSV with t, f1, f2, cabin_ax..az")
+    p.add_argument("file", help="recording: interchange CSV with t, f1, f2, cabin_ax..az "
+                                "(and sledge_ax..gz: the sledge's motion as an input)")
     p.add_argument("--config", help="ident TOML (default config/ident.toml)")
-    p.add_argument("--settle-s", type=float, help="settle time skipped per step (detect)")
+    p.add_argument("--settle-s", type=float, help="settle time skipped per step (default "
+                                                  "detect.settle_s: 'auto', from the steps "
+                                                  "and the start parameters' slowest mode)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE.png", help="write a Bode plot as PNG")
 
@@ -55,22 +58,48 @@ def _responses(args):
             raise InputError(f"--settle-s must be >= 0, got {args.settle_s}")
         cfg["detect"]["settle_s"] = args.settle_s
     data = read(args.file)
-    return cfg, estimate(data.f1, data.f2, data.Y, data.fs_hz, cfg["detect"], data.source)
+    target = None
+    if cfg["detect"]["settle_s"] == "auto":
+        from twin.ident.settle import target_settle_s
+        target = target_settle_s(_params(getattr(args, "params", None)), cfg["plan"])
+    notes: list[str] = []
+    responses = estimate(data.f1, data.f2, data.Y, data.fs_hz, cfg["detect"], data.source,
+                         sledge=data.sledge, notes=notes, settle_target_s=target)
+    return cfg, responses, notes
+
+
+def _params(path):
+    from twin import params as params_mod
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
+        return params_mod.load(path)
+
+
+def _warn(notes) -> None:
+    """Warnings of the text output go to stderr, one a line."""
+    import sys
+    for n in notes:
+        print(f"warning: {n}", file=sys.stderr)
 
 
 def run_frf(args: argparse.Namespace) -> int:
-    _, responses = _responses(args)
+    from twin.ident.linearity import linearity
+
+    cfg, responses, notes = _responses(args)
+    lin = linearity(responses, cfg["fit"])
+    notes = notes + lin["warnings"]
     if args.plot:
         from twin.ident.plot import bode
         bode(responses, args.plot)
     if args.json:
         from twin.cli import print_json
-        dicts = [r.to_dict() for r in responses]
-        print_json(dicts[0] if len(dicts) == 1 else dicts)
+        print_json({"responses": [r.to_dict() for r in responses], "linearity": lin,
+                    "warnings": notes})
         return 0
+    _warn(notes)
     for r in responses:
-        print(f"actuator {r.actuator}: {len(r.f_hz)} steps, {r.f_hz.min():.3g} to "
-              f"{r.f_hz.max():.3g} Hz")
+        print(f"experiment {r.experiment}: actuator {r.actuator} at {r.amplitude_N:.4g} N, "
+              f"{len(r.f_hz)} steps, {r.f_hz.min():.3g} to {r.f_hz.max():.3g} Hz")
         print("   f_hz  " + "  ".join(f"|G_{c}| (m/s^2/N)  se      thd" for c in r.channels))
         for i, f in enumerate(r.f_hz):
             cells = "  ".join(f"{abs(r.G[i, k]):.4e}  {r.stderr[i, k]:.1e}  {r.thd[i, k]:.1e}"
@@ -80,13 +109,10 @@ def run_frf(args: argparse.Namespace) -> int:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    from twin import params as params_mod
     from twin.ident.fit import fit
 
-    cfg, responses = _responses(args)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
-        params = params_mod.load(args.params)
+    cfg, responses, _ = _responses(args)  # the estimate's notes come with the fit's
+    params = _params(args.params)
     result = fit(responses, params, cfg["fit"], tied=cfg["fit"]["tied_form"] if args.tied
                  else None)
     if args.plot:
@@ -110,8 +136,7 @@ def run_fit(args: argparse.Namespace) -> int:
         print(f"  {k:8s} {v:12.5g}")
     for j, m in enumerate(result.modes):
         print(f"  mode {j + 1}: {m.f_hz:.4f} Hz, zeta {m.zeta:.4f}")
-    for w in result.warnings:
-        print(f"  warning: {w}")
+    _warn(result.warnings)
     print("usable: yes" if verdict["usable"]
           else f"usable: no ({'; '.join(verdict['reasons'])})")
     return 0

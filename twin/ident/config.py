@@ -20,16 +20,19 @@ SCHEMA: dict[str, dict[str, type]] = {
              "min_window_s": float, "guard_periods": int, "ramp_s": float, "fs_hz": float},
     "detect": {"min_force_N": float, "hysteresis": float, "period_rtol": float,
                "amplitude_rtol": float, "other_actuator_max_ratio": float,
-               "settle_s": float, "guard_periods": int, "min_periods": int},
+               "idle_fundamental_max_ratio": float, "settle_s": object,
+               "min_window_s": float, "guard_periods": int, "min_periods": int,
+               "experiment_pause_s": float, "experiment_amplitude_rtol": float},
     "noise": {"imu_rms_mps2": float, "force_rms_N": float, "seed": int},
     "fit": {"ci_level": float, "constraint_weight": float, "peak_search_rel": float,
             "chi2_quantile": float, "warn_rel_ci": float, "warn_correlation": float,
             "max_nfev": int, "tied_form": str, "stderr_floor_rel": float,
-            "relinearize": int},
+            "relinearize": int, "linearity_significance": float,
+            "linearity_f_rtol": float},
     "synth": {"oversample": int},
     "adopt": {"max_chi2_per_dof": float, "max_ci_half_width_rel": float},
 }
-NONNEGATIVE = {("plan", "guard_periods"), ("detect", "guard_periods"), ("detect", "settle_s"),
+NONNEGATIVE = {("plan", "guard_periods"), ("detect", "guard_periods"),
                ("noise", "imu_rms_mps2"), ("noise", "force_rms_N"), ("noise", "seed"),
                ("plan", "ramp_s"), ("fit", "constraint_weight"), ("fit", "relinearize")}
 TIED_FORMS = ("sqrt", "zeta")
@@ -60,6 +63,12 @@ def validate_config(raw: dict, where: str) -> dict:
     if not 0 < out["fit"]["ci_level"] < 1 or not 0 < out["fit"]["chi2_quantile"] < 1:
         raise InputError(f"{where}: keys 'fit.ci_level' and 'fit.chi2_quantile' must lie "
                          "in (0, 1)")
+    settle = out["detect"]["settle_s"]  # seconds (>= 0) or "auto" (twin.ident.steps)
+    if settle != "auto":
+        if isinstance(settle, bool) or not isinstance(settle, (int, float)) or settle < 0:
+            raise InputError(f"{where}: key 'detect.settle_s' = {settle!r}: expected a "
+                             "number of seconds >= 0 or \"auto\"")
+        out["detect"]["settle_s"] = float(settle)
     if out["plan"]["f_stop_hz"] < out["plan"]["f_start_hz"]:
         raise InputError(f"{where}: key 'plan.f_stop_hz' is below 'plan.f_start_hz'")
     return copy.deepcopy(out)

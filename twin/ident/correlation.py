@@ -1,4 +1,4 @@
-"""Orthogonal correlation over whole periods, and the steps of a stepped sine found from data.
+"""Orthogonal correlation over whole periods: the responses of a stepped-sine recording.
 
 For one step at frequency f the measured input u and every output y are projected on
 cos and sin of 2 pi f t over an integer number of periods (orthogonal correlation,
@@ -10,6 +10,14 @@ whole samples it is the classic correlation; over periods that are not whole sam
 stays exact, because the fit uses the exact Gram matrix of the sampled regressors.
 The fit also gives the harmonics at 2f and 3f (the correlation alone hides them) and the
 residual noise. The standard error comes from the spread of the per-period estimates.
+
+Besides the cabin IMU, every window gives the idle actuator's force and (when recorded)
+the sledge IMU's six readings as phasors relative to the active force: the inputs the
+plant really had besides the active force (the idle drive answers its neighbour's
+stroke; the sledge gives on its guide rollers). The fit (:mod:`twin.ident.fit`) models
+them as inputs; the per-period covariance of all of them is kept, so that their noise
+counts in the standard errors of the corrected response. Steps are found in
+:mod:`twin.ident.steps`.
 """
 
 from __future__ import annotations
@@ -19,27 +27,26 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.errors import InputError
+from twin.ident.steps import Window, assign_experiments, check_idle, find_windows
 
 CHANNELS = ("ax", "ay", "az")
-
-
-@dataclass
-class Window:
-    """A measurement window: one actuator, a steady sine of ``f_hz`` over whole periods."""
-
-    actuator: int
-    f_hz: float
-    start: int        # first sample
-    n_periods: int
-    stop: int         # one past the last sample
-    amplitude_N: float
+SLEDGE_CHANNELS = ("sledge_ax", "sledge_ay", "sledge_az", "sledge_gx", "sledge_gy",
+                   "sledge_gz")
+__all__ = ["CHANNELS", "SLEDGE_CHANNELS", "Response", "Window", "correlate", "estimate",
+           "find_windows"]
 
 
 @dataclass
 class Response:
-    """Frequency response of one actuator's force to the output channels.
+    """Frequency response of one experiment: one actuator's force to the output channels.
 
-    Arrays are indexed (step, channel); ``G`` in (m/s^2)/N, complex.
+    Arrays are indexed (step, channel); ``G`` in (m/s^2)/N, complex. An experiment is
+    one actuator at one amplitude over one pass of its frequencies
+    (:func:`twin.ident.steps.assign_experiments`); its index counts in time order.
+    ``idle`` (N/N) is the idle actuator's force over the active one; ``sledge_imu``
+    ((m/s^2)/N, (rad/s)/N) the sledge IMU's readings over the active force, None when
+    the recording has no sledge IMU; ``cov`` the covariance of the means of
+    [G (3), idle, sledge_imu (6)] from the per-period spread, (step, q, q), Hermitian.
     """
 
     actuator: int
@@ -53,6 +60,16 @@ class Response:
     n_periods: np.ndarray
     windows: list[Window] = field(default_factory=list)
     channels: tuple[str, ...] = CHANNELS
+    experiment: int = 0
+    amplitude_N: float = float("nan")
+    idle: np.ndarray | None = None
+    sledge_imu: np.ndarray | None = None
+    cov: np.ndarray | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def idle_actuator(self) -> int:
+        return 3 - self.actuator
 
     @property
     def thd(self) -> np.ndarray:
@@ -68,6 +85,14 @@ class Response:
         out["thd"]["force"] = self.input_thd.tolist()
         out["snr_db"] = {c: self.snr_db[:, k].tolist() for k, c in enumerate(self.channels)}
         out["n_periods"] = self.n_periods.tolist()
+        out["experiment"] = self.experiment
+        out["amplitude_N"] = self.amplitude_N
+        if self.idle is not None:
+            out["idle_force"] = np.column_stack([self.idle.real, self.idle.imag]).tolist()
+        if self.sledge_imu is not None:
+            for k, c in enumerate(SLEDGE_CHANNELS):
+                out[c] = np.column_stack([self.sledge_imu[:, k].real,
+                                          self.sledge_imu[:, k].imag]).tolist()
         return out
 
 
@@ -94,7 +119,9 @@ def correlate(u: np.ndarray, Y: np.ndarray, fs_hz: float, f_hz: float, n_periods
     Returns
     -------
     dict with ``G`` (m,), ``stderr`` (m,), ``snr_db`` (m,), ``h2``, ``h3`` (m,),
-    ``input_thd`` (float); phasors are relative to the window's first sample.
+    ``input_thd`` (float), ``cov`` (m, m): covariance of the mean of the per-period
+    estimates (Hermitian; ``stderr`` is the root of its diagonal); phasors are relative
+    to the window's first sample.
     """
     n = len(u)
     D = np.column_stack([u, Y])
@@ -114,16 +141,18 @@ def correlate(u: np.ndarray, Y: np.ndarray, fs_hz: float, f_hz: float, n_periods
         h3 = np.abs(phasor[2, 1:]) / np.abs(Y1)
         snr = 10 * np.log10(np.abs(Y1) ** 2 / 2 / noise_var[1:])
     input_thd = float(np.hypot(abs(phasor[1, 0]), abs(phasor[2, 0])) / abs(U1))
-    return {"G": Y1 / U1, "stderr": _period_spread(D, fs_hz, f_hz, n_periods, X[:, 2], X[:, 3]),
+    cov = _period_spread(D, fs_hz, f_hz, n_periods, X[:, 2], X[:, 3])
+    return {"G": Y1 / U1, "stderr": np.sqrt(np.diag(cov).real), "cov": cov,
             "snr_db": snr, "h2": h2, "h3": h3, "input_thd": input_thd}
 
 
 def _period_spread(D: np.ndarray, fs_hz: float, f_hz: float, n_periods: int,
                    c: np.ndarray | None = None, s: np.ndarray | None = None) -> np.ndarray:
-    """Standard error of G from the spread of the per-period estimates G_k.
+    """Covariance of the mean of the per-period estimates G_k (all channels).
 
-    Each period gets its own fit on [1, cos, sin]; se = std(G_k) / sqrt(N) (complex
-    modulus, N - 1 degrees of freedom).
+    Each period gets its own fit on [1, cos, sin]; cov = sum (dG_k dG_k^H) / (N - 1) / N,
+    so its diagonal is se^2 with se = std(G_k) / sqrt(N) (complex modulus, N - 1
+    degrees of freedom).
     """
     n = len(D)
     edges = np.round(np.arange(n_periods + 1) * fs_hz / f_hz).astype(int)
@@ -142,144 +171,17 @@ def _period_spread(D: np.ndarray, fs_hz: float, f_hz: float, n_periods: int,
     ph = coef[:, 1] - 1j * coef[:, 2]
     Gk = ph[:, 1:] / ph[:, :1]
     if n_periods < 2:
-        return np.full(Gk.shape[1], np.inf)
-    dev = np.abs(Gk - Gk.mean(axis=0)) ** 2
-    return np.sqrt(dev.sum(axis=0) / (n_periods - 1) / n_periods)
-
-
-# ---- finding the steps ---------------------------------------------------------------
-def _crossings(x: np.ndarray, level: float) -> np.ndarray:
-    """Upward zero crossings (fractional sample index) confirmed by a hysteresis of +-level.
-
-    A crossing counts when the signal goes from below -level to above +level; its time is
-    the linear interpolation of the last sign change before it, so noise near zero does
-    not add crossings.
-    """
-    high = x > level
-    idx = np.flatnonzero(high | (x < -level))
-    if idx.size < 2:
-        return np.empty(0)
-    s = high[idx]
-    ups = idx[1:][s[1:] & ~s[:-1]]
-    # the last sample <= 0 before each confirmed crossing is the last upward zero
-    # crossing (x[j] <= 0 < x[j + 1]) before it
-    zc = np.flatnonzero((x[:-1] <= 0) & (x[1:] > 0))
-    j = zc[np.searchsorted(zc, ups) - 1]
-    return j + (-x[j]) / (x[j + 1] - x[j])
-
-
-def _steady_runs(x: np.ndarray, cfg: dict) -> list[tuple[np.ndarray, float]]:
-    """Runs of periods of a steady sine: (crossing times, amplitude in N) per run."""
-    amax = max(x.max(), -x.min())       # max |x| without a temporary
-    tc = _crossings(x, cfg["hysteresis"] * amax)
-    if tc.size < 2:
-        return []
-    period = np.diff(tc)
-    edges = np.floor(tc).astype(int) + 1
-    # half peak-to-peak per period: sampling lowers it by at most 1 - cos(pi f / fs)
-    amp = 0.5 * (np.maximum.reduceat(x, edges)[:-1] - np.minimum.reduceat(x, edges)[:-1])
-    brk = np.abs(np.diff(period)) > cfg["period_rtol"] * period[1:]
-    group = np.concatenate([[0], np.cumsum(brk)])
-    runs = []
-    for g in np.unique(group):
-        sel = np.flatnonzero(group == g)
-        peak = amp[sel].max()
-        if peak < cfg["min_force_N"]:
-            continue
-        # the hold's level: the median of the periods near full amplitude, not the
-        # largest one (a drive's overshoot after the ramp in would leave only its own
-        # two or three periods within the band, and the step would be lost)
-        level = float(np.median(amp[sel][amp[sel] >= 0.5 * peak]))
-        ok = np.abs(amp[sel] - level) <= cfg["amplitude_rtol"] * level
-        # longest contiguous run of full-amplitude periods: the hold, without the ramps
-        best, start = (0, 0), None
-        for k, flag in enumerate(np.append(ok, False)):
-            if flag and start is None:
-                start = k
-            elif not flag and start is not None:
-                best = max(best, (k - start, start))
-                start = None
-        length, first = best
-        if length:
-            p = sel[first:first + length]
-            runs.append((tc[p[0]:p[-1] + 2], level))
-    return runs
-
-
-def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
-                 where: str = "recording") -> list[Window]:
-    """Measurement windows of a stepped-sine recording, from the forces alone.
-
-    A step is a run of periods whose length agrees to ``period_rtol`` and whose half
-    peak-to-peak is within ``amplitude_rtol`` of the run's level (the median of its
-    periods above half the largest); ``settle_s`` is
-    skipped at its start and ``guard_periods`` before its end; the window is the whole
-    periods in between, ending at a zero crossing. Raises :class:`InputError` for no
-    excitation, both
-    actuators active at once, and steps too short for the required periods.
-    """
-    forces = (np.asarray(f1, float), np.asarray(f2, float))
-    for name, f in zip(("f1", "f2"), forces, strict=True):
-        if not np.isfinite(f).all():
-            k = int(np.flatnonzero(~np.isfinite(f))[0])
-            raise InputError(f"{where}: column {name!r} is not finite at sample {k}")
-    active = [max(f.max(), -f.min()) >= cfg["min_force_N"] if f.size else False
-              for f in forces]
-    if not any(active):
-        raise InputError(f"{where}: no excitation found: |f1| and |f2| stay below "
-                         f"{cfg['min_force_N']} N")
-    windows: list[Window] = []
-    short = []
-    for a in (0, 1):
-        if not active[a]:
-            continue
-        for tc, amp in _steady_runs(forces[a], cfg):
-            # the period: least-squares slope of all crossing times of the run (noise on
-            # the force jitters each crossing; two end crossings alone leave the
-            # frequency several times noisier, which near a lightly damped mode is
-            # an error in G of the order of its standard error)
-            k = np.arange(len(tc)) - (len(tc) - 1) / 2
-            f_hz = fs_hz * float(k @ k) / float(k @ (tc - tc.mean()))
-            t_start = tc[0] + cfg["settle_s"] * fs_hz
-            t_end = tc[-1] - cfg["guard_periods"] * fs_hz / f_hz
-            n_per = int(np.floor((t_end - t_start) * f_hz / fs_hz + 1e-9))
-            if n_per < cfg["min_periods"]:
-                short.append((a + 1, f_hz, (tc[-1] - tc[0]) / fs_hz, n_per))
-                continue
-            stop = int(round(t_end))
-            start = int(round(t_end - n_per * fs_hz / f_hz))
-            windows.append(Window(a + 1, f_hz, start, n_per, stop, amp))
-    if not windows:
-        if short:
-            a, f, dur, n = short[0]
-            raise InputError(
-                f"{where}: steps too short: actuator {a} at {f:.3g} Hz is steady for "
-                f"{dur:.3g} s, which after the settle time {cfg['settle_s']} s leaves {max(n, 0)} "
-                f"whole period(s); need {cfg['min_periods']} ({len(short)} such step(s))")
-        raise InputError(f"{where}: steps too short for a whole period: the forces exceed "
-                         f"{cfg['min_force_N']} N but hold no whole period of a steady sine "
-                         "(equal periods at constant amplitude)")
-    windows.sort(key=lambda w: w.start)
-    _check_one_at_a_time(windows, forces, cfg, where)
-    return windows
-
-
-def _check_one_at_a_time(windows, forces, cfg, where) -> None:
-    for w in windows:
-        on = forces[w.actuator - 1][w.start:w.stop]
-        off = forces[2 - w.actuator][w.start:w.stop]
-        r_on, r_off = np.sqrt(np.mean(on ** 2)), np.sqrt(np.mean(off ** 2))
-        if r_off > cfg["other_actuator_max_ratio"] * r_on:
-            raise InputError(
-                f"{where}: both actuators active at once: during the {w.f_hz:.3g} Hz step of "
-                f"f{w.actuator} (samples {w.start}..{w.stop}) f{3 - w.actuator} has "
-                f"{r_off:.3g} N RMS against {r_on:.3g} N; excite one actuator at a time")
+        return np.diag(np.full(Gk.shape[1], np.inf)).astype(complex)
+    dev = Gk - Gk.mean(axis=0)
+    return (dev.T @ dev.conj()) / ((n_periods - 1) * n_periods)
 
 
 # ---- whole recordings --------------------------------------------------------------------
 def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recording",
-             windows: list[Window] | None = None) -> list[Response]:
-    """Frequency responses of every actuator found in a recording.
+             windows: list[Window] | None = None, sledge: np.ndarray | None = None,
+             notes: list[str] | None = None,
+             settle_target_s: float | None = None) -> list[Response]:
+    """Frequency responses of every experiment found in a recording.
 
     Parameters
     ----------
@@ -287,16 +189,31 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
         Measured actuator forces, N.
     Y : ndarray (n, m)
         Output channels (cabin IMU ax, ay, az), m/s^2.
+    fs_hz : float
+        Sampling rate, Hz.
     cfg : dict
         The [detect] section of ``config/ident.toml``.
+    where : str
+        Names the recording in errors and notes.
     windows : list of Window, optional
         The measurement windows, when the caller knows them; else
-        :func:`find_windows` finds them in the forces. Either way only one actuator may
-        excite at a time.
+        :func:`twin.ident.steps.find_windows` finds them in the forces. Either way the
+        idle actuator must not excite (:func:`twin.ident.steps.check_idle`); windows
+        without an experiment index get one.
+    sledge : ndarray (n, 6), optional
+        The sledge IMU: specific force ax, ay, az (m/s^2) and angular rate gx, gy, gz
+        (rad/s), sensor axes. Without it the fit holds the sledge at rest (noted).
+    notes : list of str, optional
+        Receives the notes (steps left out or shortened, the sledge assumed at rest);
+        each Response also carries those of its actuator and the general ones in
+        ``warnings``.
+    settle_target_s : float, optional
+        With ``settle_s = "auto"``: the settle time wanted, s (see
+        :func:`twin.ident.steps.find_windows`).
 
     Returns
     -------
-    list of Response, one per actuator found, actuator 1 first.
+    list of Response, one per experiment, in time order.
     """
     Y = np.asarray(Y, float)
     if not np.isfinite(Y).all():
@@ -304,21 +221,51 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
         raise InputError(f"{where}: output channel {CHANNELS[c] if c < 3 else c} is not "
                          f"finite at sample {r}")
     forces = (np.asarray(f1, float), np.asarray(f2, float))
+    if sledge is not None:
+        sledge = np.asarray(sledge, float)
+        if sledge.shape != (len(Y), 6):
+            raise InputError(f"{where}: the sledge IMU must have {len(Y)} rows and 6 "
+                             f"columns {', '.join(SLEDGE_CHANNELS)}, got {sledge.shape}")
+        if not np.isfinite(sledge).all():
+            r, c = np.argwhere(~np.isfinite(sledge))[0]
+            raise InputError(f"{where}: column {SLEDGE_CHANNELS[c]!r} is not finite at "
+                             f"sample {r}")
+    found: list[str] = []
     if windows is None:
-        windows = find_windows(f1, f2, fs_hz, cfg, where)
+        windows = find_windows(f1, f2, fs_hz, cfg, where, found, settle_target_s)
     else:  # windows the caller knows (a live run's plan): the idle actuator still idles
-        _check_one_at_a_time(windows, forces, cfg, where)
+        check_idle(windows, forces, fs_hz, cfg, where)
+        assign_experiments(windows, fs_hz, cfg)
+    general = []
+    if sledge is None:
+        general.append(f"{where}: no sledge IMU ({', '.join(SLEDGE_CHANNELS)}): the sledge "
+                       "is assumed at rest; if it moves under the actuator forces, the "
+                       "fitted c and d are biased")
+    if notes is not None:
+        notes.extend(found + general)
     out = []
-    for a in (1, 2):
-        ws = sorted((w for w in windows if w.actuator == a), key=lambda w: w.f_hz)
-        if not ws:
-            continue
-        parts = [correlate(forces[a - 1][w.start:w.stop], Y[w.start:w.stop], fs_hz, w.f_hz,
-                           w.n_periods) for w in ws]
+    for e in sorted({w.experiment for w in windows}):
+        ws = sorted((w for w in windows if w.experiment == e), key=lambda w: w.f_hz)
+        a = ws[0].actuator
+        parts = []
+        for w in ws:
+            sl = slice(w.start, w.stop)
+            cols = [Y[sl], forces[2 - a][sl, None]]
+            if sledge is not None:
+                cols.append(sledge[sl])
+            parts.append(correlate(forces[a - 1][sl], np.hstack(cols), fs_hz, w.f_hz,
+                                   w.n_periods))
+        m = Y.shape[1]
 
-        def stack(key, parts=parts):
-            return np.array([p[key] for p in parts])
-        out.append(Response(a, np.array([w.f_hz for w in ws]), stack("G"), stack("stderr"),
-                            stack("snr_db"), stack("h2"), stack("h3"), stack("input_thd"),
-                            np.array([w.n_periods for w in ws]), ws))
+        def stack(key, parts=parts, cut=slice(0, m)):
+            return np.array([p[key][cut] if np.ndim(p[key]) else p[key] for p in parts])
+        allG = np.array([p["G"] for p in parts])
+        mine = [n for n in found if n.startswith(f"actuator {a}:")]
+        out.append(Response(
+            a, np.array([w.f_hz for w in ws]), allG[:, :m], stack("stderr"),
+            stack("snr_db"), stack("h2"), stack("h3"), stack("input_thd"),
+            np.array([w.n_periods for w in ws]), ws, experiment=int(e),
+            amplitude_N=float(np.median([w.amplitude_N for w in ws])),
+            idle=allG[:, m], sledge_imu=None if sledge is None else allG[:, m + 1:],
+            cov=np.array([p["cov"] for p in parts]), warnings=mine + general))
     return out

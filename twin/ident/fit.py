@@ -1,7 +1,9 @@
 """Gray-box fit of the bearing's stiffness and damping to measured frequency responses.
 
-The model is the linear model of eq. (5): ``M_lin q'' + D q' + K q = B_lin u`` with
-``K = K_gravity + diag(c)`` and ``D = diag(d)``; M_lin, B_lin, the gravity terms that
+The model is the linear model of eq. (5): ``M_lin q'' + D q' + K q = B_lin u + G S`` with
+``K = K_gravity + diag(c)`` and ``D = diag(d)``, both actuator forces u as measured and
+the sledge's motion S as a base excitation (:mod:`twin.ident.response_model`; without a
+sledge IMU S = 0); M_lin, B_lin, the gravity terms that
 eq. (6) drops and the output matrices of the cabin IMU come from one linearization of the
 nonlinear model (:func:`twin.model.linear.linearize`), never retyped. The cabin IMU reads
 specific force, so its response has the g-tilt terms (C_q ~ g): the fit uses the IMU's
@@ -16,14 +18,13 @@ analytic (dZ^-1 = -Z^-1 dZ Z^-1). Parameters are fitted in logarithms. Residuals
 real and imaginary parts of (H - G) over the standard error of each point (complex
 modulus se; each part has variance se^2 / 2).
 
-Natural frequencies as constraints (paper, section 4: "points to be met"): for every mode
-of the starting model the channel where that mode dominates is chosen, the measured peak
-is picked there by a parabola through log|G| at the three grid points around the maximum,
-and the model's peak is picked by the *same* rule on the same three points. The
-constraint residual is their difference over the pick's own standard error (times
-``constraint_weight``), so it is met exactly at the true parameters on noise-free data
-and is a statistically weighted point on noisy data. A first stage fits c alone to the
-picked frequencies (a start robust to a 30 % wrong guess).
+Natural frequencies as constraints (paper, section 4: "points to be met"): picked by
+:func:`twin.ident.peaks.pick_peaks`; the model's peak is picked by the same rule on the
+same three points of its prediction. The constraint residual is their difference over
+the pick's own standard error (times ``constraint_weight``), so it is met exactly at the
+true parameters on noise-free data and is a statistically weighted point on noisy data.
+A first stage fits c alone to the picked frequencies (a start robust to a 30 % wrong
+guess).
 
 Confidence intervals: covariance from the Jacobian at the optimum by the sandwich rule
 ``A^-1 J_e' J_e A^-1`` (A = J'J of all rows; J_e = J_d + T' J_c folds the constraints,
@@ -46,147 +47,15 @@ from scipy import linalg, optimize, stats
 from twin import params as params_mod
 from twin.errors import InputError
 from twin.ident.correlation import CHANNELS, Response
-from twin.model.car import CarModel
-from twin.model.linear import linearize
+from twin.ident.linearity import linearity
+from twin.ident.peaks import Peak, pick_peaks
+from twin.ident.peaks import vertex as _vertex
+from twin.ident.peaks import vertex_grad as _vertex_grad
+from twin.ident.response_model import C_KEY, D_KEY, Mode, ResponseModel
 
 PARAM_NAMES = ("c_alpha", "c_beta", "c_gamma", "d_alpha", "d_beta", "d_gamma")
-C_KEY, D_KEY = "bearing.c_Nm_per_rad", "bearing.d_Nms_per_rad"
-
-
-@dataclass
-class Mode:
-    f_hz: float
-    zeta: float
-    shape: np.ndarray
-
-
-class ResponseModel:
-    """Eq. (5) for any c, d with the geometry of one linearization (cabin IMU outputs)."""
-
-    def __init__(self, params: params_mod.Params, point: str = "cabin_imu"):
-        lin = linearize(CarModel(params, "twin"))
-        self.params = params
-        self.M, self.K_g, self.B = lin.M, lin.K_gravity, lin.B
-        self.C_q, self.C_qd, self.C_qdd = lin.output_second_order(point)
-        self.c0 = np.asarray(params[C_KEY], float)
-        self.d0 = np.asarray(params[D_KEY], float)
-
-    def frf(self, c, d, f_hz, jac: bool = False):
-        """H (nf, 3 outputs, 2 inputs) and, with ``jac``, dH/dlog[c, d] (6, nf, 3, 2)."""
-        s = 2j * np.pi * np.asarray(f_hz, float)[:, None, None]
-        Z = s * s * self.M + s * np.diag(d) + self.K_g + np.diag(c)
-        Zi = np.linalg.inv(Z)
-        CZi = (self.C_q + s * self.C_qd + s * s * self.C_qdd) @ Zi
-        H = CZi @ self.B
-        if not jac:
-            return H
-        Q = Zi @ self.B
-        dH = np.empty((6, *H.shape), complex)
-        for i in range(3):
-            outer = CZi[:, :, i, None] * Q[:, None, i, :]
-            dH[i] = -c[i] * outer
-            dH[3 + i] = -(s * d[i]) * outer
-        return H, dH
-
-    def modes(self, c, d) -> list[Mode]:
-        """Natural frequencies and damping ratios of eq. (5), lowest first."""
-        K = self.K_g + np.diag(c)
-        lam, vec = _eig2(self.M, K, np.diag(d))
-        out = []
-        for k in np.flatnonzero(lam.imag > 0):
-            phi = vec[:3, k]
-            j = int(np.argmax(np.abs(phi)))
-            shape = (phi * np.exp(-1j * np.angle(phi[j]))).real
-            out.append(Mode(abs(lam[k]) / (2 * np.pi), -lam[k].real / abs(lam[k]),
-                            shape / shape[j]))
-        return sorted(out, key=lambda m: m.f_hz)
-
-    def dominant_channels(self, c, d, actuators) -> list[tuple[int, int]]:
-        """For each mode (lowest first): the (actuator, channel) where it dominates most."""
-        Mi = linalg.inv(self.M)
-        K, D = self.K_g + np.diag(c), np.diag(d)
-        lam, V = _eig2(self.M, K, D)
-        W = linalg.inv(V)
-        B2 = np.vstack([np.zeros((3, 2)), Mi @ self.B])
-        Cy = np.hstack([self.C_q - self.C_qdd @ Mi @ K, self.C_qd - self.C_qdd @ Mi @ D])
-        R = np.einsum("ok,ka->koa", Cy @ V, W @ B2)        # residues (eig, out, in)
-        picks = []
-        for k in sorted(np.flatnonzero(lam.imag > 0), key=lambda k: abs(lam[k])):
-            w = 1j * lam[k].imag
-            contrib = np.abs(R / (w - lam)[:, None, None])
-            own = contrib[k]
-            dom = own / (contrib.sum(axis=0) - own + 1e-300)
-            best = max(((a, o) for a in actuators for o in range(3)),
-                       key=lambda ao: dom[ao[1], ao[0] - 1])
-            picks.append(best)
-        return picks
-
-
-def _eig2(M, K, D):
-    n = M.shape[0]
-    A2 = np.block([[np.zeros((n, n)), np.eye(n)],
-                   [-linalg.solve(M, K), -linalg.solve(M, D)]])
-    return linalg.eig(A2)
-
-
-# ---- peaks -------------------------------------------------------------------------------
-def _vertex(x: np.ndarray, y: np.ndarray) -> float:
-    """Abscissa of the parabola's vertex through three points."""
-    a, b, _ = np.polyfit(x, y, 2)
-    return -b / (2 * a)
-
-
-def _vertex_grad(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    h = 1e-6
-    return np.array([(_vertex(x, y + h * e) - _vertex(x, y - h * e)) / (2 * h)
-                     for e in np.eye(3)])
-
-
-@dataclass
-class Peak:
-    """A natural frequency picked from a measured response, as a point to be met."""
-
-    mode: int
-    actuator: int
-    channel: int
-    index: int          # grid index of the maximum; the parabola uses index - 1 .. + 1
-    f_hz: float
-    sigma_hz: float
-
-
-def pick_peaks(responses: list[Response], model: ResponseModel, c, d, search_rel: float,
-               weights=None):
-    """Peaks of the measured responses near the starting model's modes.
-
-    ``weights`` (per response, sqrt(2) / se) sets the picks' standard errors; default
-    from the responses' own standard errors.
-    """
-    acts = [r.actuator for r in responses]
-    by_act = {r.actuator: r for r in responses}
-    peaks, notes = [], []
-    for j, (m, (a, o)) in enumerate(zip(model.modes(c, d),
-                                        model.dominant_channels(c, d, acts), strict=True)):
-        r = by_act[a]
-        mag = np.abs(r.G[:, o])
-        band = np.flatnonzero(np.abs(r.f_hz - m.f_hz) <= search_rel * m.f_hz)
-        if band.size == 0:
-            notes.append(f"mode {j + 1} ({m.f_hz:.3g} Hz): no measured point within "
-                         f"{search_rel:.0%}: not used as a constraint")
-            continue
-        i = int(band[np.argmax(mag[band])])
-        if i == 0 or i == len(mag) - 1 or not (mag[i] > mag[i - 1] and mag[i] > mag[i + 1]):
-            notes.append(f"mode {j + 1} ({m.f_hz:.3g} Hz): no peak in f{a} -> {CHANNELS[o]} "
-                         "near it: not used as a constraint")
-            continue
-        x = r.f_hz[i - 1:i + 2]
-        f = _vertex(x, np.log(mag[i - 1:i + 2]))
-        g = _vertex_grad(x, np.log(mag[i - 1:i + 2]))
-        # log|G| of a point with circular complex error se has standard error se/(|G| sqrt 2)
-        se = (r.stderr[:, o] if weights is None
-              else np.sqrt(2) / weights[acts.index(a)][:, o])[i - 1:i + 2]
-        sig = np.sqrt(np.sum((g * se / (mag[i - 1:i + 2] * np.sqrt(2))) ** 2))
-        peaks.append(Peak(j, a, o, i, float(f), float(max(sig, 1e-12))))
-    return peaks, notes
+__all__ = ["C_KEY", "D_KEY", "PARAM_NAMES", "FitResult", "Mode", "Peak", "ResponseModel",
+           "fit", "pick_peaks"]
 
 
 # ---- parameterizations ----------------------------------------------------------------------
@@ -227,6 +96,8 @@ class FitResult:
     model: ResponseModel | None = None
     c: np.ndarray | None = None
     d: np.ndarray | None = None
+    linearity: dict = field(default_factory=dict)
+    experiments: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"params": self.params, "ci95": self.ci95,
@@ -235,7 +106,8 @@ class FitResult:
                 "tied": self.tied, "dof": self.dof, "chi2_per_dof": self.cost / max(self.dof, 1),
                 "covariance_scaled": self.covariance_scaled,
                 "correlation": {"names": self.names, "matrix": self.correlation.tolist()},
-                "peaks": self.peaks, "residuals": self.residuals, "extra": self.extra}
+                "peaks": self.peaks, "residuals": self.residuals, "extra": self.extra,
+                "linearity": self.linearity, "experiments": self.experiments}
 
 
 def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
@@ -255,7 +127,11 @@ def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
     Parameters
     ----------
     responses : list of Response
-        From :func:`twin.ident.correlation.estimate`: one or both actuators, cabin IMU axes.
+        From :func:`twin.ident.correlation.estimate`: one per experiment (one or both
+        actuators, any amplitudes), cabin IMU axes. Where a response has them, the idle
+        actuator's measured force and the sledge's motion (from its IMU) enter the model
+        as inputs (:meth:`ResponseModel.drive`), and the standard errors are those of the
+        response with them taken off (:meth:`ResponseModel.corrected_stderr`).
     params : Params
         Geometry and masses, and the starting values of c and d.
     cfg : dict
@@ -286,6 +162,15 @@ def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
         res = _fit_once(responses, at, cfg, tied, extra, model)
     if verify and not extra:
         res.warnings += _verify_gravity(params, res.c, res.d, model)
+    res.linearity = linearity(responses, cfg)
+    res.experiments = [{"experiment": r.experiment, "actuator": r.actuator,
+                        "amplitude_N": r.amplitude_N, "steps": len(r.f_hz),
+                        "f_hz": [float(r.f_hz.min()), float(r.f_hz.max())],
+                        "idle_force": r.idle is not None,
+                        "sledge_motion": r.sledge_imu is not None} for r in responses]
+    # the estimate's notes (steps left out, the sledge assumed at rest) come first
+    seen = dict.fromkeys(n for r in responses for n in r.warnings)
+    res.warnings = list(seen) + res.linearity["warnings"] + res.warnings
     res.wall_s = time.perf_counter() - t_start
     return res
 
@@ -308,14 +193,20 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     notes: list[str] = []
 
     G = [r.G for r in responses]
-    # a floor on the standard error: a spread over few periods can come out accidentally
-    # tiny (or zero on noise-free data) and one point would then rule the fit
-    w = [np.sqrt(2) / np.maximum(r.stderr, cfg["stderr_floor_rel"] * np.abs(r.G))
-         for r in responses]
     for r in responses:
         if not np.isfinite(r.stderr).all() or (r.stderr <= 0).any():
-            raise InputError(f"fit: actuator {r.actuator}: standard errors must be finite and "
-                             "> 0 (need >= 2 periods per step)")
+            raise InputError(f"fit: actuator {r.actuator}, experiment {r.experiment}: "
+                             "standard errors must be finite and > 0 (need >= 2 periods "
+                             "per step)")
+    # the measured inputs besides the active force (idle force, sledge motion), per
+    # newton of it, and the standard error of G once they are taken off (their noise
+    # counts), at the start of this fit
+    drives = [model.drive(r) for r in responses]
+    se = [model.corrected_stderr(r, c0, d0) for r in responses]
+    # a floor on the standard error: a spread over few periods can come out accidentally
+    # tiny (or zero on noise-free data) and one point would then rule the fit
+    w = [np.sqrt(2) / np.maximum(e, cfg["stderr_floor_rel"] * np.abs(r.G))
+         for r, e in zip(responses, se, strict=True)]
 
     peaks, pnotes = pick_peaks(responses, model, c0, d0, cfg["peak_search_rel"], w)
     notes += pnotes
@@ -356,28 +247,28 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         lp = A @ theta[:k] + b
         c, d = np.exp(lp[:3]), np.exp(lp[3:])
         mdl = model_for(theta)
-        res, J = [], []
-        for r, g, ww in zip(responses, G, w, strict=True):
-            out = mdl.frf(c, d, r.f_hz, jac=jac)
-            H, dH = (out if jac else (out, None))
-            Ha = H[:, :, r.actuator - 1]
+        res, J, pred = [], [], []
+        for r, g, ww, (u, ue) in zip(responses, G, w, drives, strict=True):
+            out = mdl.predict(c, d, r.f_hz, u, ue, jac=jac)
+            Ha, dH = (out if jac else (out, None))
+            pred.append(out)
             e = (Ha - g) * ww
             res.append(np.concatenate([e.real.ravel(), e.imag.ravel()]))
             if jac:
-                dHa = np.einsum("pfo,pq->qfo", dH[:, :, :, r.actuator - 1], A) * ww
+                dHa = np.einsum("pfo,pq->qfo", dH, A) * ww
                 J.append(np.concatenate([dHa.real.reshape(k, -1), dHa.imag.reshape(k, -1)],
                                         axis=1).T)
         rc, Jc = [], []
         for p in peaks:
-            r = responses[[q.actuator for q in responses].index(p.actuator)]
+            r = responses[p.response]
             idx = slice(p.index - 1, p.index + 2)
             f3 = r.f_hz[idx]
-            out = mdl.frf(c, d, f3, jac=jac)
-            H3 = (out[0] if jac else out)[:, p.channel, p.actuator - 1]
+            out = pred[p.response]
+            H3 = (out[0] if jac else out)[idx, p.channel]
             L3 = np.log(np.abs(H3))
             rc.append(wc * (_vertex(f3, L3) - p.f_hz) / p.sigma_hz)
             if jac:
-                dH3 = out[1][:, :, p.channel, p.actuator - 1]          # (6, 3)
+                dH3 = out[1][:, idx, p.channel]          # (6, 3)
                 dL = (np.conj(H3) * dH3).real / np.abs(H3) ** 2
                 Jc.append(wc / p.sigma_hz * (_vertex_grad(f3, L3) @ (dL.T @ A)))
         r_all = np.concatenate(res + [np.array(rc)])
@@ -440,11 +331,13 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     notes += _warnings(out_names, values, ci, names, corr, cfg)
     peaks_out = []
     for p in peaks:
-        r = responses[[q.actuator for q in responses].index(p.actuator)]
+        r = responses[p.response]
         idx = slice(p.index - 1, p.index + 2)
-        H3 = fmodel.frf(c, d, r.f_hz[idx])[:, p.channel, p.actuator - 1]
+        u, ue = drives[p.response]
+        H3 = fmodel.predict(c, d, r.f_hz[idx], u[idx], ue[idx])[:, p.channel]
         fm = _vertex(r.f_hz[idx], np.log(np.abs(H3)))
         peaks_out.append({"mode": p.mode + 1, "actuator": p.actuator,
+                          "experiment": r.experiment,
                           "channel": CHANNELS[p.channel], "f_measured_hz": p.f_hz,
                           "sigma_hz": p.sigma_hz, "f_model_hz": float(fm),
                           "f_natural_hz": None if matched[p.mode] is None
@@ -460,7 +353,9 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         im = r_all[pos + n:pos + 2 * n].reshape(r.G.shape)
         pos += 2 * n
         for o, ch in enumerate(CHANNELS):
-            residuals.append({"actuator": r.actuator, "channel": ch, "f_hz": r.f_hz.tolist(),
+            residuals.append({"actuator": r.actuator, "experiment": r.experiment,
+                              "amplitude_N": r.amplitude_N, "channel": ch,
+                              "f_hz": r.f_hz.tolist(),
                               "normalized": (np.hypot(re[:, o], im[:, o]) / np.sqrt(2)).tolist()})
     extra_vals = {kk: values.pop(kk) for kk in extra}
     extra_ci = {kk: ci.pop(kk) for kk in extra}
@@ -520,16 +415,16 @@ def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode | None]
 def _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg):
     """Sandwich covariance of the log parameters (see module doc) and whether it was scaled."""
     T = np.zeros((len(peaks), n_d))
-    offsets, pos = {}, 0
+    offsets, pos = [], 0
     for r in responses:
-        offsets[r.actuator] = (pos, r.G.shape)
+        offsets.append((pos, r.G.shape))
         pos += 2 * r.G.size
     for row, p in enumerate(peaks):
-        r = responses[[q.actuator for q in responses].index(p.actuator)]
-        start, shape = offsets[p.actuator]
+        r = responses[p.response]
+        start, shape = offsets[p.response]
         idx = slice(p.index - 1, p.index + 2)
         g3 = r.G[idx, p.channel]
-        se3 = np.sqrt(2) / w[[q.actuator for q in responses].index(p.actuator)][idx, p.channel]
+        se3 = np.sqrt(2) / w[p.response][idx, p.channel]
         grad = _vertex_grad(r.f_hz[idx], np.log(np.abs(g3)))
         for q, i in enumerate(range(p.index - 1, p.index + 2)):
             flat = i * shape[1] + p.channel

@@ -118,9 +118,11 @@ def make_plan(plan_cfg: dict, settle_s: float) -> Plan:
     return Plan(tuple(steps))
 
 
-def plan_for_model(plan_cfg: dict, linear_model, min_settle_s: float = 0.0) -> Plan:
+def plan_for_model(plan_cfg: dict, linear_model, min_settle_s: float | str = 0.0) -> Plan:
     """The plan with the settle time from a linear model's slowest mode (eq. 5), at least
-    ``min_settle_s`` (the detector's settle skip, so its window stays settled)."""
+    ``min_settle_s`` (the detector's settle skip, so its window stays settled; "auto",
+    the detector's default, asks nothing more)."""
     tau = slowest_time_constant_s(linear_model.modes())
-    settle = max(plan_cfg["settle_time_constants"] * tau, min_settle_s)
+    floor = 0.0 if min_settle_s == "auto" else float(min_settle_s)
+    settle = max(plan_cfg["settle_time_constants"] * tau, floor)
     return make_plan(plan_cfg, math.ceil(settle * 10) / 10)

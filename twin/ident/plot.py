@@ -6,7 +6,12 @@ import numpy as np
 
 
 def bode(responses, path, result=None) -> None:
-    """Write a PNG: magnitude and phase per actuator and cabin IMU axis."""
+    """Write a PNG: magnitude and phase per experiment and cabin IMU axis.
+
+    The fitted model is drawn over a fine grid when the experiment had only its active
+    force as input; with the idle force or the sledge's motion as measured inputs (known
+    at the steps only) it is drawn through its prediction at the steps.
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -17,7 +22,11 @@ def bode(responses, path, result=None) -> None:
         fine = np.linspace(r.f_hz.min(), r.f_hz.max(), 600)
         H = None
         if result is not None and result.model is not None:
-            H = result.model.frf(result.c, result.d, fine)[:, :, r.actuator - 1]
+            if r.idle is None and r.sledge_imu is None:
+                H = result.model.frf(result.c, result.d, fine)[:, :, r.actuator - 1]
+            else:
+                fine = r.f_hz
+                H = result.model.predict(result.c, result.d, r.f_hz, *result.model.drive(r))
         for k, ch in enumerate(r.channels):
             mag = np.abs(r.G[:, k])
             line = axes[0, col].errorbar(r.f_hz, mag, yerr=2 * r.stderr[:, k], fmt="o", ms=3,
@@ -30,7 +39,8 @@ def bode(responses, path, result=None) -> None:
                 axes[1, col].plot(fine, np.degrees(np.angle(H[:, k])), "-",
                                   color=line[0].get_color())
         axes[0, col].set_yscale("log")
-        axes[0, col].set_title(f"f{r.actuator} -> cabin IMU")
+        axes[0, col].set_title(f"experiment {r.experiment}: f{r.actuator} "
+                               f"({r.amplitude_N:.4g} N) -> cabin IMU")
         axes[0, col].set_ylabel("|G| (m/s^2)/N")
         axes[1, col].set_ylabel("phase (deg)")
         axes[1, col].set_xlabel("f (Hz)")

@@ -9,6 +9,12 @@ with M_lin = M(q_eq), K_lin = -d(Q - h)/dq, D_lin = -d(Q - h)/dq', B_lin = d(Q -
 The paper approximates K_lin by diag(c) (eq. 6) and drops the gravity terms;
 :attr:`LinearModel.K_gravity` holds exactly what it drops. The outputs (eq. 4) are
 linearized the same way into a state-space model (A, B, C, D) for frequency responses.
+
+For the twin variant the prescribed sledge motion (pose, rate and acceleration, inputs
+``U_SQ``, ``U_SQD``, ``U_SQDD``) is an input too, the base excitation of the bearing:
+:attr:`LinearModel.B_sledge` holds dQ/dU of the three and :attr:`LinearModel.D_sledge`
+the outputs' total direct terms; :meth:`LinearModel.sledge_second_order` puts them in
+second-order form.
 """
 
 from __future__ import annotations
@@ -29,6 +35,11 @@ OUTPUT_POINTS = {
     "sledge_imu": (L.Y_SLEDGE_F, "sledge IMU specific force, sensor axes"),
 }
 INPUTS = {"f1": L.U_F, "f2": L.U_F + 1}
+SLEDGE_INPUTS = (L.U_SQ, L.U_SQD, L.U_SQDD)  # 6 each: x, y, z (m), alpha, beta, gamma (rad)
+# rows of an output group in the layout and whether it has an acceleration Jacobian
+OUTPUT_ROWS = {**{k: (v[0], 3, k) for k, v in OUTPUT_POINTS.items()},
+               "sledge_imu6": (L.Y_SLEDGE_F, 6, "sledge_imu"),
+               "cabin_imu6": (L.Y_CABIN_F, 6, "cabin_imu")}
 
 
 def _central_difference(fun, x0: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -65,6 +76,9 @@ class LinearModel:
     B_ss: np.ndarray
     C_ss: np.ndarray  # all outputs of layout Y_*
     D_ss: np.ndarray
+    # twin variant: inputs U_SQ, U_SQD, U_SQDD side by side (18 columns), else None
+    B_sledge: np.ndarray | None = None   # (n, 18): dQ/dU, generalized forces
+    D_sledge: np.ndarray | None = None   # (N_Y, 18): total direct terms of the outputs
 
     @property
     def coordinates(self) -> tuple[str, ...]:
@@ -150,6 +164,46 @@ class LinearModel:
         return C_q, C_qd, C_qdd
 
 
+    def sledge_second_order(self, point: str = "cabin_imu"):
+        """The prescribed sledge motion as an input in second-order form (eq. 5 with base
+        excitation).
+
+        With S the sledge's six coordinates (x, y, z in m, alpha, beta, gamma in rad),
+
+            M dq'' + D dq' + K dq = B u + G_q S + G_qd S' + G_qdd S''
+            y = C_q dq + C_qd dq' + C_qdd dq'' + E_q S + E_qd S' + E_qdd S''
+
+        The bearing's springs and dampers act on the coordinates relative to the sledge,
+        so G_* hold only the closure, inertia and gravity terms and do not change with c
+        and d: the response for any c, d needs no new linearization. E_* are the direct
+        terms without the part through dq'' (``D_sledge = E + C_qdd M^-1 G``).
+
+        Parameters
+        ----------
+        point : str
+            A key of :data:`OUTPUT_POINTS`, or "sledge_imu6" / "cabin_imu6" for the six
+            readings of an IMU (specific force m/s^2, then angular rate rad/s).
+
+        Returns
+        -------
+        G : tuple of three (n, 6) arrays
+            G_q (N m per m or rad), G_qd (per m/s or rad/s), G_qdd (per m/s^2 or rad/s^2).
+        E : tuple of three (rows, 6) arrays
+            E_q, E_qd, E_qdd.
+        """
+        if self.B_sledge is None:
+            raise InputError("the sledge motion is an input of the twin variant only")
+        if point not in OUTPUT_ROWS:
+            raise InputError(f"unknown point {point!r} (choose from {list(OUTPUT_ROWS)})")
+        first, size, jac_point = OUTPUT_ROWS[point]
+        D = self.D_sledge[first:first + size]
+        C_qdd = np.zeros((size, self.M.shape[0]))
+        C_qdd[:3] = self.model.output_acceleration_jacobian(self.x_eq, jac_point)
+        E = D - C_qdd @ linalg.solve(self.M, self.B_sledge)
+        G = tuple(self.B_sledge[:, 6 * k:6 * k + 6] for k in range(3))
+        return G, tuple(E[:, 6 * k:6 * k + 6] for k in range(3))
+
+
 def frf_second_order(M, K, D, B, C_q, C_qd, C_qdd, f_hz) -> np.ndarray:
     """(C_q + s C_qd + s^2 C_qdd)(s^2 M + s D + K)^-1 B at s = j 2 pi f, for all f at once.
 
@@ -201,4 +255,19 @@ def linearize(model: CarModel, U0: np.ndarray | None = None,
                                U0[u_idx], np.array([1.0, 1.0]))
     D_ss = _central_difference(lambda fu: model.evaluate(x_eq, forces_u(fu))[1],
                                U0[u_idx], np.array([1.0, 1.0]))
-    return LinearModel(model, x_eq, M, K, D, B, A_ss, B_ss, C_ss, D_ss)
+    B_s = D_s = None
+    if not model.free:
+        s_idx = np.concatenate([np.arange(o, o + 6) for o in SLEDGE_INPUTS])
+
+        def sledge_u(v):
+            U = U0.copy()
+            U[s_idx] = v
+            return U
+
+        # metres and radians as for q; the accelerations enter linearly (inertia)
+        h_s = np.concatenate([np.full(12, 1e-6), np.full(6, 1e-4)])
+        B_s = _central_difference(lambda v: model.generalized_forces(q0, None, sledge_u(v)),
+                                  U0[s_idx], h_s)
+        D_s = _central_difference(lambda v: model.evaluate(x_eq, sledge_u(v))[1],
+                                  U0[s_idx], h_s)
+    return LinearModel(model, x_eq, M, K, D, B, A_ss, B_ss, C_ss, D_ss, B_s, D_s)
