@@ -29,9 +29,6 @@ from twin.tomlconfig import read_toml
 
 SCENARIO = params_mod.config_dir() / "scenarios" / "ident_experiments.toml"
 START = [1.2, 0.85, 1.15, 0.8, 1.25, 1.2]   # start / truth for c_alpha .. d_gamma
-# the MuJoCo plant is slower (some 0.35 CPU s per recorded s): fewer steps, still around
-# all three modes
-MUJOCO_FREQS = [2.0, 4.5, 5.0, 5.5, 6.0, 11.0, 11.5, 12.0]
 
 
 def _mujoco_missing() -> str | None:
@@ -135,16 +132,16 @@ def _identify(path, start, cfg, sledge=True):
 
 
 @pytest.mark.parametrize("plant", ["native", "mujoco"])
-def test_two_amplitudes_and_two_actuators_with_a_moving_sledge(plant, native_csv, tmp_path,
+def test_two_amplitudes_and_two_actuators_with_a_moving_sledge(plant, request, tmp_path,
                                                                truth, start, cfg):
     """(a) Three experiments, never merged; c within 0.5 %, d within 2 %; linear."""
     if plant == "native":
-        path = native_csv
+        path = request.getfixturevalue("native_csv")
     else:
         missing = _mujoco_missing()
         if missing:
             pytest.skip(missing)
-        path = _record(tmp_path, "mujoco", MUJOCO_FREQS)
+        path = _record(tmp_path, "mujoco")
     responses, res, _ = _identify(path, start, cfg)
     assert [(r.experiment, r.actuator) for r in responses] == [(0, 1), (1, 1), (2, 2)]
     assert [round(r.amplitude_N, -1) for r in responses] == [400, 150, 400]

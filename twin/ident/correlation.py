@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.errors import InputError
-from twin.ident.steps import Window, assign_experiments, check_idle, find_windows
+from twin.ident.steps import Window, assign_experiments, find_windows, refuse_second_excitation
 
 CHANNELS = ("ax", "ay", "az")
 SLEDGE_CHANNELS = ("sledge_ax", "sledge_ay", "sledge_az", "sledge_gx", "sledge_gy",
@@ -119,7 +119,8 @@ def correlate(u: np.ndarray, Y: np.ndarray, fs_hz: float, f_hz: float, n_periods
     Returns
     -------
     dict with ``G`` (m,), ``stderr`` (m,), ``snr_db`` (m,), ``h2``, ``h3`` (m,),
-    ``input_thd`` (float), ``cov`` (m, m): covariance of the mean of the per-period
+    ``input_thd`` (float), ``U`` (the input's phasor), ``resid_rms`` (m + 1: input and
+    outputs, what the fit leaves), ``cov`` (m, m): covariance of the mean of the per-period
     estimates (Hermitian; ``stderr`` is the root of its diagonal); phasors are relative
     to the window's first sample.
     """
@@ -143,7 +144,8 @@ def correlate(u: np.ndarray, Y: np.ndarray, fs_hz: float, f_hz: float, n_periods
     input_thd = float(np.hypot(abs(phasor[1, 0]), abs(phasor[2, 0])) / abs(U1))
     cov = _period_spread(D, fs_hz, f_hz, n_periods, X[:, 2], X[:, 3])
     return {"G": Y1 / U1, "stderr": np.sqrt(np.diag(cov).real), "cov": cov,
-            "snr_db": snr, "h2": h2, "h3": h3, "input_thd": input_thd}
+            "snr_db": snr, "h2": h2, "h3": h3, "input_thd": input_thd,
+            "U": U1, "resid_rms": np.sqrt(noise_var * max(n - X.shape[1], 1) / n)}
 
 
 def _period_spread(D: np.ndarray, fs_hz: float, f_hz: float, n_periods: int,
@@ -232,9 +234,9 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
                              f"sample {r}")
     found: list[str] = []
     if windows is None:
-        windows = find_windows(f1, f2, fs_hz, cfg, where, found, settle_target_s)
-    else:  # windows the caller knows (a live run's plan): the idle actuator still idles
-        check_idle(windows, forces, fs_hz, cfg, where)
+        windows = find_windows(f1, f2, fs_hz, cfg, where, found, settle_target_s,
+                               idle_check=False)
+    else:  # windows the caller knows (a live run's plan)
         assign_experiments(windows, fs_hz, cfg)
     general = []
     if sledge is None:
@@ -253,8 +255,14 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
             cols = [Y[sl], forces[2 - a][sl, None]]
             if sledge is not None:
                 cols.append(sledge[sl])
-            parts.append(correlate(forces[a - 1][sl], np.hstack(cols), fs_hz, w.f_hz,
-                                   w.n_periods))
+            p = correlate(forces[a - 1][sl], np.hstack(cols), fs_hz, w.f_hz, w.n_periods)
+            # the idle actuator may answer (it is an input), but not excite on its own:
+            # the rule of twin.ident.steps.check_idle, from this correlation
+            m = Y.shape[1]
+            r_on = float(np.hypot(abs(p["U"]) / np.sqrt(2), p["resid_rms"][0]))
+            refuse_second_excitation(w, r_on, abs(p["G"][m] * p["U"]), abs(p["G"][m]),
+                                     float(p["resid_rms"][m + 1]), cfg, where)
+            parts.append(p)
         m = Y.shape[1]
 
         def stack(key, parts=parts, cut=slice(0, m)):

@@ -109,7 +109,8 @@ def _note_groups(items: dict, notes: list[str]) -> None:
 
 def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
                  where: str = "recording", notes: list[str] | None = None,
-                 settle_target_s: float | None = None) -> list[Window]:
+                 settle_target_s: float | None = None, idle_check: bool = True
+                 ) -> list[Window]:
     """Measurement windows of a stepped-sine recording, from the forces alone.
 
     Parameters
@@ -126,6 +127,9 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
     settle_target_s : float, optional
         With ``settle_s = "auto"``: the settle time wanted per step, s (default
         :func:`twin.ident.settle.target_settle_s` of the default parameter set).
+    idle_check : bool
+        Check the idle actuator (:func:`check_idle`); False for a caller that checks it
+        from its own correlation of the windows (:func:`twin.ident.correlation.estimate`).
 
     Returns
     -------
@@ -212,7 +216,8 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
                      + " Hz: the steps "
                      "are too short for more after the minimum window")
     windows.sort(key=lambda w: w.start)
-    check_idle(windows, forces, fs_hz, cfg, where)
+    if idle_check:
+        check_idle(windows, forces, fs_hz, cfg, where)
     assign_experiments(windows, fs_hz, cfg)
     return windows
 
@@ -251,17 +256,20 @@ def assign_experiments(windows: list[Window], fs_hz: float, cfg: dict) -> None:
         w.experiment = exp
 
 
-def _fundamental(x: np.ndarray, f_hz: float, fs_hz: float):
-    """Fundamental phasor of ``x`` at ``f_hz`` and the RMS of what is left after the
-    mean, a trend and the first three harmonics are fitted out."""
-    n = len(x)
+def _fundamentals(D: np.ndarray, f_hz: float, fs_hz: float):
+    """Fundamental phasors of the columns of ``D`` (n, m) at ``f_hz`` and the RMS of what
+    is left after the mean, a trend and the first three harmonics are fitted out."""
+    n = len(D)
     t = np.arange(n) / fs_hz
-    cols = [np.ones(n), t - t.mean()]
-    for k in (1, 2, 3):
-        cols += [np.cos(2 * np.pi * k * f_hz * t), np.sin(2 * np.pi * k * f_hz * t)]
-    X = np.column_stack(cols)
-    coef = np.linalg.lstsq(X, x, rcond=None)[0]
-    return complex(coef[2], -coef[3]), float(np.sqrt(np.mean((x - X @ coef) ** 2)))
+    wt = 2 * np.pi * f_hz * t
+    c1, s1 = np.cos(wt), np.sin(wt)
+    c2, s2 = 2 * c1 * c1 - 1, 2 * s1 * c1       # the harmonics by the multiple-angle rules
+    X = np.column_stack([np.ones(n), t - t.mean(), c1, s1, c2, s2, c1 * (2 * c2 - 1),
+                         s1 * (2 * c2 + 1)])
+    # normal equations: 8 x 8 and well conditioned over whole periods
+    coef = np.linalg.solve(X.T @ X, X.T @ D)
+    rest = np.sqrt(np.mean((D - X @ coef) ** 2, axis=0))
+    return coef[2] - 1j * coef[3], rest
 
 
 def check_idle(windows, forces, fs_hz: float, cfg: dict, where: str) -> None:
@@ -278,15 +286,22 @@ def check_idle(windows, forces, fs_hz: float, cfg: dict, where: str) -> None:
         on = forces[w.actuator - 1][w.start:w.stop]
         off = forces[2 - w.actuator][w.start:w.stop]
         r_on = float(np.sqrt(np.mean((on - on.mean()) ** 2)))
-        p_on, _ = _fundamental(on, w.f_hz, fs_hz)
-        p_off, rest = _fundamental(off, w.f_hz, fs_hz)
-        ratio = abs(p_off) / max(abs(p_on), 1e-300)
-        if rest > cfg["other_actuator_max_ratio"] * r_on \
-                or ratio > cfg["idle_fundamental_max_ratio"]:
-            what = (f"{rest:.3g} N RMS off the step's frequency" if rest >
-                    cfg["other_actuator_max_ratio"] * r_on else
-                    f"a fundamental of {abs(p_off):.3g} N ({ratio:.0%} of the active one)")
-            raise InputError(
-                f"{where}: both actuators active at once: during the {w.f_hz:.3g} Hz step of "
-                f"f{w.actuator} (samples {w.start}..{w.stop}, {r_on:.3g} N RMS) "
-                f"f{3 - w.actuator} has {what}; excite one actuator at a time")
+        (p_on, p_off), (_, rest) = _fundamentals(np.column_stack([on, off]), w.f_hz, fs_hz)
+        refuse_second_excitation(w, r_on, abs(p_off), abs(p_off) / max(abs(p_on), 1e-300),
+                                 rest, cfg, where)
+
+
+def refuse_second_excitation(w: Window, r_on: float, idle_N: float, ratio: float,
+                             rest: float, cfg: dict, where: str) -> None:
+    """The rule of :func:`check_idle` for one window: the active force's RMS ``r_on``,
+    the idle one's fundamental ``idle_N`` (N) and its ratio to the active one's, and the
+    idle force's RMS off the step's frequency and harmonics ``rest`` (N)."""
+    if rest > cfg["other_actuator_max_ratio"] * r_on \
+            or ratio > cfg["idle_fundamental_max_ratio"]:
+        what = (f"{rest:.3g} N RMS off the step's frequency" if rest >
+                cfg["other_actuator_max_ratio"] * r_on else
+                f"a fundamental of {idle_N:.3g} N ({ratio:.0%} of the active one)")
+        raise InputError(
+            f"{where}: both actuators active at once: during the {w.f_hz:.3g} Hz step of "
+            f"f{w.actuator} (samples {w.start}..{w.stop}, {r_on:.3g} N RMS) "
+            f"f{3 - w.actuator} has {what}; excite one actuator at a time")
