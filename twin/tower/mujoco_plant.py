@@ -164,6 +164,7 @@ class MujocoPlant:
         self.k = 0  # samples done
         self.equilibrium_residual = self.settle()
         self._u = np.zeros(2)      # force input of the last sample (ctrl), N
+        self._u_before = self._u   # and of the one before it
         self._acc = 0.0            # travel acceleration of the last sample, m/s^2
         self._rail_f = np.zeros(self.model.nv)  # rail generalized force, last sample
         self._rail_key = None      # the roller forces it was made of, N
@@ -247,15 +248,25 @@ class MujocoPlant:
         return out
 
     def _step_sample(self, u, acc, rail_f) -> None:
-        """Integrate from the last sample to this one (inputs held first-order)."""
+        """Integrate from the last sample to this one.
+
+        The forces are interpolated by the parabola through this sample and the two
+        before it: a linear hold would lower the fundamental of a sampled sine by
+        sinc^2(f / fs) (4e-4 at 11 Hz and 1 kHz), an error the tower's continuous
+        forces do not have and that biases an identification by many standard errors;
+        the parabola at most (2 pi f / fs)^3 / 16, 2e-5 there. Travel acceleration and
+        rail forces are smooth and small: held linearly.
+        """
         mj, m, d = self._mj, self.model, self.data
-        u0, a0, r0 = self._u, self._acc, self._rail_f
+        u0, a0, r0, um = self._u, self._acc, self._rail_f, self._u_before
         n = self.substeps
         for s in range(n):
-            w = (s + 0.5) / n
-            self._set_inputs(u0 + w * (u - u0), a0 + w * (acc - a0), r0 + w * (rail_f - r0))
+            w = (s + 0.5) / n  # the midpoint of each substep: no half-substep delay
+            uw = 0.5 * w * (w - 1) * um + (1 - w * w) * u0 + 0.5 * w * (w + 1) * u
+            self._set_inputs(uw, a0 + w * (acc - a0), r0 + w * (rail_f - r0))
             mj.mj_step(m, d)
         self._forward(u, acc, rail_f)
+        self._u_before = u0
         self._u, self._acc, self._rail_f = u.copy(), acc, rail_f
 
     def advance(self, f_cmd: np.ndarray) -> SensorBlock:

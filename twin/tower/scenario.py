@@ -114,12 +114,14 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     path = scenario_path(path)
     raw = read_toml(path)
     seen = {path.resolve()}
+    here = path  # a base is named relative to the file that names it
     while "base" in raw:
-        base_path = path.parent / raw.pop("base")
+        base_path = here.parent / raw.pop("base")
         if base_path.resolve() in seen:
-            raise InputError(f"{path}: key 'base': scenarios include each other")
+            raise InputError(f"{here}: key 'base': scenarios include each other")
         seen.add(base_path.resolve())
         raw = _merge(read_toml(base_path), raw)
+        here = base_path
     return _validate(raw, str(path))
 
 
