@@ -6,11 +6,10 @@ port (test_path_helpers); the test process opens its own zenoh session, runs an
 (whose car rides) serves the travelling-car case. Figures print with ``pytest -s``.
 
 What the emulator's plant is: the free-sledge 9-DOF car (the sledge rides on its guide
-rollers), not the fit's model (sledge at rest). Its first mode is at 4.706 Hz against the
-3-DOF model's 5.50 Hz, so the fitted c is *not* Table 1's: around the first mode the
-fitted c_alpha came out 0.78 of Table 1 (the same fit on the free plant's exact linear
-response gives 0.777), while the fitted first natural frequency meets the plant's to
-0.1 %. The test checks the frequency tightly and c_alpha in a band around that figure.
+rollers), not the fit's model (sledge at rest). The run collects the sledge IMU and the
+fit takes the sledge's measured motion as an input, so the fitted c is the plant's
+(Table 1) and the fitted first mode the sledge-at-rest model's 5.50 Hz, while the cabin's
+measured response peaks at the free plant's 4.706 Hz.
 """
 
 from __future__ import annotations
@@ -325,9 +324,13 @@ def test_live_run_fits_the_first_mode(standstill):
           f"c/c(Table 1) = {np.round(np.array(values[C_KEY]) / params[C_KEY], 3)}, "
           f"d/d(Table 1) = {np.round(np.array(values[D_KEY]) / params[D_KEY], 3)}; "
           f"|H - G| / |G| in ay {np.round(misfit, 3)}")
-    assert abs(f1 / plant_f1 - 1) < 0.01
-    assert 0.70 < c < 0.86   # measured 0.779 (exact free-plant response: 0.777)
-    assert np.all(misfit < 0.3)
+    # the sledge IMU in the fit: the bearing's own c (Table 1, the plant's), and the
+    # fitted model's first mode is the sledge-at-rest one, not the free plant's
+    twin_f1 = linearize(CarModel(params)).modes()[0].f_hz
+    assert abs(f1 / twin_f1 - 1) < 0.01
+    assert abs(c - 1) < 0.01
+    # ``fitted`` is the sledge-at-rest response, the measured G moves with the sledge:
+    # misfit is printed, not compared
 
 
 JUMPS_HZ = [5.5, 9.5, 12.0]
