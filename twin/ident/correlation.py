@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import stats
 
 from twin.errors import InputError
 from twin.ident.steps import Window, assign_experiments, find_windows, refuse_second_excitation
@@ -268,12 +269,25 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
         def stack(key, parts=parts, cut=slice(0, m)):
             return np.array([p[key][cut] if np.ndim(p[key]) else p[key] for p in parts])
         allG = np.array([p["G"] for p in parts])
+        covs = np.array([p["cov"] for p in parts])
+        idle = allG[:, m] if _significant(allG[:, m], covs[:, m, m].real,
+                                          cfg["idle_input_significance"]) else None
         mine = [n for n in found if n.startswith(f"actuator {a}:")]
         out.append(Response(
             a, np.array([w.f_hz for w in ws]), allG[:, :m], stack("stderr"),
             stack("snr_db"), stack("h2"), stack("h3"), stack("input_thd"),
             np.array([w.n_periods for w in ws]), ws, experiment=int(e),
             amplitude_N=float(np.median([w.amplitude_N for w in ws])),
-            idle=allG[:, m], sledge_imu=None if sledge is None else allG[:, m + 1:],
-            cov=np.array([p["cov"] for p in parts]), warnings=mine + general))
+            idle=idle, sledge_imu=None if sledge is None else allG[:, m + 1:],
+            cov=covs, warnings=mine + general))
     return out
+
+
+def _significant(x: np.ndarray, var: np.ndarray, alpha: float) -> bool:
+    """Whether complex phasors ``x`` with variances ``var`` are more than noise: the sum
+    of |x|^2 / var is Gamma(k, 1) for k noise-only phasors; significant above its
+    1 - alpha quantile. An input that is only noise adds its noise to the model and
+    nothing it could explain."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z2 = np.where(var > 0, np.abs(x) ** 2 / var, np.inf)
+    return bool(np.sum(z2) > stats.gamma.ppf(1.0 - alpha, len(x)))

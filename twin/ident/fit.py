@@ -212,18 +212,33 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     notes += pnotes
     wc = cfg["constraint_weight"]
 
-    # stage 0: c from the picked natural frequencies alone (the modes matched by shape)
+    # stage 0: c from the picked peaks alone. First against the natural frequencies of
+    # the modes (matched by shape: smooth in c, so robust from a 30 % wrong start), then
+    # refined by the same vertex rule on the predicted response with each experiment's
+    # measured inputs: a moving sledge and an answering idle drive shift a peak away
+    # from the fixed-base natural frequency (a free sledge's 4.7 Hz peak of the 5.5 Hz
+    # mode pulled c 27 % low at the start)
     ref_shapes = [m.shape for m in model.modes(c0, d0)]
+    lc = np.log(c0)
     if len(peaks) >= 1:
-        def freq_res(lc):
+        method = "lm" if len(peaks) >= 3 else "trf"
+
+        def mode_res(lc):
             ms = _match(model.modes(np.exp(lc), d0), ref_shapes)
             # a mode gone overdamped at this trial c: as far off as a 100 % error
             return np.array([1.0 if ms[p.mode] is None else (ms[p.mode].f_hz - p.f_hz) / p.f_hz
                              for p in peaks])
-        lc = optimize.least_squares(freq_res, np.log(c0), method="lm" if len(peaks) >= 3
-                                    else "trf").x
-    else:
-        lc = np.log(c0)
+
+        def peak_res(lc):
+            return np.array([(_predicted_peak_hz(model, np.exp(lc), d0, responses, drives, p)
+                              - p.f_hz) / p.f_hz for p in peaks])
+        lc = optimize.least_squares(mode_res, lc, method=method).x
+        with np.errstate(all="ignore"):  # a shift of a peak, not a new start: bounded
+            refined = optimize.least_squares(peak_res, lc, method="trf",
+                                             bounds=(lc - _PEAK_SHIFT_LOG, lc + _PEAK_SHIFT_LOG))
+        if np.all(np.isfinite(refined.fun)) and \
+                np.sum(refined.fun ** 2) < np.sum(peak_res(lc) ** 2):
+            lc = refined.x
     log_d0 = np.log(d0) + 0.5 * (lc - np.log(c0))  # keep zeta as the start guessed it
     if tied is None:
         theta0 = np.concatenate([lc, log_d0])
@@ -371,6 +386,18 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     return res
 
 
+def _predicted_peak_hz(model, c, d, responses, drives, p: Peak) -> float:
+    """The model's peak by the measured pick's rule: the vertex of the parabola through
+    log|y| of the prediction at the pick's three steps."""
+    idx = slice(p.index - 1, p.index + 2)
+    r = responses[p.response]
+    u, ue = drives[p.response]
+    y3 = model.predict(c, d, r.f_hz[idx], u[idx], ue[idx])[:, p.channel]
+    v = _vertex(r.f_hz[idx], np.log(np.abs(y3)))
+    return v if np.isfinite(v) else np.inf
+
+
+_PEAK_SHIFT_LOG = np.log(1.5)  # chosen: a free sledge moves a peak by 15 % (c by 30 %)
 _SEARCH_LOG_RANGE = np.log(1e3)  # chosen: a fit that wanders farther has no data to go on
 
 

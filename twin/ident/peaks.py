@@ -79,6 +79,13 @@ def pick_peaks(responses: list[Response], model, c, d, search_rel: float, weight
                          "near it: not used as a constraint")
             continue
         x = r.f_hz[i - 1:i + 2]
+        if np.any(np.abs(x - m.f_hz) > search_rel * m.f_hz):
+            # a parabola through a step far off (a gap in the grid) puts the "peak"
+            # anywhere in between: 5.6, 6.0 and 10.8 Hz gave 9.9 Hz for a 5.5 Hz mode
+            notes.append(f"mode {j + 1} ({m.f_hz:.3g} Hz): the steps around its peak in "
+                         f"f{a} -> {CHANNELS[o]} ({x[0]:.3g}, {x[1]:.3g}, {x[2]:.3g} Hz) "
+                         f"are not all within {search_rel:.0%}: not used as a constraint")
+            continue
         f = vertex(x, np.log(mag[i - 1:i + 2]))
         g = vertex_grad(x, np.log(mag[i - 1:i + 2]))
         # log|G| of a point with circular complex error se has standard error se/(|G| sqrt 2)

@@ -121,7 +121,8 @@ class ResponseModel:
         V = np.zeros((len(f), 3, q), complex)
         V[:, :, :3] = np.eye(3)
         H = self.frf(c, d, f)
-        V[:, :, 3] = -H[:, :, 1 - (r.actuator - 1)]
+        if r.idle is not None:  # an idle force that is only noise is no input
+            V[:, :, 3] = -H[:, :, 1 - (r.actuator - 1)]
         if q > 4:
             Z = _poly((self.K_g + np.diag(c), np.diag(d), self.M), s)
             CZi = _poly((self.C_q, self.C_qd, self.C_qdd), s) @ np.linalg.inv(Z)

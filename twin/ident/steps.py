@@ -5,7 +5,8 @@ A step is a run of periods of the active actuator's force whose length agrees to
 level. Its measurement window skips a settle time at the start and ``guard_periods``
 before the end. The settle time is a number of seconds from ``[detect] settle_s`` or,
 with ``settle_s = "auto"``, ``settle_time_constants`` decay time constants of the
-slowest mode of eq. (5) for the starting parameter set, cut down where a step is too
+slowest mode of eq. (5) for the starting parameter set, or all of a long step but the
+window the plan keeps (``window_s``, ``window_periods``), cut down where a step is too
 short to leave the minimum window after it. Steps are grouped into experiments (one
 actuator, one amplitude, one pass over the frequencies), never merged across them.
 Every step left out or shortened is named in the notes.
@@ -107,6 +108,16 @@ def _note_groups(items: dict, notes: list[str]) -> None:
         notes.append(f"actuator {a}: step(s) at {listed} Hz {reason}")
 
 
+def _auto_settle_s(steady_s: float, f_hz: float, target_s: float, cfg: dict):
+    """The settle time of one step with ``settle_s = "auto"`` and whether it was cut
+    short of ``target_s``: all but the kept window (``window_s``, ``window_periods``) of a
+    long step, at least the target, at most what leaves the minimum window."""
+    most = steady_s - max(cfg["min_periods"] / f_hz, cfg["min_window_s"])
+    kept = steady_s - max(cfg["window_periods"] / f_hz, cfg["window_s"])
+    settle = min(max(target_s, kept), max(most, 0.0))
+    return settle, 0 <= most < target_s
+
+
 def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
                  where: str = "recording", notes: list[str] | None = None,
                  settle_target_s: float | None = None, idle_check: bool = True
@@ -172,10 +183,9 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
             f_hz = fs_hz * float(k @ k) / float(k @ (tc - tc.mean()))
             t_end = tc[-1] - cfg["guard_periods"] * fs_hz / f_hz
             if auto:
-                min_win = max(cfg["min_periods"] / f_hz, cfg["min_window_s"]) * fs_hz
-                room = (t_end - tc[0] - min_win) / fs_hz
-                settle = min(settle_target_s, max(room, 0.0))
-                if 0 <= room < settle_target_s:
+                settle, cut = _auto_settle_s((t_end - tc[0]) / fs_hz, f_hz, settle_target_s,
+                                             cfg)
+                if cut:
                     shortened.setdefault(a + 1, []).append((f_hz, settle))
             else:
                 settle = cfg["settle_s"]
