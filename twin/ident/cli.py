@@ -34,6 +34,8 @@ def register(subparsers) -> None:
     sy.add_argument("--config", help="ident TOML (default config/ident.toml)")
     sy.add_argument("--json", action="store_true", help="print one JSON object")
     sy.set_defaults(func=run_synth)
+    from twin.ident import benchmark_cli
+    benchmark_cli.register(sub)
 
 
 def _common(p) -> None:
@@ -49,22 +51,14 @@ def _common(p) -> None:
 
 def _responses(args):
     from twin.ident.config import load_config
-    from twin.ident.correlation import estimate
-    from twin.ident.records import read
+    from twin.ident.pipeline import estimate_file
 
     cfg = load_config(args.config)
     if args.settle_s is not None:
         if args.settle_s < 0:
             raise InputError(f"--settle-s must be >= 0, got {args.settle_s}")
         cfg["detect"]["settle_s"] = args.settle_s
-    data = read(args.file)
-    target = None
-    if cfg["detect"]["settle_s"] == "auto":
-        from twin.ident.settle import target_settle_s
-        target = target_settle_s(_params(getattr(args, "params", None)), cfg["plan"])
-    notes: list[str] = []
-    responses = estimate(data.f1, data.f2, data.Y, data.fs_hz, cfg["detect"], data.source,
-                         sledge=data.sledge, notes=notes, settle_target_s=target)
+    responses, notes = estimate_file(args.file, cfg, _params(getattr(args, "params", None)))
     return cfg, responses, notes
 
 
@@ -109,18 +103,16 @@ def run_frf(args: argparse.Namespace) -> int:
 
 
 def run_fit(args: argparse.Namespace) -> int:
-    from twin.ident.fit import fit
+    from twin.ident.pipeline import fit_and_judge
 
     cfg, responses, _ = _responses(args)  # the estimate's notes come with the fit's
     params = _params(args.params)
-    result = fit(responses, params, cfg["fit"], tied=cfg["fit"]["tied_form"] if args.tied
-                 else None)
+    result, verdict = fit_and_judge(responses, params, cfg,
+                                    tied=cfg["fit"]["tied_form"] if args.tied else None)
     if args.plot:
         from twin.ident.plot import bode
         bode(responses, args.plot, result)
-    from twin.ident.usability import judge, start_modes_hz
     out = result.to_dict()
-    verdict = judge(out, start_modes_hz(params), cfg["adopt"], cfg["fit"]["peak_search_rel"])
     if args.json:
         from twin.cli import print_json
         print_json({**out, "usable": verdict["usable"],
