@@ -329,8 +329,9 @@ def test_live_run_fits_the_first_mode(standstill):
     twin_f1 = linearize(CarModel(params)).modes()[0].f_hz
     assert abs(f1 / twin_f1 - 1) < 0.01
     assert abs(c - 1) < 0.01
-    # ``fitted`` is the sledge-at-rest response, the measured G moves with the sledge:
-    # misfit is printed, not compared
+    # ``fitted`` is the prediction with the run's measured inputs (the sledge's motion,
+    # the idle force): at the steps it meets what was measured
+    assert np.all(misfit < 0.02), f"fitted curve off the measured ay by {misfit}"
 
 
 JUMPS_HZ = [5.5, 9.5, 12.0]

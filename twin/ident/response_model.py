@@ -33,6 +33,16 @@ class Mode:
     shape: np.ndarray
 
 
+@dataclass
+class _Inputs:
+    """What :meth:`ResponseModel.drive` reads of a Response."""
+
+    actuator: int
+    f_hz: np.ndarray
+    idle: np.ndarray | None
+    sledge_imu: np.ndarray | None
+
+
 def _poly(mats, s):
     """mats[0] + s mats[1] + s^2 mats[2] for every s (nf,): (nf, rows, cols)."""
     s = s[:, None, None]
@@ -89,6 +99,24 @@ class ResponseModel:
             u = u + (_poly(self.G_s, s) @ S[:, :, None])[:, :, 0]
             e = (_poly(self.E_s, s) @ S[:, :, None])[:, :, 0]
         return u, e
+
+    def curve(self, c, d, r, f_hz) -> np.ndarray:
+        """The predicted response (nf, 3) of experiment ``r`` on any grid ``f_hz``, with its
+        measured inputs besides the active force (idle force, sledge IMU) interpolated
+        between its steps (and held beyond them): exact at the steps, a smooth guide in
+        between, as a Bode plot draws it."""
+        f = np.asarray(f_hz, float)
+
+        def interp(v):
+            if v is None:
+                return None
+            m = v.reshape(len(r.f_hz), -1)
+            out = np.column_stack([np.interp(f, r.f_hz, m[:, k].real)
+                                   + 1j * np.interp(f, r.f_hz, m[:, k].imag)
+                                   for k in range(m.shape[1])])
+            return out.reshape((len(f), *v.shape[1:]))
+        grid = _Inputs(r.actuator, f, interp(r.idle), interp(r.sledge_imu))
+        return self.predict(c, d, f, *self.drive(grid))
 
     def predict(self, c, d, f_hz, u, e, jac: bool = False):
         """y = C(s) Z(s)^-1 u + e (nf, 3) and, with ``jac``, dy/dlog[c, d] (6, nf, 3)."""

@@ -664,8 +664,8 @@ class IdentRunManager:
         fitted = []
         for r in responses:
             f_hz = fitted_grid_hz(r.f_hz)
-            H = result.model.frf(result.c, result.d, f_hz)[:, :, r.actuator - 1]
-            item = {"actuator": r.actuator, "f_hz": f_hz.tolist()}
+            H = result.model.curve(result.c, result.d, r, f_hz)
+            item = {"actuator": r.actuator, "experiment": r.experiment, "f_hz": f_hz.tolist()}
             for k, ch in enumerate(CHANNELS):
                 item[ch] = np.column_stack([H[:, k].real, H[:, k].imag]).tolist()
             fitted.append(item)
