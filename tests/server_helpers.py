@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import re
+import time
 
 import httpx
 from test_path_helpers import cleanup, free_port, hub_endpoint, twin
@@ -77,3 +78,18 @@ def scenario_recording(path, scenario: str = "fig6_cabin_mode", seconds: float =
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Table 1's I_eu rounding (tested on its own)
         return write_scenario_csv(load_scenario(scenario), seconds, path)
+
+
+RUN_FINAL = {"done", "failed", "aborted"}
+
+
+def wait_run(served: ServedTwin, run_id: str, timeout_s: float = 240.0,
+             poll_s: float = 0.25) -> dict:
+    """An identification run once it has ended (done, failed or aborted)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        run = served.anonymous.get(f"/api/ident/runs/{run_id}").json()
+        if run["status"] in RUN_FINAL:
+            return run
+        time.sleep(poll_s)
+    raise AssertionError(f"run {run_id} still {run['status']} after {timeout_s} s")

@@ -11,18 +11,16 @@ import json
 import re
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-from server_helpers import ServedTwin
+from server_helpers import ServedTwin, wait_run
 from test_path_helpers import ENV, ROOT
 
 from twin.ident.config import load_config
 from twin.ident.usability import judge
 
 CAR = "rottweil/car1"
-FINAL = {"done", "failed", "aborted"}
 C_KEY = "bearing.c_Nm_per_rad"
 
 
@@ -45,16 +43,6 @@ def served(tmp_path_factory):
                     extra=("--config", server_config(data))) as s:
         s.wait_for_car(CAR, samples=2000)
         yield s
-
-
-def wait_run(served, run_id: str, timeout_s: float = 240.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run = served.anonymous.get(f"/api/ident/runs/{run_id}").json()
-        if run["status"] in FINAL:
-            return run
-        time.sleep(0.25)
-    raise AssertionError(f"run {run_id} still {run['status']} after {timeout_s} s")
 
 
 def version_in_force(served) -> int:

@@ -25,14 +25,13 @@ import warnings
 
 import numpy as np
 import pytest
-from server_helpers import ServedTwin
+from server_helpers import ServedTwin, wait_run
 from test_path_helpers import ROOT
 
 pytestmark = pytest.mark.integration
 
 CAR = "rottweil/car1"
 C_KEY, D_KEY = "bearing.c_Nm_per_rad", "bearing.d_Nms_per_rad"
-FINAL = {"done", "failed", "aborted"}
 # a point on each side of every peak: the fit takes the measured peaks (a parabola
 # through three neighbouring steps) as its first estimate of the modes, and with only
 # 5.2, 5.6, 11.0, 11.4 and 11.8 Hz the first mode's "peak" was drawn through 5.2, 5.6 and
@@ -69,16 +68,6 @@ def server_config(tmp_path):
     path = tmp_path / "server.toml"
     path.write_text(text)
     return path
-
-
-def wait_run(served, run_id: str, timeout_s: float) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        run = served.anonymous.get(f"/api/ident/runs/{run_id}").json()
-        if run["status"] in FINAL:
-            return run
-        time.sleep(0.5)
-    raise AssertionError(f"run {run_id} still {run['status']} after {timeout_s} s")
 
 
 def start_run(served, freqs) -> str:

@@ -86,7 +86,8 @@ def test_confidence_intervals_cover_the_truth(record, truth, params, cfg, start_
         hi = np.array([res.ci95[k][1] for k in PARAM_NAMES])
         covered.append((lo <= true) & (true <= hi))
     rate = np.mean(covered)
-    print(f"\ncoverage {rate:.3f}"); assert rate >= 0.9, f"coverage {rate:.2f}, per parameter {np.mean(covered, axis=0)}"
+    print(f"\ncoverage {rate:.3f}")
+    assert rate >= 0.9, f"coverage {rate:.2f}, per parameter {np.mean(covered, axis=0)}"
 
 
 def test_tied_fit_keeps_one_law(record, params, cfg, start_model):

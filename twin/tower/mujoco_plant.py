@@ -40,7 +40,6 @@ import numpy as np
 
 from twin import params as params_mod
 from twin.model.layout import pack_params
-from twin.model.pmlsm import make_drive
 from twin.tower.effects import ForceRipple, SensorMisalignment, StreamDelay
 from twin.tower.mujoco_model import (
     BEARING_JOINTS,
@@ -49,11 +48,8 @@ from twin.tower.mujoco_model import (
     build_mjcf,
     modal_mass_kg,
 )
-from twin.tower.plant import SensorBlock
-from twin.tower.rail import RailProfiles
-from twin.tower.ride import RidePlan
+from twin.tower.plant import PlantParts, SensorBlock
 from twin.tower.scenario import Scenario
-from twin.tower.sensors import ImuModel, SensorClock
 
 # mujoco.set_mjcb_passive is process-global: one dispatcher, per-model handlers
 _PASSIVE: dict[int, object] = {}
@@ -95,7 +91,7 @@ def register_passive(model, handler) -> None:
     weakref.finalize(model, _PASSIVE.pop, model._address, None)
 
 
-class MujocoPlant:
+class MujocoPlant(PlantParts):
     """The emulated car in MuJoCo. ``advance(f_cmd)`` runs one block of len(f_cmd)
     samples and returns a :class:`~twin.tower.plant.SensorBlock`.
 
@@ -140,18 +136,8 @@ class MujocoPlant:
         self._index_model()
         if not poly:
             self._install_cubic(eff.get("stiffness_nonlinearity"))
-        self.drives = [make_drive(self.params, scenario["plant"]["drive"]) for _ in range(2)]
-        rail = scenario["rail"]
-        self.rails = RailProfiles(rail["roughness_m"], rail["correlation_length_m"],
-                                  rail["shaft_length_m"], rng)
+        self._init_parts(scenario, rng)
         self._P = pack_params(self.params)  # only the roller points, for the rails
-        self.ride = RidePlan(scenario["ride"]["trips"], scenario["ride"]["period_s"],
-                             self.dt_s)
-        self.cabin_imu = ImuModel(sens, rng)
-        self.sledge_imu = ImuModel(sens, rng)
-        self.force_noise = sens["force_noise_N"]
-        self.rng = rng
-        self.clock = SensorClock(sens["clock_offset_s"], sens["clock_drift_ppm"])
         self.lagged = "actuator_lag" in eff
         self.ripple = (ForceRipple(**{k: eff["force_ripple"][k] for k in
                                       ("amplitude", "period_m", "phase_rad")})
@@ -208,14 +194,6 @@ class MujocoPlant:
             q = d.qpos[qadr]
             d.qfrc_passive[dofs] -= ck * q * q * q
         register_passive(self.model, cubic)
-
-    @property
-    def t_s(self) -> float:
-        return self.k * self.dt_s
-
-    def travel_at(self, k0: int, n: int):
-        t = (k0 + np.arange(n)) * self.dt_s
-        return self.ride.at(t)
 
     # ---- stepping ---------------------------------------------------------------
     def _set_inputs(self, u, acc, rail_f) -> None:

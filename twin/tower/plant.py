@@ -50,7 +50,39 @@ def make_plant(scenario: Scenario, params: params_mod.Params | None = None):
     return TowerPlant(scenario, params)
 
 
-class TowerPlant:
+class PlantParts:
+    """What every plant of the emulator has around its mechanics: the scenario's drives,
+    rails, rides, IMUs, force-reading noise and sensor clock, and the sample clock."""
+
+    params: params_mod.Params
+    dt_s: float
+    k: int
+
+    def _init_parts(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        """Set the parts up (``params`` and ``dt_s`` set before)."""
+        sens = scenario["sensors"]
+        self.drives = [make_drive(self.params, scenario["plant"]["drive"]) for _ in range(2)]
+        rail = scenario["rail"]
+        self.rails = RailProfiles(rail["roughness_m"], rail["correlation_length_m"],
+                                  rail["shaft_length_m"], rng)
+        self.ride = RidePlan(scenario["ride"]["trips"], scenario["ride"]["period_s"],
+                             self.dt_s)
+        self.cabin_imu = ImuModel(sens, rng)
+        self.sledge_imu = ImuModel(sens, rng)
+        self.force_noise = sens["force_noise_N"]
+        self.rng = rng
+        self.clock = SensorClock(sens["clock_offset_s"], sens["clock_drift_ppm"])
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.dt_s
+
+    def travel_at(self, k0: int, n: int):
+        t = (k0 + np.arange(n)) * self.dt_s
+        return self.ride.at(t)
+
+
+class TowerPlant(PlantParts):
     """The emulated car. ``advance(f_cmd)`` runs one block of len(f_cmd) samples."""
 
     def __init__(self, scenario: Scenario, params: params_mod.Params | None = None):
@@ -63,28 +95,10 @@ class TowerPlant:
         self.model = CarModel(self.params, "free")
         set_bearing_effects(self.model.P, scenario.effects)  # before the equilibrium
         self.stepper = Stepper(self.model, self.dt_s)
-        self.drives = [make_drive(self.params, scenario["plant"]["drive"]) for _ in range(2)]
-        rail = scenario["rail"]
-        self.rails = RailProfiles(rail["roughness_m"], rail["correlation_length_m"],
-                                  rail["shaft_length_m"], rng)
-        self.ride = RidePlan(scenario["ride"]["trips"], scenario["ride"]["period_s"],
-                             self.dt_s)
-        self.cabin_imu = ImuModel(sens, rng)
-        self.sledge_imu = ImuModel(sens, rng)
-        self.force_noise = sens["force_noise_N"]
-        self.rng = rng
-        self.clock = SensorClock(sens["clock_offset_s"], sens["clock_drift_ppm"])
+        self._init_parts(scenario, rng)
         self.effects = build_effects(scenario.effects, self.fs_hz)
         self.k = 0  # samples done
         self.last_y = self.model.evaluate(self.stepper.x, self.stepper.u_last)[1]
-
-    @property
-    def t_s(self) -> float:
-        return self.k * self.dt_s
-
-    def travel_at(self, k0: int, n: int):
-        t = (k0 + np.arange(n)) * self.dt_s
-        return self.ride.at(t)
 
     def advance(self, f_cmd: np.ndarray) -> SensorBlock:
         """Run ``len(f_cmd)`` samples with force setpoints ``f_cmd`` (n, 2), N."""
