@@ -169,27 +169,36 @@ def _median_abs(rows, names) -> float | None:
 
 def run_benchmark(size: str, out_dir: str | Path, jobs: int | None = None,
                   seed: int | None = None, config_path: str | Path | None = None,
-                  log=print) -> dict:
-    """Generate, identify blind, then score (the module docstring)."""
+                  log=print, reuse: bool = False) -> dict:
+    """Generate, identify blind, then score (the module docstring). With ``reuse`` the
+    recordings of an earlier run in ``out_dir`` are fitted again (the same blind way)
+    instead of being made anew."""
     cfg = load_benchmark_config(config_path)
-    cases = draw_cases(cfg, size, seed)
     scenario = cfg["sizes"][size]["scenario"]
     out = Path(out_dir)
     rec_dir, label_dir, fit_dir = out / "recordings", out / "labels", out / "fits"
-    for d in (rec_dir, label_dir, fit_dir):
-        d.mkdir(parents=True, exist_ok=True)
     label_file = label_dir / "labels.json"
-    label_file.write_text(json.dumps({c.name: asdict(c) for c in cases}, indent=1))
-    jobs = jobs or min(len(cases), os.cpu_count() or 1)
-    paths = [str(rec_dir / f"{c.name}.csv") for c in cases]
+    jobs = jobs or min(cfg["sizes"][size]["cases"], os.cpu_count() or 1)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(jobs) as pool:
-        for k, path in enumerate(pool.map(_make, [(asdict(c), scenario, p)
-                                                  for c, p in zip(cases, paths, strict=True)])):
-            log(f"recording {k + 1} of {len(paths)}: {Path(path).name} "
-                f"({time.perf_counter() - t0:.0f} s)")
+    if reuse:
+        paths = sorted(str(p) for p in rec_dir.glob("*.csv"))
+        if not label_file.exists() or not paths:
+            raise InputError(f"{out}: no recordings and labels of an earlier run to reuse")
+        for old in fit_dir.glob("*.json"):
+            old.unlink()
+    else:
+        cases = draw_cases(cfg, size, seed)
+        for d in (rec_dir, label_dir, fit_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        label_file.write_text(json.dumps({c.name: asdict(c) for c in cases}, indent=1))
+        paths = [str(rec_dir / f"{c.name}.csv") for c in cases]
+        with ProcessPoolExecutor(jobs) as pool:
+            jobs_args = [(asdict(c), scenario, p) for c, p in zip(cases, paths, strict=True)]
+            for k, path in enumerate(pool.map(_make, jobs_args)):
+                log(f"recording {k + 1} of {len(paths)}: {Path(path).name} "
+                    f"({time.perf_counter() - t0:.0f} s)")
+        del cases  # from here on nothing knows the labels until they are read back
     t_gen = time.perf_counter() - t0
-    del cases  # from here on nothing knows the labels until they are read back
     t0 = time.perf_counter()
     with ProcessPoolExecutor(jobs) as pool:
         for k, (path, result) in enumerate(zip(paths, pool.map(_identify, paths),

@@ -22,6 +22,8 @@ def register(sub) -> None:
     b.add_argument("--jobs", type=int, help="worker processes (default: the cores)")
     b.add_argument("--seed", type=int, help="draw other cases than the config's seed")
     b.add_argument("--config", help="benchmark TOML (default config/ident_benchmark.toml)")
+    b.add_argument("--reuse", action="store_true",
+                   help="fit the recordings of an earlier run in --out again, not new ones")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=run)
 
@@ -32,9 +34,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.reuse and not args.out:
+        raise InputError("--reuse needs --out, the folder of the earlier run")
     out = args.out or tempfile.mkdtemp(prefix="ident-benchmark-")
     summary = run_benchmark(args.size, out, args.jobs, args.seed, args.config,
-                            log=lambda m: print(m, file=sys.stderr, flush=True))
+                            log=lambda m: print(m, file=sys.stderr, flush=True),
+                            reuse=args.reuse)
     if args.json:
         from twin.cli import print_json
         print_json(summary)
