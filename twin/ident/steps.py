@@ -205,6 +205,7 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
             start = int(round(t_end - n_per * fs_hz / f_hz))
             windows.append(Window(a + 1, f_hz, start, n_per, stop, amp,
                                   run_start=int(tc[0]), run_stop=int(np.ceil(tc[-1]))))
+    windows = _without_idle_answers(windows, forces, left)
     if not windows:
         if short:
             a, f, dur, n = short[0]
@@ -280,6 +281,22 @@ def _fundamentals(D: np.ndarray, f_hz: float, fs_hz: float):
     coef = np.linalg.solve(X.T @ X, X.T @ D)
     rest = np.sqrt(np.mean((D - X @ coef) ** 2, axis=0))
     return coef[2] - 1j * coef[3], rest
+
+
+def _without_idle_answers(windows: list[Window], forces, left: dict) -> list[Window]:
+    """The windows less those of an idle drive answering its neighbour: a steady sine
+    on one actuator while the other's force is larger (near a mode the idle drive's
+    answer holds tens of newtons, steady enough to look like a step)."""
+    kept = []
+    for w in windows:
+        own = forces[w.actuator - 1][w.start:w.stop]
+        other = forces[2 - w.actuator][w.start:w.stop]
+        if np.mean(other ** 2) > np.mean(own ** 2):
+            left.setdefault((w.actuator, f"left out: the idle drive's answer to "
+                                         f"f{3 - w.actuator}'s excitation"), []).append(w.f_hz)
+        else:
+            kept.append(w)
+    return kept
 
 
 def check_idle(windows, forces, fs_hz: float, cfg: dict, where: str) -> None:
