@@ -30,13 +30,14 @@ SCHEMA: dict[str, dict[str, type]] = {
             "chi2_quantile": float, "warn_rel_ci": float, "warn_correlation": float,
             "max_nfev": int, "tied_form": str, "stderr_floor_rel": float,
             "relinearize": int, "linearity_significance": float,
-            "linearity_f_rtol": float},
+            "linearity_f_rtol": float, "clock_rate_ppm": float},
     "synth": {"oversample": int},
     "adopt": {"max_chi2_per_dof": float, "max_ci_half_width_rel": float},
 }
 NONNEGATIVE = {("plan", "guard_periods"), ("detect", "guard_periods"),
                ("noise", "imu_rms_mps2"), ("noise", "force_rms_N"), ("noise", "seed"),
-               ("plan", "ramp_s"), ("fit", "constraint_weight"), ("fit", "relinearize")}
+               ("plan", "ramp_s"), ("fit", "constraint_weight"), ("fit", "relinearize"),
+               ("fit", "clock_rate_ppm")}
 TIED_FORMS = ("sqrt", "zeta")
 
 

@@ -32,7 +32,11 @@ which reuse the same data, back onto the data noise, so that information is not 
 twice). Rule for scaling: when the weighted data chi2 exceeds its ``chi2_quantile``
 quantile for n - p degrees of freedom, the weights understate the misfit (model error or
 optimistic standard errors) and the covariance is multiplied by chi2 / (n - p); it is
-never scaled down. Intervals are symmetric in log parameters, so they stay positive.
+never scaled down. The recording's timebase is known only to ``clock_rate_ppm`` (a
+rate error e of the data-acquisition clock puts every frequency off by e, c by 2 e and d
+by e, which no misfit shows: 20 ppm moved c by 0.005 %, 4 standard errors of c_beta on
+the benchmark's recordings); that is added to the covariance. Intervals are symmetric in
+log parameters, so they stay positive.
 """
 
 from __future__ import annotations
@@ -144,7 +148,9 @@ def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
         each evaluation then linearizes again (slower, numerical Jacobian).
     """
     t_start = time.perf_counter()
-    model = model if model is not None else ResponseModel(params)
+    # a measured sledge is a free one: linearized at its static pose on the rollers
+    free = any(r.sledge_imu is not None for r in responses)
+    model = model if model is not None else ResponseModel(params, sledge_free=free)
     res = _fit_once(responses, params, cfg, tied, extra, model)
     for _ in range(cfg["relinearize"]):
         upd = {C_KEY: res.c.tolist(), D_KEY: res.d.tolist(), **res.extra}
@@ -152,7 +158,7 @@ def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the set's own notes, reported when it was loaded
             at = params.replace(**upd)
-        new = ResponseModel(at)
+        new = ResponseModel(at, sledge_free=model.sledge_free)
         moved = max(float(np.max(np.abs(getattr(new, nm) - getattr(model, nm)))
                           / np.max(np.abs(getattr(model, nm))))
                     for nm in ("M", "K_g", "B", "C_q", "C_qdd"))
@@ -255,7 +261,8 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         if key not in models_cache:
             upd = {kk: float(np.exp(v)) for kk, v in zip(extra, theta[k:], strict=True)}
             models_cache.clear()
-            models_cache[key] = ResponseModel(params.replace(**upd))
+            models_cache[key] = ResponseModel(params.replace(**upd),
+                                              sledge_free=model.sledge_free)
         return models_cache[key]
 
     def evaluate(theta, jac):
@@ -315,6 +322,11 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     p_total = len(theta)
     dof = n_d - p_total
     cov, scaled = _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg)
+    # the timebase's rate error: frequencies off by a factor 1 + e move log c by 2 e and
+    # log d by e (s^2 M + s D + K at s (1 + e)); an error the data cannot show
+    v = np.linalg.lstsq(A, np.array([2.0, 2.0, 2.0, 1.0, 1.0, 1.0]), rcond=None)[0]
+    v = np.concatenate([v, np.zeros(p_total - k)]) * cfg["clock_rate_ppm"] * 1e-6
+    cov = cov + np.outer(v, v)
     if scaled:
         notes.append(f"chi2 {chi2:.4g} for {dof} degrees of freedom exceeds its "
                      f"{cfg['chi2_quantile']:.0%} quantile: covariance scaled by "
@@ -492,7 +504,8 @@ def _verify_gravity(params, c, d, model: ResponseModel) -> list[str]:
     """Linearize once more at the result; warn if the gravity terms moved noticeably."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        other = ResponseModel(params.replace(**{C_KEY: c.tolist(), D_KEY: d.tolist()}))
+        other = ResponseModel(params.replace(**{C_KEY: c.tolist(), D_KEY: d.tolist()}),
+                              sledge_free=model.sledge_free)
     change = float(np.max(np.abs(other.K_g - model.K_g)) / np.min(c))
     if change > 1e-4:
         return [f"the gravity stiffness moved by {change:.2g} of c at the result: "

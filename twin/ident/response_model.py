@@ -10,6 +10,13 @@ the twin's own sensor model ``y_sledge = T(s) S``. Every matrix comes from one
 linearization of the nonlinear model (:func:`twin.model.linear.linearize`), never
 retyped; the bearing's springs act on coordinates relative to the sledge, so G, E and
 T do not change with c and d.
+
+A free sledge (one whose motion is measured) does not stand at the twin's zero pose: it
+sits on its guide rollers pitched under the car's weight (about 2.6e-4 rad for Table 1),
+which turns the bearing's axes and the IMUs' g-terms by as much. ``sledge_free``
+linearizes with the sledge at that static pose, the free model's equilibrium (on
+MuJoCo-plant recordings the zero pose left c_alpha 0.02 % low and c_gamma 0.01 to
+0.03 % high, 2 to 4.5 standard errors).
 """
 
 from __future__ import annotations
@@ -52,9 +59,15 @@ def _poly(mats, s):
 class ResponseModel:
     """Eq. (5) for any c, d with the geometry of one linearization (cabin IMU outputs)."""
 
-    def __init__(self, params: params_mod.Params, point: str = "cabin_imu"):
-        lin = linearize(CarModel(params, "twin"))
+    def __init__(self, params: params_mod.Params, point: str = "cabin_imu",
+                 sledge_free: bool = False):
+        model = CarModel(params, "twin")
+        U0 = None
+        if sledge_free:  # the sledge at its static pose on the guide rollers
+            U0 = model.inputs(sledge_q=sledge_static_pose(params))
+        lin = linearize(model, U0)
         self.params = params
+        self.sledge_free = sledge_free
         self.M, self.K_g, self.B = lin.M, lin.K_gravity, lin.B
         self.C_q, self.C_qd, self.C_qdd = lin.output_second_order(point)
         self.G_s, self.E_s = lin.sledge_second_order(point)
@@ -192,6 +205,12 @@ class ResponseModel:
                        key=lambda ao: dom[ao[1], ao[0] - 1])
             picks.append(best)
         return picks
+
+
+def sledge_static_pose(params: params_mod.Params) -> np.ndarray:
+    """The free sledge's six coordinates (m, rad) at rest under gravity on its guide
+    rollers: the 9-DOF model's static equilibrium."""
+    return CarModel(params, "free").equilibrium()[:6]
 
 
 def _eig2(M, K, D):
