@@ -46,11 +46,12 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg, optimize, stats
+from scipy import optimize, stats
 
 from twin import params as params_mod
 from twin.errors import InputError
 from twin.ident.correlation import CHANNELS, Response
+from twin.ident.intervals import covariance, interval_warnings
 from twin.ident.linearity import linearity
 from twin.ident.peaks import Peak, pick_peaks
 from twin.ident.peaks import vertex as _vertex
@@ -321,7 +322,7 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     chi2 = float(np.sum(r_all[:n_d] ** 2))
     p_total = len(theta)
     dof = n_d - p_total
-    cov, scaled = _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg)
+    cov, scaled = covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg)
     # the timebase's rate error: frequencies off by a factor 1 + e move log c by 2 e and
     # log d by e (s^2 M + s D + K at s (1 + e)); an error the data cannot show
     v = np.linalg.lstsq(A, np.array([2.0, 2.0, 2.0, 1.0, 1.0, 1.0]), rcond=None)[0]
@@ -355,7 +356,7 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     modes = [m for m in matched if m is not None]
     if len(modes) < len(matched):
         notes.append(f"{len(matched) - len(modes)} mode(s) overdamped at the fitted values")
-    notes += _warnings(out_names, values, ci, names, corr, cfg)
+    notes += interval_warnings(out_names, values, ci, names, corr, cfg)
     peaks_out = []
     for p in peaks:
         r = responses[p.response]
@@ -449,55 +450,6 @@ def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode | None]
         mac[i, :] = -1
         mac[:, j] = -1
     return out
-
-
-def _covariance(Jd, Jc, peaks, responses, w, n_d, chi2, dof, wc, cfg):
-    """Sandwich covariance of the log parameters (see module doc) and whether it was scaled."""
-    T = np.zeros((len(peaks), n_d))
-    offsets, pos = [], 0
-    for r in responses:
-        offsets.append((pos, r.G.shape))
-        pos += 2 * r.G.size
-    for row, p in enumerate(peaks):
-        r = responses[p.response]
-        start, shape = offsets[p.response]
-        idx = slice(p.index - 1, p.index + 2)
-        g3 = r.G[idx, p.channel]
-        se3 = np.sqrt(2) / w[p.response][idx, p.channel]
-        grad = _vertex_grad(r.f_hz[idx], np.log(np.abs(g3)))
-        for q, i in enumerate(range(p.index - 1, p.index + 2)):
-            flat = i * shape[1] + p.channel
-            # d log|G| / d(Re, Im) times the size of one unit of weighted residual (se/sqrt 2)
-            scale = grad[q] * se3[q] / np.sqrt(2) / abs(g3[q]) ** 2 * wc / p.sigma_hz
-            T[row, start + flat] = scale * g3[q].real
-            T[row, start + r.G.size + flat] = scale * g3[q].imag
-    J = np.vstack([Jd, Jc])
-    Ainv = linalg.pinvh(J.T @ J)
-    Je = Jd + T.T @ Jc
-    cov = Ainv @ (Je.T @ Je) @ Ainv
-    scaled = bool(dof > 0 and chi2 > stats.chi2.ppf(cfg["chi2_quantile"], dof))
-    if scaled:
-        cov = cov * chi2 / dof
-    return cov, scaled
-
-
-def _warnings(out_names, values, ci, names, corr, cfg) -> list[str]:
-    notes = []
-    for nm in out_names:
-        lo, hi = ci[nm]
-        if not (values[nm] > 0 and np.isfinite(lo) and np.isfinite(hi)):
-            notes.append(f"{nm} not identified: 95 % interval [{lo:.3g}, {hi:.3g}]")
-            continue
-        half = (hi - lo) / 2 / values[nm]
-        if half > cfg["warn_rel_ci"]:
-            notes.append(f"{nm} poorly identified: 95 % interval +-{half:.0%}")
-    n = len(names)
-    for i in range(n):
-        for j in range(i + 1, n):
-            if abs(corr[i, j]) > cfg["warn_correlation"]:
-                notes.append(f"{names[i]} and {names[j]} poorly separated: correlation "
-                             f"{corr[i, j]:+.3f} (a direction in between is poorly identified)")
-    return notes
 
 
 def _verify_gravity(params, c, d, model: ResponseModel) -> list[str]:
