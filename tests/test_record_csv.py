@@ -100,3 +100,24 @@ def test_bad_csv_exit_2_one_line(tmp_path, content, match):
                         str(tmp_path / "r.mcap")], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1 and match in r.stderr, r.stderr
+
+
+def test_long_recordings_keep_a_regular_time(tmp_path):
+    """Past 1000 s ten digits leave 1 us of a 1 ms step: the writer keeps every digit of
+    t, and a file made elsewhere with time printed to 1 us (steps of 1.000 and 1.001 ms
+    on one regular grid) still reads as regular; a real gap does not."""
+    from twin.errors import InputError
+    from twin.interchange import read_csv, sampling_rate, write_csv
+
+    t = 1000.0 + np.arange(3000) * 0.00100002          # a sensor clock 20 ppm fast
+    path = write_csv(tmp_path / "long.csv", {"t": t, "f1": np.zeros(3000)})
+    back = read_csv(path).columns["t"]
+    assert np.array_equal(back, t)
+    assert sampling_rate(back, "long") == pytest.approx(1 / 0.00100002, rel=1e-9)
+    printed = np.round(t, 6)
+    assert np.ptp(np.diff(printed)) > 0.9e-6            # uneven steps, as printed
+    assert sampling_rate(printed, "printed") == pytest.approx(1 / 0.00100002, rel=1e-6)
+    gap = printed.copy()
+    gap[1500:] += 0.0005
+    with pytest.raises(InputError, match="irregular time"):
+        sampling_rate(gap, "gap")

@@ -141,7 +141,8 @@ def check_time_increasing(t: np.ndarray, where: str, first_line: int = 0) -> Non
 def sampling_rate(t: np.ndarray, where: str, rtol: float = 1e-3) -> float:
     """The sampling rate of a regularly sampled time vector, in Hz.
 
-    Raises :class:`InputError` if the steps vary by more than ``rtol`` of their median,
+    Raises :class:`InputError` if the steps vary by more than ``rtol`` of their median
+    and the times leave the regular grid from the first to the last by more than that,
     saying where the worst step is; resampling is the caller's decision, never silent.
     """
     check_time_increasing(t, where)
@@ -150,6 +151,11 @@ def sampling_rate(t: np.ndarray, where: str, rtol: float = 1e-3) -> float:
     dev = np.abs(dt - median)
     k = int(np.argmax(dev))
     if dev[k] > rtol * median:
+        # time printed with few digits (1000.192003 s: 1 us) makes single steps uneven
+        # that lie on one regular grid: regular, at the grid's rate
+        grid = t[0] + np.arange(len(t)) * (t[-1] - t[0]) / (len(t) - 1)
+        if np.max(np.abs(t - grid)) <= rtol * median:
+            return (len(t) - 1) / float(t[-1] - t[0])
         raise InputError(
             f"{where}: irregular time: step at sample {k + 1} is {dt[k]:.6g} s, median step "
             f"{median:.6g} s ({int((dev > rtol * median).sum())} irregular step(s)); "
@@ -169,6 +175,7 @@ def write_csv(path: str | Path, columns: dict[str, np.ndarray], precision: int =
             raise InputError(f"write_csv: column {c!r} has {len(columns[c])} rows, 't' has {n}")
     data = np.column_stack([np.asarray(columns[c], dtype=float) for c in names])
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="",
-               fmt=f"%.{precision}g")
+    # time with every digit a double has: at 1000 s, 10 digits leave 1 us of a 1 ms step
+    fmt = ["%.17g"] + [f"%.{precision}g"] * (len(names) - 1)
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=fmt)
     return path
