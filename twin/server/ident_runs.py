@@ -1131,7 +1131,10 @@ class IdentRunManager:
                 continue  # (not measured: cannot happen for an entry checked)
             u = forces[a - 1][start:stop]
             amp = float(np.sqrt(2) * np.std(u))
-            windows.append(Window(a, st.f_hz, start, st.n_periods, stop, amp))
+            # one experiment per actuator: the run plays one plan at one amplitude, and a
+            # step played again after a disturbance belongs to it, not to a new sweep
+            windows.append(Window(a, st.f_hz, start, st.n_periods, stop, amp,
+                                  experiment=a - 1))
         windows.sort(key=lambda w: w.start)
         run.note(windows=[{"actuator": w.actuator, "f_hz": w.f_hz, "start_s":
                            round(w.start / fs, 3), "n_periods": w.n_periods,
