@@ -85,6 +85,27 @@ def test_paper_case_locates_by_experiment_step_and_condition(paper_result):
     assert np.std(m - f) < 0.5 * np.std(m - t)
 
 
+def test_dropped_batches_are_filled_and_the_verdict_holds(paper_case, paper_result, params):
+    """Batches lost on the bus (10 ms each, at random places) are put back and the
+    settling after each is left out of the score: the paper's verdict stands."""
+    from twin.record.csv_io import aligned_columns
+
+    cols = aligned_columns(paper_case).columns
+    n = len(cols["t"])
+    rng = np.random.default_rng(12)
+    keep = np.ones(n, dtype=bool)
+    for k in rng.choice(np.arange(10, n // 10 - 1), size=3, replace=False):
+        keep[10 * k:10 * k + 10] = False
+    r = diagnose(from_columns({c: v[keep] for c, v in cols.items()}, "dropped"),
+                 params).to_dict()
+    assert r["filled"]["gaps"] == 3 and r["filled"]["samples"] == 30, r["filled"]
+    assert 0 < r["filled"]["left_out_s"] <= 3 * (load_settings()["analysis"]["settle_s"] + 0.01)
+    assert r["verdict"] == paper_result["verdict"], r["description"]
+    f, f0 = (x["found_params"]["structural_mode"]["f_hz"] for x in (r, paper_result))
+    assert abs(f - f0) / f0 < 0.005
+    assert paper_result["filled"] == {"gaps": 0, "samples": 0, "left_out_s": 0.0}
+
+
 def test_cli_json_on_csv_and_mcap_agree(paper_case, tmp_path):
     csv = tmp_path / "fig6.csv"
     export = twin_cli("recording", "export", str(paper_case), str(csv))

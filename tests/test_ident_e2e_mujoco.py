@@ -123,6 +123,7 @@ def test_identify_adopt_and_close_the_gap_on_the_mujoco_plant(tmp_path):
         r = served.client.post("/api/gap", json={"recording": "after-adopt.mcap"})
         assert r.status_code == 200, r.text
         gap = r.json()
+        print(f"recording: dropped {stop.json()['dropped']}, filled {gap['filled']}")
         print(f"gap diagnosis of {gap['duration_s']:.0f} s recorded with version "
               f"{gap['server']['params_version']} in force: verdict {gap['verdict']}, "
               f"{gap['description']!r}; {time.monotonic() - t0:.0f} s wall in all")

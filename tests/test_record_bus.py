@@ -49,6 +49,8 @@ sent, t_start, k = [], time.perf_counter(), 0
 while k * 0.01 < duration_s:
     time.sleep(max(0.0, t_start + k * 0.01 - time.perf_counter()))
     for key, p in pubs.items():
+        if k == 40 and key.endswith("imu/sledge"):
+            p.seq += 2  # two batches lost upstream: the recorder must count them
         data = rng.normal(size=(10, len(p.kind.channels)))
         sent.append((key, p.publish(1_000_000 + k * 10_000_000, 1_000_000, data), True))
     if k == 20:
@@ -108,7 +110,9 @@ def test_recorder_writes_every_valid_batch_byte_identical(tmp_path):
     valid = [(k, p) for k, p, ok in sent if ok]
     assert summary["stopped_by"] == "signal"
     assert summary["messages"] == {k: 100 for k in STREAMS}
-    assert summary["dropped"] == {f"{CAR}/imu/cabin": {"not recorded: truncated": 1}}
+    assert summary["dropped"] == {f"{CAR}/imu/cabin": {"not recorded: truncated": 1},
+                                  f"{CAR}/imu/sledge":
+                                  {"missing before recording (sequence gap)": 2}}
     got = mcap_io.read_recording(out)
     assert not got.recovered
     recorded = [(m.key, m.data) for m in got.messages]

@@ -121,3 +121,28 @@ def test_long_recordings_keep_a_regular_time(tmp_path):
     gap[1500:] += 0.0005
     with pytest.raises(InputError, match="irregular time"):
         sampling_rate(gap, "gap")
+
+
+def test_short_gaps_filled_and_marked_longer_ones_refused():
+    """Dropped batches leave whole multiples of the step: put back by interpolation
+    and marked; a gap past the limit, or a step that is no whole multiple, is not."""
+    from twin.errors import InputError
+    from twin.interchange import fill_short_gaps, sampling_rate
+
+    t = 5.0 + np.arange(2000) * 0.001
+    ramp = 3.0 * t - 1.0
+    keep = np.ones(2000, dtype=bool)
+    keep[300:310] = keep[1200:1250] = False                  # one batch, then five
+    cols = {"t": t[keep], "f1": ramp[keep]}
+    out = fill_short_gaps(cols, "rec", max_gap_s=0.05)
+    assert out.count == 2 and out.filled.sum() == 60
+    assert np.array_equal(out.filled, ~keep)
+    assert np.allclose(out.columns["t"], t, atol=1e-12)
+    assert np.allclose(out.columns["f1"], ramp, atol=1e-9)
+    assert sampling_rate(out.columns["t"], "rec") == pytest.approx(1000.0, rel=1e-9)
+    short = fill_short_gaps(cols, "rec", max_gap_s=0.02)     # the 50-sample gap stays
+    assert short.count == 1
+    with pytest.raises(InputError, match="irregular time"):
+        sampling_rate(short.columns["t"], "rec")
+    odd = {"t": np.concatenate([t[:500], t[500:] + 0.0005]), "f1": ramp}
+    assert fill_short_gaps(odd, "odd", max_gap_s=0.05).count == 0

@@ -163,6 +163,51 @@ def sampling_rate(t: np.ndarray, where: str, rtol: float = 1e-3) -> float:
     return 1.0 / median
 
 
+@dataclass
+class FilledGaps:
+    """Samples a recording lost (whole batches dropped on the way) and got back by
+    linear interpolation onto its regular grid."""
+
+    columns: dict[str, np.ndarray]  # the columns on the regular grid, ``t`` included
+    filled: np.ndarray  # (n,) bool: True where a sample was interpolated
+
+    @property
+    def count(self) -> int:
+        """The number of gaps filled."""
+        f = self.filled.astype(np.int8)
+        return int((np.diff(f, prepend=0) == 1).sum())
+
+
+def fill_short_gaps(columns: dict[str, np.ndarray], where: str, max_gap_s: float,
+                    rtol: float = 1e-3) -> FilledGaps:
+    """Put back the samples of short gaps in a regularly sampled recording.
+
+    A step of ``k`` times the median step (``k >= 2`` within ``rtol``) is ``k - 1``
+    missing samples, the way a dropped batch leaves it; gaps of at most ``max_gap_s``
+    are filled by linear interpolation of every column and marked in ``filled``, so a
+    caller can leave them out of what it scores. Longer gaps and steps that are no
+    whole multiple stay as they are, for :func:`sampling_rate` to refuse.
+    """
+    t = np.asarray(columns["t"], float)
+    check_time_increasing(t, where)
+    if len(t) < 3:
+        return FilledGaps(dict(columns), np.zeros(len(t), dtype=bool))
+    dt = np.diff(t)
+    median = float(np.median(dt))
+    steps = np.rint(dt / median)
+    whole = np.abs(dt - steps * median) <= rtol * median * np.maximum(steps, 1)
+    gap = whole & (steps >= 2) & ((steps - 1) * median <= max_gap_s + rtol * median)
+    if not gap.any():
+        return FilledGaps(dict(columns), np.zeros(len(t), dtype=bool))
+    index = np.concatenate([[0], np.cumsum(np.where(gap, steps, 1))]).astype(np.int64)
+    grid = np.arange(index[-1] + 1)
+    filled = np.ones(len(grid), dtype=bool)
+    filled[index] = False
+    out = {name: np.interp(grid, index, np.asarray(col, float))
+           for name, col in columns.items()}
+    return FilledGaps(out, filled)
+
+
 def write_csv(path: str | Path, columns: dict[str, np.ndarray], precision: int = 10) -> Path:
     """Write columns (``t`` first) as an interchange CSV file."""
     path = Path(path)

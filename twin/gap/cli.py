@@ -84,7 +84,12 @@ def format_report(r: dict) -> str:
     lines = [f"{r['source']}: {r['duration_s']:.1f} s at {r['fs_hz']:.0f} Hz",
              f"verdict: {r['verdict']}", f"  {r['description']}",
              f"gap (noise-weighted NRMSE): {r['gap']['before']:.4f} -> {r['gap']['after']:.4f}"
-             f"  (noise floor {r['noise_floor']:.4f})", "where:"]
+             f"  (noise floor {r['noise_floor']:.4f})"]
+    filled = r.get("filled") or {}
+    if filled.get("gaps"):
+        lines.append(f"filled {filled['gaps']} gap(s) of {filled['samples']} lost sample(s) "
+                     f"by interpolation; {filled['left_out_s']:.1f} s after them not scored")
+    lines.append("where:")
     for w in r["where"]:
         lines.append(f"  {w['axis']:3s} {w['f_lo_hz']:7.2f}-{w['f_hi_hz']:7.2f} Hz  "
                      f"{100 * w['share']:5.1f} %")

@@ -15,6 +15,7 @@ import numpy as np
 
 from twin import interchange
 from twin.errors import InputError
+from twin.gap.settings import load_settings
 
 IMU = interchange.IMU_COLUMNS
 REQUIRED = ("f1", "f2", *(f"cabin_{c}" for c in IMU), *(f"sledge_{c}" for c in IMU))
@@ -38,6 +39,11 @@ class GapData:
     travel: np.ndarray
     source: str = "<memory>"
     car: str | None = None
+    filled: np.ndarray | None = None  # (n,) bool: samples put back into short gaps
+
+    def __post_init__(self) -> None:
+        if self.filled is None:
+            self.filled = np.zeros(len(self.t_s), dtype=bool)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -49,19 +55,24 @@ class GapData:
     def slice(self, start: int, stop: int) -> GapData:
         sl = slice(start, stop)
         return GapData(self.t_s[sl], self.fs_hz, self.cabin[sl], self.sledge[sl],
-                       self.forces_N[sl], self.travel[sl], self.source, self.car)
+                       self.forces_N[sl], self.travel[sl], self.source, self.car,
+                       self.filled[sl])
 
 
-def from_columns(columns: dict[str, np.ndarray], source: str, car: str | None = None
-                 ) -> GapData:
+def from_columns(columns: dict[str, np.ndarray], source: str, car: str | None = None,
+                 max_gap_s: float | None = None) -> GapData:
     """GapData from interchange columns; travel columns may be missing (a car at rest),
-    the acceleration is then the speed's derivative."""
+    the acceleration is then the speed's derivative. Gaps of up to ``max_gap_s``
+    (default ``[analysis] max_fill_gap_s``: dropped batches) are filled and marked."""
     missing = [c for c in ("t", *REQUIRED) if c not in columns]
     if missing:
         raise InputError(f"{source}: the gap diagnosis needs column(s) "
                          f"{', '.join(missing)} (the twin's inputs and the cabin IMU)")
+    if max_gap_s is None:
+        max_gap_s = load_settings()["analysis"]["max_fill_gap_s"]
+    regular = interchange.fill_short_gaps(columns, source, max_gap_s)
+    columns = regular.columns
     t = np.asarray(columns["t"], float)
-    interchange.check_time_increasing(t, source)
     fs = interchange.sampling_rate(t, source)
     n = len(t)
     zeros = np.zeros(n)
@@ -74,7 +85,7 @@ def from_columns(columns: dict[str, np.ndarray], source: str, car: str | None = 
 
     data = GapData(t, fs, block("cabin"), block("sledge"),
                    np.column_stack([columns["f1"], columns["f2"]]).astype(float),
-                   np.column_stack([s, v, a]), source, car)
+                   np.column_stack([s, v, a]), source, car, regular.filled)
     for name in ("cabin", "sledge", "forces_N", "travel"):
         if not np.isfinite(getattr(data, name)).all():
             raise InputError(f"{source}: non-finite values in {name}")

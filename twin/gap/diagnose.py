@@ -224,6 +224,7 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
     return {
         "schema": SCHEMA, "source": prob.data.source, "car": prob.data.car,
         "duration_s": prob.data.duration_s, "fs_hz": prob.fs_hz,
+        "filled": _filled(prob),
         "verdict": verdict, "found": [r.effect for r in found],
         "found_params": {r.effect: r.fit.params for r in found},
         "description": description,
@@ -244,6 +245,14 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
                   "excess": "residual energy over the noise floor's, minus 1",
                   "map.excess": "excess power over the axis's floor in the analysis band"},
     }
+
+
+def _filled(prob: Problem) -> dict:
+    """The short gaps put back in the recording, and what their settling cost."""
+    filled = prob.data.filled
+    runs = int((np.diff(filled.astype(np.int8), prepend=0) == 1).sum())
+    return {"gaps": runs, "samples": int(filled.sum()),
+            "left_out_s": float(prob.left_out.sum() / prob.fs_hz)}
 
 
 def _ranked_dict(prob: Problem, r: Ranked) -> dict:

@@ -52,6 +52,15 @@ class Excess:
         return float(np.sqrt(len(self.energy) / self.signal.sum()))
 
 
+def after_filled(filled: np.ndarray, settle: int) -> np.ndarray:
+    """Samples from each run of ``filled`` samples to ``settle`` samples past its end."""
+    out = np.zeros(len(filled), dtype=bool)
+    edges = np.diff(filled.astype(np.int8), prepend=0, append=0)
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+        out[a:b + settle] = True
+    return out
+
+
 class Problem:
     """The diagnosis's working set for one recording (see the module docstring)."""
 
@@ -89,8 +98,11 @@ class Problem:
         self._noise(data, params, settings)
         self.segments: list[Segment] = find_segments(data.slice(0, self.n),
                                                      settings["segments"])
-        self.folds = held_out_groups(self.segments, self.n, self.start,
-                                     settings["ranking"]["folds"])
+        # a filled gap's interpolated inputs leave the twin wrong for a settle time
+        self.left_out = after_filled(data.filled[:self.n], self.start)
+        self.folds = [m & ~self.left_out for m in
+                      held_out_groups(self.segments, self.n, self.start,
+                                      settings["ranking"]["folds"])]
         self.scored = np.zeros(self.n, dtype=bool)
         for m in self.folds:
             self.scored |= m

@@ -12,7 +12,7 @@ from twin.tomlconfig import read_toml, validate_sections
 
 SCHEMA: dict[str, dict[str, type]] = {
     "analysis": {"f_lo_hz": float, "f_hi_hz": float, "filter_order": int, "settle_s": float,
-                 "decimate": int, "bands_per_octave": int},
+                 "decimate": int, "bands_per_octave": int, "max_fill_gap_s": float},
     "noise": {"white_band_lo_hz": float, "white_band_hi_hz": float, "simulate_s": float,
               "nperseg": int, "seed": int},
     "segments": {"standstill_speed_m_s": float, "min_force_N": float, "window_s": float,
@@ -26,7 +26,8 @@ SCHEMA: dict[str, dict[str, type]] = {
             "mode_grid_step": float, "friction_w_rad_s": float},
     "report": {"where_cells": int, "signal_points": int, "signal_window_s": float},
 }
-NON_NEGATIVE = frozenset({("noise", "seed"), ("analysis", "settle_s")})
+NON_NEGATIVE = frozenset({("noise", "seed"), ("analysis", "settle_s"),
+                          ("analysis", "max_fill_gap_s")})
 
 
 def default_path() -> Path:

@@ -66,6 +66,7 @@ class Recorder:
         import zenoh
         self.writer = writer
         self.drops = DropLog()
+        self._last_seq: dict[str, int] = {}
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._exprs = [zenoh.KeyExpr(k) for k in keys]
         self._subs = []
@@ -107,7 +108,18 @@ class Recorder:
         except wire.WireError as exc:
             self.drops.add(key, "not recorded: " + _reason(str(exc)), str(exc))
             return
+        self._count_missing(key, batch.seq)
         self.writer.add(key, payload, batch, encoding)
+
+    def _count_missing(self, key: str, seq: int) -> None:
+        """Batches lost before they reached the recorder: a gap in the sequence numbers
+        (a jump back is a publisher that started again, not a loss)."""
+        last = self._last_seq.get(key)
+        self._last_seq[key] = seq
+        gap = (seq - last - 1) & 0xFFFFFFFF if last is not None else 0
+        if 0 < gap < 1 << 31:
+            self.drops.add(key, "missing before recording (sequence gap)",
+                           f"{gap} batch(es) before seq {seq}", n=gap)
 
     def stop(self) -> None:
         """Undeclare the subscribers, write what is queued and finish the file."""
