@@ -56,6 +56,21 @@ _PASSIVE: dict[int, object] = {}
 _CHAINED: list = []  # the callback that was installed before ours, if any
 
 
+def substep_weights(substeps: int) -> np.ndarray:
+    """(substeps, 4): the force held over each substep from the last four samples
+    (oldest first): the cubic through them at the substep's midpoint minus h^2/24 of
+    its second derivative, h the substep in samples (a hold of u over h has the
+    fundamental of u(1 + (h d/dt)^2 / 24); see :meth:`MujocoPlant._step_sample`)."""
+    nodes = np.array([-3.0, -2.0, -1.0, 0.0])  # the interval integrated is (-1, 0]
+    h = 1.0 / substeps
+    out = np.empty((substeps, 4))
+    for i in range(4):
+        cubic = np.polyfit(nodes, np.eye(4)[i], 3)
+        mid = -1.0 + (np.arange(substeps) + 0.5) * h
+        out[:, i] = np.polyval(cubic, mid) - h * h / 24 * np.polyval(np.polyder(cubic, 2), mid)
+    return out
+
+
 def _dispatch_passive(m, d) -> None:
     handler = _PASSIVE.get(m._address)
     if handler is not None:
@@ -150,7 +165,8 @@ class MujocoPlant(PlantParts):
         self.k = 0  # samples done
         self.equilibrium_residual = self.settle()
         self._u = np.zeros(2)      # force input of the last sample (ctrl), N
-        self._u_before = self._u   # and of the one before it
+        self._u_hist = np.zeros((4, 2))  # ... and of the three before it, oldest first
+        self._weights = substep_weights(self.substeps)
         self._acc = 0.0            # travel acceleration of the last sample, m/s^2
         self._rail_f = np.zeros(self.model.nv)  # rail generalized force, last sample
         self._rail_key = None      # the roller forces it was made of, N
@@ -228,23 +244,26 @@ class MujocoPlant(PlantParts):
     def _step_sample(self, u, acc, rail_f) -> None:
         """Integrate from the last sample to this one.
 
-        The forces are interpolated by the parabola through this sample and the two
-        before it: a linear hold would lower the fundamental of a sampled sine by
-        sinc^2(f / fs) (4e-4 at 11 Hz and 1 kHz), an error the tower's continuous
-        forces do not have and that biases an identification by many standard errors;
-        the parabola at most (2 pi f / fs)^3 / 16, 2e-5 there. Travel acceleration and
-        rail forces are smooth and small: held linearly.
+        MuJoCo holds a force over each substep; it gets the value of the cubic through
+        this sample and the three before it at the substep's midpoint, less h^2/24 of
+        the cubic's second derivative there (:func:`substep_weights`), so that the held
+        force has the samples' own fundamental: the tower's forces are continuous, and
+        a plain midpoint hold would lower a sampled sine by (2 pi f h)^2 / 24 and a
+        parabola lag it by (2 pi f / fs)^3 / 12 (1e-4 and 5e-5 at 16 Hz, 1 kHz and two
+        substeps), errors that bias an identification by more than its standard errors;
+        this scheme leaves 3e-6 and 3e-7 there. Travel acceleration and rail forces are
+        smooth and small: held linearly.
         """
         mj, m, d = self._mj, self.model, self.data
-        u0, a0, r0, um = self._u, self._acc, self._rail_f, self._u_before
+        a0, r0 = self._acc, self._rail_f
+        self._u_hist = np.vstack([self._u_hist[1:], u])
+        forces = self._weights @ self._u_hist  # (substeps, 2)
         n = self.substeps
         for s in range(n):
-            w = (s + 0.5) / n  # the midpoint of each substep: no half-substep delay
-            uw = 0.5 * w * (w - 1) * um + (1 - w * w) * u0 + 0.5 * w * (w + 1) * u
-            self._set_inputs(uw, a0 + w * (acc - a0), r0 + w * (rail_f - r0))
+            w = (s + 0.5) / n
+            self._set_inputs(forces[s], a0 + w * (acc - a0), r0 + w * (rail_f - r0))
             mj.mj_step(m, d)
         self._forward(u, acc, rail_f)
-        self._u_before = u0
         self._u, self._acc, self._rail_f = u.copy(), acc, rail_f
 
     def advance(self, f_cmd: np.ndarray) -> SensorBlock:
