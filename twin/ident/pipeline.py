@@ -52,12 +52,10 @@ def fit_and_judge(responses, params: params_mod.Params, cfg: dict, tied: str | N
         [adopt]: chi2/dof, interval widths, modes within their search bands).
     """
     from twin.ident.fit import fit
-    from twin.ident.usability import judge, start_modes_hz
+    from twin.ident.usability import verdict
 
     result = fit(responses, params, cfg["fit"], tied=tied)
-    verdict = judge(result.to_dict(), start_modes_hz(params), cfg["adopt"],
-                    cfg["fit"]["peak_search_rel"])
-    return result, verdict
+    return result, verdict(result.to_dict(), params, cfg)
 
 
 def identify_file(path: str | Path, params: params_mod.Params | None = None,

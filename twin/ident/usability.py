@@ -66,6 +66,12 @@ def judge(fit: dict, start_modes_hz: list[float], adopt_cfg: dict,
     return {"usable": not reasons, "reasons": reasons}
 
 
+def verdict(fit: dict, params, cfg: dict) -> dict:
+    """:func:`judge` of a fit (its ``to_dict()``) against the starting set ``params``, by
+    the rules of an identification config ``cfg`` (``[adopt]``, ``[fit]``)."""
+    return judge(fit, start_modes_hz(params), cfg["adopt"], cfg["fit"]["peak_search_rel"])
+
+
 def start_modes_hz(params) -> list[float]:
     """The starting set's natural frequencies: its own linearization, the one the fit
     starts from."""

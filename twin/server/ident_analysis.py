@@ -95,11 +95,3 @@ def recording_sledge(columns: dict) -> np.ndarray | None:
         return None
     S = np.column_stack([np.asarray(columns[c], float) for c in SLEDGE_COLUMNS])
     return S if np.isfinite(S).all() else None
-
-
-def verdict(fit_dict: dict, params, ident_cfg: dict) -> dict:
-    """:func:`twin.ident.usability.judge` against the starting set ``params``."""
-    from twin.ident.usability import judge, start_modes_hz
-
-    return judge(fit_dict, start_modes_hz(params), ident_cfg["adopt"],
-                 ident_cfg["fit"]["peak_search_rel"])

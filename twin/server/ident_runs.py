@@ -175,6 +175,7 @@ from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
 from twin.errors import InputError
+from twin.ident.usability import verdict as usability_verdict
 from twin.jsonsafe import json_safe
 from twin.server.timestamps import utc_iso
 
@@ -673,7 +674,7 @@ class IdentRunManager:
                          D_KEY: [float(v) for v in result.d]}
         run.warnings = run.warnings + list(result.warnings)
         fit_dict = json_safe(result.to_dict())
-        judged = ident_analysis.verdict(fit_dict, params, self.ident_cfg)
+        judged = usability_verdict(fit_dict, params, self.ident_cfg)
         run.result = json_safe({
             "responses": [r.to_dict() for r in responses], "fit": fit_dict,
             "fitted": fitted, "adoptable_values": copy.deepcopy(run.adoptable),
