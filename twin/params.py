@@ -6,6 +6,14 @@ give, each marked "chosen"). Loading checks every key against :data:`SCHEMA` (kn
 only, types, units in the key names, positive masses and stiffnesses, positive definite
 inertias) and raises :class:`~twin.errors.InputError` naming the file and the key.
 
+A well-formed set is not yet one the twin can use: :func:`check_admissible` (the one
+check of every entry point: :func:`load`, so every ``--params``, ``PUT /api/params`` and
+an adopted identification result) adds the per-key bounds of
+``config/params_bounds.toml`` (:func:`load_bounds`, :func:`check_bounds`), then what the
+model says of the set (:mod:`twin.params_admissible`). :meth:`Params.replace` and
+:func:`from_tree` check the form only: model experiments (twice the gravity, no damping)
+and the identification's trial sets go through them.
+
 The loaded :class:`Params` holds the raw values and the derived points of the mechanism
 (model.md, "Points"), so no part of the code retypes a number from Table 1.
 """
@@ -14,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import fnmatch
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -196,6 +205,103 @@ def _check_inertia(where: str, key: str, diag: list[float]) -> None:
                       f"inequality by {excess:.3g} kg m^2 (a rounding; accepted)", stacklevel=3)
 
 
+BOUNDS_SCHEMA_NAME = "multi-twin.params-bounds.v1"
+BOUND_LIMITS = ("min", "max", "abs_max")
+
+
+def bounds_path() -> Path:
+    return config_dir() / "params_bounds.toml"
+
+
+def _bounded(spec: Spec) -> bool:
+    """Keys that need a bound: every number but the +-1 signs."""
+    return spec.kind in ("float", "vec3", "points") or (spec.kind == "int" and spec.positive)
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """``config/params_bounds.toml``: the per-key bounds (``per_key[key]``: the limits and
+    the entry they come from) and the model's sections (``section[name][key]``)."""
+
+    path: str
+    per_key: dict[str, tuple[str, dict[str, float]]]
+    section: dict[str, dict[str, float]]
+
+
+def load_bounds(path: str | Path | None = None) -> Bounds:
+    """Read the bounds file and check it covers every numeric key of :data:`SCHEMA`
+    exactly once (an exact key wins over a pattern), so no key goes unbounded."""
+    from twin.tomlconfig import validate_sections
+
+    path = Path(path) if path is not None else bounds_path()
+    try:  # named relative to the project in messages (the API shows them)
+        where = str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        where = str(path)
+    raw = read_toml(path)
+    if raw.get("schema") != BOUNDS_SCHEMA_NAME:
+        raise InputError(f"{where}: key 'schema': expected {BOUNDS_SCHEMA_NAME!r}")
+    entries = raw.get("bounds")
+    if not isinstance(entries, dict) or not entries:
+        raise InputError(f"{where}: missing section [bounds]")
+    for pattern, limits in entries.items():
+        if (not isinstance(limits, dict) or not limits or set(limits) - set(BOUND_LIMITS)
+                or not all(map(_is_number, limits.values()))
+                or limits.get("min", -np.inf) > limits.get("max", np.inf)):
+            raise InputError(f"{where}: bound '{pattern}': give finite min <= max and/or "
+                             f"abs_max (got {limits!r})")
+        if not any(fnmatch.fnmatchcase(k, pattern) for k in SCHEMA):
+            raise InputError(f"{where}: bound '{pattern}' matches no parameter key")
+    per_key = {}
+    for key in (k for k, spec in SCHEMA.items() if _bounded(spec)):
+        hits = [key] if key in entries else [p for p in entries if fnmatch.fnmatchcase(key, p)]
+        if len(hits) != 1:
+            raise InputError(f"{where}: key '{key}' is matched by {len(hits)} bounds "
+                             f"({', '.join(hits) or 'none'}): give exactly one")
+        per_key[key] = (hits[0], {k: float(v) for k, v in entries[hits[0]].items()})
+    model = {"actuators": {"min_lateral_distance_m": float},
+             "equilibrium": {"max_static_tilt_rad": float},
+             "modes": {"f_min_hz": float, "f_max_hz": float, "zeta_min": float}}
+    section = validate_sections(raw, model, where, extra_top_level=("schema", "bounds"))
+    return Bounds(where, per_key, section)
+
+
+def _check_bound(where: str, key: str, spec: Spec, value: Any, pattern: str,
+                 limits: dict[str, float], bounds_where: str) -> None:
+    """Every component of a checked value within the key's bound; the error names the
+    key, the component, the limit and where it is set."""
+    comps = ([((), value)] if not isinstance(value, list) else
+             [((i,), v) for i, v in enumerate(value)] if spec.kind != "points" else
+             [((i, j), c) for i, p in enumerate(value) for j, c in enumerate(p)])
+    for index, v in comps:
+        broken = (("min", v < limits.get("min", -np.inf)),
+                  ("max", v > limits.get("max", np.inf)),
+                  ("abs_max", abs(v) > limits.get("abs_max", np.inf)))
+        for name, failed in broken:
+            if failed:
+                part = "".join(f"[{i}]" for i in index)
+                side = {"min": "below", "max": "above", "abs_max": "in magnitude above"}[name]
+                raise InputError(
+                    f"{where}: key '{key}'{part}: {v:g} {spec.unit} is {side} the bound "
+                    f"{name} = {limits[name]:g} {spec.unit} ('{pattern}' in {bounds_where})")
+
+
+def check_bounds(values: dict[str, Any], where: str, bounds: Bounds | None = None) -> None:
+    """The cheap first part of :func:`check_admissible`: every numeric key of a
+    validated set within its bound, before any model is built."""
+    bounds = bounds if bounds is not None else load_bounds()
+    for key, (pattern, limits) in bounds.per_key.items():
+        _check_bound(where, key, SCHEMA[key], values[key], pattern, limits, bounds.path)
+
+
+def check_admissible(params: Params, where: str | None = None):
+    """Refuse (InputError naming the key and the bound) a set the twin cannot use; see
+    :func:`twin.params_admissible.check`, which this is."""
+    from twin.params_admissible import check
+
+    return check(params, where)
+
+
 def validate(raw: dict, where: str) -> dict[str, Any]:
     """Check a parsed parameter tree; return it flat (``"section.key": value``)."""
     flat = _flatten(raw)
@@ -307,11 +413,16 @@ def derive_points(v: dict[str, Any]) -> dict[str, np.ndarray]:
 
 
 def load(path: str | Path | None = None) -> Params:
-    """Load and validate a parameter set (default: ``config/multi_rottweil.toml``)."""
+    """Load and validate a parameter set (default: ``config/multi_rottweil.toml``) and
+    refuse it unless it is admissible (:func:`check_admissible`)."""
     path = Path(path) if path is not None else default_params_path()
-    return Params(validate(read_toml(path), str(path)), str(path))
+    params = Params(validate(read_toml(path), str(path)), str(path))
+    check_admissible(params)
+    return params
 
 
 def from_tree(tree: dict, where: str = "<parameters>") -> Params:
-    """Validate a nested mapping (as parsed from TOML or JSON) into :class:`Params`."""
+    """Validate a nested mapping (as parsed from TOML or JSON) into :class:`Params`: the
+    form only, as :meth:`Params.replace` (the server's stored versions are read with it;
+    a new set is judged by :func:`check_admissible` before it is stored)."""
     return Params(validate(tree, where), where)

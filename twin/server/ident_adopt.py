@@ -27,7 +27,8 @@ def adopt(manager: IdentRunManager, store, run_id: str, force: bool = False) -> 
 
     Raises :class:`~twin.server.ident_runs.UnknownRunError`, :class:`RunConflict` (not
     done), :class:`AdoptRefused`, or :class:`~twin.errors.InputError` (the store refused
-    the set: nothing changes).
+    the set, not valid or not physically admissible, :func:`twin.params.check_admissible`,
+    even when forced: nothing changes).
     """
     run = manager.get(run_id)
     if run["status"] != "done":

@@ -84,7 +84,8 @@ class ParamsStore:
     # ---- changing ---------------------------------------------------------------------
     def update(self, values: dict, note: str) -> Version:
         """A new version: ``values`` (flat keys) over the set in force; refused
-        (InputError, nothing changes) when the result is not a valid set."""
+        (InputError, nothing changes) when the result is not a valid set or not an
+        admissible one (:func:`twin.params.check_admissible`)."""
         if not isinstance(values, dict) or not values:
             raise InputError("values: give at least one parameter key with its new value")
         base = self.params
@@ -95,6 +96,7 @@ class ParamsStore:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             new = base.replace(**values)
+        params_mod.check_admissible(new, "values")  # bounds, equilibrium, modes: 422
         changed = [k for k in values if base.values[k] != new.values[k]]
         with self.lock:
             version = self._add(new, note or "edited", changed)
