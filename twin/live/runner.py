@@ -11,6 +11,14 @@ zenoh callbacks only decode, check and queue; one worker thread does the numeric
 so a slow step never blocks the network threads. Bad messages are counted and logged
 once per key and reason (see :mod:`twin.bus.stream`); gaps and stopped sensors are
 bridged by the aligner and reported, never fatal.
+
+Each car's twin is supervised: an exception while building or stepping it (no static
+equilibrium for a new set, a bug) marks that car ``failed`` with the reason (its
+health's ``status`` and ``reason``) and its batches are set aside; the worker thread and
+the other cars go on. A new parameter set (:meth:`LiveTwin.set_params`) or
+:meth:`LiveTwin.restart` builds the car's twin again. A sensor stream whose sequence
+number jumps back (a restarted tower or emulator, whose clock starts again) restarts the
+car's twin on the new stream instead of refusing it as time running backwards.
 """
 
 from __future__ import annotations
@@ -30,10 +38,13 @@ from twin import params as params_mod
 from twin.bus import wire
 from twin.bus.keys import CarKeys, parse_sensor_key
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
+from twin.live import faults
 from twin.live.car import CarTwin
 
 log = logging.getLogger("twin.live")
 
+SEQ_MODULUS = 1 << 32  # batch sequence numbers are uint32 (twin.bus.wire) and wrap
+SEQ_RESTART = 1 << 31  # an unsigned gap this large is a jump back
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
                  "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
@@ -45,7 +56,7 @@ EXPECTED_KIND = {"cabin": "imu", "sledge": "imu", "actuator1": "actuator_state",
 @dataclass
 class CarRuntime:
     keys: CarKeys
-    twin: CarTwin
+    twin: CarTwin | None  # None: it could not be built (the car is failed)
     pub_pred: BatchPublisher
     pub_resid: BatchPublisher
     pub_health: object
@@ -56,6 +67,16 @@ class CarRuntime:
     newest_sensor_ns: int = 0
     processed_ns: int = 0
     outputs: int = 0
+    dt_ns: int = 0
+    status: str = "running"  # or "failed" (then ``reason`` says why)
+    reason: str | None = None
+    failures: int = 0
+    restarts: int = 0  # twins built again: new parameters, a restart, a restarted stream
+
+    def fail(self, exc: BaseException, where: str) -> None:
+        self.status = "failed"
+        self.reason = f"{where}: {type(exc).__name__}: {exc}"
+        self.failures += 1
 
 
 class LiveTwin:
@@ -101,14 +122,34 @@ class LiveTwin:
         if rt is None:
             imu = wire.KIND_BY_NAME["imu"]
             rt = CarRuntime(
-                car_keys, CarTwin(self.params, dt_ns, self.max_wait),
+                car_keys, None,
                 BatchPublisher(self.session, car_keys.predicted("cabin"), imu),
                 BatchPublisher(self.session, car_keys.residual("cabin"),
                                wire.KIND_BY_NAME["residual"]),
-                self.session.declare_publisher(car_keys.health))
+                self.session.declare_publisher(car_keys.health), dt_ns=dt_ns)
             self.cars[car_keys.base] = rt
+            self._build(rt, "starting its twin")
             log.info("following %s", car_keys.base)
         return rt
+
+    def _build(self, rt: CarRuntime, why: str) -> None:
+        """A fresh twin of the car on the set in force; failed (with the reason) if the
+        model cannot be built on it."""
+        try:
+            rt.twin = CarTwin(self.params, rt.dt_ns, self.max_wait)
+        except Exception as exc:
+            rt.twin = None
+            self._failed(rt, exc, why)
+            return
+        if rt.status == "failed":
+            log.warning("%s: the twin runs again (%s)", rt.keys.base, why)
+        rt.status, rt.reason = "running", None
+
+    def _failed(self, rt: CarRuntime, exc: BaseException, where: str) -> None:
+        rt.fail(exc, where)
+        log.error("%s: the twin failed (%s); the other cars go on; a new parameter set "
+                  "or POST /api/cars/%s/restart starts it again", rt.keys.base, rt.reason,
+                  rt.keys.base.removeprefix("multi/"))
 
     def _work(self) -> None:
         next_health = time.perf_counter() + self.health_period_s
@@ -118,14 +159,21 @@ class LiveTwin:
             except queue.Empty:
                 item = None
             if item is not None:
-                if callable(item):
-                    item()
-                else:
-                    self.handle(*item)
-                self.queue.task_done()
+                try:
+                    if callable(item):
+                        item()
+                    else:
+                        self.handle(*item)
+                except Exception:  # never the end of the thread that steps every car
+                    log.exception("the live twin's worker: an item failed")
+                finally:
+                    self.queue.task_done()
             now = time.perf_counter()
             if now >= next_health:
-                self.publish_health()
+                try:
+                    self.publish_health()
+                except Exception:
+                    log.exception("the live twin's health")
                 next_health = now + self.health_period_s
 
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
@@ -133,6 +181,15 @@ class LiveTwin:
         base = car_keys.base
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
+        if guard is not None and _restarted(guard, payload):
+            # the source started again (its clock with it): a new twin on the new stream
+            log.warning("%s: %s jumps back in sequence (its publisher started again): "
+                        "the twin restarts on it", base, key)
+            rt.guards.clear()
+            guard = None
+            if rt.status == "running":  # a failed car waits for a restart
+                rt.restarts += 1
+                self._build(rt, "restarting on a restarted stream")
         if guard is None:
             guard = StreamGuard(key, self.drops, wire.KIND_BY_NAME[EXPECTED_KIND[stream]])
         batch = guard.check(payload)
@@ -142,18 +199,28 @@ class LiveTwin:
             return
         rt = self._car(car_keys, batch.dt_ns)
         rt.guards[key] = guard
-        if batch.dt_ns != rt.twin.dt_ns:
+        if batch.dt_ns != rt.dt_ns:
             self.drops.add(key, "wrong rate", f"{batch.dt_ns} ns, car runs at "
-                           f"{rt.twin.dt_ns} ns")
+                           f"{rt.dt_ns} ns")
             return
+        rt.last_arrival_s = arrival_s
+        if rt.status == "failed" or rt.twin is None:
+            return  # set aside until the car's twin is started again
+        try:
+            self._step(rt, stream, key, batch, arrival_s)
+        except Exception as exc:
+            self._failed(rt, exc, "stepping")
+
+    def _step(self, rt: CarRuntime, stream: str, key: str, batch, arrival_s: float) -> None:
+        base = rt.keys.base
         try:
             rt.twin.add(stream, batch.t0_ns, batch.data)
         except OverflowError:
             self.drops.add(key, "far ahead", f"batch at {batch.t0_ns} ns beyond the buffer")
             return
         rt.newest_sensor_ns = max(rt.newest_sensor_ns, batch.t_end_ns)
-        rt.last_arrival_s = arrival_s
         while True:
+            faults.check("car_step", base)  # a no-op unless TWIN_FAULT_INJECT (tests)
             out = rt.twin.process()
             if out is None:
                 break
@@ -171,23 +238,51 @@ class LiveTwin:
         def swap():
             self.params = params
             for rt in self.cars.values():
-                rt.twin = CarTwin(params, rt.twin.dt_ns, self.max_wait)
+                rt.restarts += 1
+                self._build(rt, "the new parameter set")
         self.queue.put(swap)
+
+    def restart(self, base: str) -> threading.Event:
+        """Build the twin of car ``base`` (``multi/tower/car``) again on the set in force
+        (on the worker thread); the event is set once that is done. KeyError: no such car."""
+        rt = self.cars[base]
+        done = threading.Event()
+
+        def again():
+            try:
+                rt.restarts += 1
+                self._build(rt, "restarted on request")
+            finally:
+                done.set()
+        self.queue.put(again)
+        return done
+
+    def status(self) -> dict[str, dict]:
+        """Per car (key base): ``status`` (running | failed), ``reason`` and ``stale_s``
+        (since its last batch arrived)."""
+        now = time.perf_counter()
+        return {base: {"status": rt.status, "reason": rt.reason,
+                       "stale_s": now - rt.last_arrival_s}
+                for base, rt in list(self.cars.items())}
 
     def health(self, rt: CarRuntime) -> dict:
         lat = np.array(rt.latencies_s) if rt.latencies_s else np.zeros(1)
-        al = rt.twin.aligner
+        twin = rt.twin
+        al = twin.aligner if twin is not None else None
         return {
-            "car": rt.keys.base, "samples": rt.twin.health.samples, "outputs": rt.outputs,
+            "car": rt.keys.base, "status": rt.status, "reason": rt.reason,
+            "failures": rt.failures, "restarts": rt.restarts,
+            "samples": twin.health.samples if twin is not None else 0, "outputs": rt.outputs,
             "latency_median_s": float(np.median(lat)),
             "latency_p99_s": float(np.quantile(lat, 0.99)),
             "lag_s": (rt.newest_sensor_ns - rt.processed_ns) * 1e-9,
             "stale_s": time.perf_counter() - rt.last_arrival_s,
-            "bridged_samples": dict(al.bridged), "late_batches": al.late,
-            "missing_batches": {k: g.missing_batches for k, g in rt.guards.items()},
+            "bridged_samples": dict(al.bridged) if al is not None else {},
+            "late_batches": al.late if al is not None else 0,
+            "missing_batches": {k: g.missing_batches for k, g in list(rt.guards.items())},
             "drops": {k: v for k, v in self.drops.as_dict().items()
                       if k.startswith(rt.keys.base)},
-            "resets": rt.twin.health.resets,
+            "resets": twin.health.resets if twin is not None else 0,
         }
 
     def publish_health(self) -> None:
@@ -204,3 +299,14 @@ class LiveTwin:
             time.sleep(0.01)
         self.stop_event.set()
         self.worker.join(timeout=2)
+
+
+def _restarted(guard: StreamGuard, payload: bytes) -> bool:
+    """Whether ``payload``'s sequence number jumps back from the last one ``guard`` took
+    (by 2**31 or more in unsigned arithmetic, so a wrap of the 32-bit counter is not a
+    jump; the same number again is a duplicate, for the guard): its publisher started
+    again, and a session that reconnected late may see it first at any number."""
+    if guard.last_seq is None or len(payload) < wire.HEADER_SIZE:
+        return False
+    seq = wire.HEADER.unpack_from(payload, 0)[5]
+    return seq != guard.last_seq and (seq - guard.last_seq - 1) % SEQ_MODULUS >= SEQ_RESTART

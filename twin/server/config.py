@@ -14,6 +14,9 @@ SCHEMA: dict[str, dict[str, type]] = {
              "stream_period_s": float},
     "storage": {"data_dir": str},
     "embedded": {"emulator": bool, "scenario": str, "emulator_speed": float},
+    "supervision": {"emulator_restart_initial_s": float, "emulator_restart_max_s": float,
+                    "emulator_restart_reset_s": float, "car_restart_wait_s": float,
+                    "car_stale_s": float},
     "scene": {},
 }
 

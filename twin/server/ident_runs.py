@@ -474,18 +474,23 @@ class IdentRunManager:
         Where stored recordings live (``recording`` names a file in it).
     cfg : dict or None
         Run settings over :data:`DEFAULTS` (see the module docstring).
+    store : twin.server.run_store.RunStore or None
+        Where finished runs are kept over a restart (None: in memory only).
     """
 
     def __init__(self, session, params_provider, ident_cfg: dict,
-                 recordings_dir: str | Path | None, cfg: dict | None = None):
+                 recordings_dir: str | Path | None, cfg: dict | None = None, store=None):
         self.session = session
         self.params_provider = params_provider
         self.ident_cfg = copy.deepcopy(ident_cfg)
         self.recordings_dir = Path(recordings_dir) if recordings_dir is not None else None
         self.settings = run_settings(cfg)
         self._runs: dict[str, Run] = {}
+        self.store = store
+        kept = store.load() if store is not None else []
+        self._runs.update((r.id, r) for r in kept)
         self._lock = threading.Lock()
-        self._ids = itertools.count(1)
+        self._ids = itertools.count(store.next_number(kept) if store is not None else 1)
         self._closed = False
 
     # -- the API -------------------------------------------------------------------------
@@ -570,6 +575,8 @@ class IdentRunManager:
         be adopted again after another set was activated)."""
         run = self._run(run_id)
         run.note(adopted=run.info.get("adopted", []) + [dict(record)])
+        if self.store is not None:
+            self.store.save(run)
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Abort the runs still at work and wait for their threads (at most ``timeout_s``)."""
@@ -593,6 +600,8 @@ class IdentRunManager:
         excess = len(self._runs) - self.settings["max_runs_kept"]
         for r in done[:max(excess, 0)]:
             del self._runs[r.id]
+            if self.store is not None:
+                self.store.delete(r.id)
 
     def _work(self, run: Run, target, params) -> None:
         t0 = time.monotonic()
@@ -613,6 +622,8 @@ class IdentRunManager:
             run.finish("failed", f"internal error: {type(exc).__name__}: {exc}")
         finally:
             run.note(wall_s=round(time.monotonic() - t0, 3))
+            if self.store is not None:  # kept over a restart of the server
+                self.store.save(run)
 
     def _publish_abort(self, run: Run) -> None:
         keys = CarKeys(*run.request.car.split("/"))

@@ -4,12 +4,17 @@ A new version comes from an edit (``PUT /api/params``) or an adopted identificat
 result. A set is validated (:func:`twin.params.validate`) before it becomes a version, so
 a refused set leaves the one in force untouched. Versions are JSON files under
 ``<data_dir>/params/`` (the nested tree of the TOML file plus when, why and what
-changed), so they outlive the server.
+changed), so they outlive the server; ``active.json`` names the one in force, so a
+restart on the same data directory keeps it (unless the server is started with a set of
+its own, ``--params``). Every file is written atomically (:mod:`twin.server.persist`); a
+version file that cannot be read is logged and skipped.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import re
 import threading
 import warnings
 from dataclasses import dataclass
@@ -17,7 +22,11 @@ from pathlib import Path
 
 from twin import params as params_mod
 from twin.errors import InputError
+from twin.server.persist import read_json, remove_stale_temps, write_json
 from twin.server.timestamps import utc_iso
+
+log = logging.getLogger("twin.server")
+VERSION_FILE = re.compile(r"^v(\d+)\.json$")
 
 
 @dataclass
@@ -45,20 +54,44 @@ def _quiet_validate(tree: dict, where: str) -> params_mod.Params:
 
 
 class ParamsStore:
-    """The versions of one server, and the one in force."""
+    """The versions of one server, and the one in force.
 
-    def __init__(self, directory: str | Path, initial: params_mod.Params):
+    ``keep_active``: the version ``active.json`` names stays in force, and ``initial``
+    only starts an empty store (a server started on the default set); otherwise (a set
+    asked for, ``--params``) ``initial`` comes into force, as a new version unless one
+    holds the same values.
+    """
+
+    def __init__(self, directory: str | Path, initial: params_mod.Params,
+                 keep_active: bool = False):
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(self.dir)
         self.lock = threading.Lock()
         self.listeners: list = []
         self.versions: dict[int, Version] = {}
+        self._highest = 0  # of every version file, read or not: a number is never reused
         for path in sorted(self.dir.glob("v*.json")):
-            v = self._read(path)
+            m = VERSION_FILE.match(path.name)
+            if m is None:
+                continue
+            self._highest = max(self._highest, int(m.group(1)))
+            try:
+                v = self._read(path)
+            except InputError as exc:
+                log.warning("%s: skipped", exc)
+                continue
             self.versions[v.number] = v
-        if not self.versions or self.latest.params.values != initial.values:
+        stored = self._read_active()
+        if keep_active and stored is not None:
+            self.active = stored
+            log.info("parameter version %d in force (as before the restart)", stored)
+            return
+        same = [n for n, v in self.versions.items() if v.params.values == initial.values]
+        if same:
+            self._set_active(max(same))
+        else:
             self._add(initial, f"loaded from {initial.source}", [])
-        self.active = self._read_active()
 
     # ---- reading ----------------------------------------------------------------------
     @property
@@ -106,8 +139,7 @@ class ParamsStore:
     def activate(self, number: int) -> Version:
         version = self.get(number)
         with self.lock:
-            self.active = number
-            (self.dir / "active.json").write_text(json.dumps({"version": number}))
+            self._set_active(number)
         self._notify()
         return version
 
@@ -117,18 +149,21 @@ class ParamsStore:
 
     # ---- files ------------------------------------------------------------------------
     def _add(self, params: params_mod.Params, note: str, changed: list[str]) -> Version:
-        number = max(self.versions, default=0) + 1
+        number = max(max(self.versions, default=0), self._highest) + 1
         version = Version(number, params_mod.Params(params.values, f"version {number}"),
                           utc_iso(), note, changed)
         doc = {"version": number, "created_utc": version.created_utc, "note": note,
                "changed": changed, "tree": params.to_tree()}
-        tmp = self.dir / f".v{number:04d}.json.tmp"
-        tmp.write_text(json.dumps(doc, indent=1))
-        tmp.replace(self.dir / f"v{number:04d}.json")
+        write_json(self.dir / f"v{number:04d}.json", doc)
+        self._highest = number
         self.versions[number] = version
-        self.active = number
-        (self.dir / "active.json").write_text(json.dumps({"version": number}))
+        self._set_active(number)
         return version
+
+    def _set_active(self, number: int) -> None:
+        """``number`` in force, and so after a restart (written before it counts)."""
+        write_json(self.dir / "active.json", {"version": number})
+        self.active = number
 
     def _read(self, path: Path) -> Version:
         try:
@@ -139,12 +174,22 @@ class ParamsStore:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise InputError(f"{path}: not a parameter version file ({exc})") from None
 
-    def _read_active(self) -> int:
+    def _read_active(self) -> int | None:
+        """The version ``active.json`` names, if it is one of the versions read."""
+        doc = read_json(self.dir / "active.json", "the active parameter version")
+        if doc is None:
+            return None
         try:
-            number = int(json.loads((self.dir / "active.json").read_text())["version"])
-        except (OSError, ValueError, KeyError, TypeError):
-            return self.latest.number
-        return number if number in self.versions else self.latest.number
+            number = int(doc["version"])
+        except (ValueError, KeyError, TypeError):
+            log.warning("%s: not a version number (%r): skipped", self.dir / "active.json",
+                        doc)
+            return None
+        if number not in self.versions:
+            log.warning("%s: version %d is not stored (or not readable): skipped",
+                        self.dir / "active.json", number)
+            return None
+        return number
 
     def _notify(self) -> None:
         for listener in self.listeners:

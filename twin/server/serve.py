@@ -4,6 +4,13 @@ It starts (unless ``--no-emulator``) the tower emulator as its own process, join
 bus, runs the live twin of every car it sees, the identification runs, the 3D view
 (viser, its own port) and the FastAPI app (uvicorn) with the REST API and the dashboard.
 The line ``dashboard: http://HOST:PORT/?token=TOKEN`` on stderr says it is ready.
+
+Supervision: the embedded emulator is restarted when it dies, after a wait that doubles
+with every death in a row (``[supervision]`` of config/server.toml); a car whose twin
+fails is marked failed (:mod:`twin.live.runner`); ``/api/health`` says ``degraded``
+with the reasons while any part is down. What must survive a restart is kept under the
+data directory: the parameter version in force (``params/active.json``), the last gap
+result and the finished identification runs (``state/``).
 """
 
 from __future__ import annotations
@@ -135,19 +142,25 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
         initial = params_mod.load(args.params)
-    state = build_state(cfg, token, Path(cfg["storage"]["data_dir"]), initial)
+    # without --params the set in force before a restart stays in force
+    state = build_state(cfg, token, Path(cfg["storage"]["data_dir"]), initial,
+                        keep_active=args.params is None)
+    state.bus_wanted = not args.no_bus
     bus = load_bus_config(args.bus).with_hub(args.hub)
     emulator = None
     try:
         if cfg["embedded"]["emulator"]:
-            emulator = start_emulator(cfg, bus.hub, args.bus, args.emulator_cars)
-            state.emulator_status = "running"
-            threading.Thread(target=watch_emulator, args=(emulator, state),
-                             daemon=True).start()
+            emulator = EmulatorSupervisor(
+                lambda: start_emulator(cfg, bus.hub, args.bus, args.emulator_cars),
+                cfg["supervision"])
+            state.emulator = emulator
+            emulator.start()
         if not args.no_bus:
             attach_bus(state, bus, cfg, load_ident_config())
         start_viser(state, cfg, args.no_viser)
         app = create_app(state)
+        from twin.server.routes.gap import GapService
+        app.state.gap = GapService(state.state_dir / "gap_last.json")  # kept over restarts
         server = uvicorn.Server(uvicorn.Config(app, host=cfg["http"]["host"],
                                                port=cfg["http"]["port"],
                                                log_level=args.log_level, ws="websockets-sansio"))
@@ -155,38 +168,136 @@ def run(args: argparse.Namespace) -> int:
                          daemon=True).start()
         server.run()
     finally:
-        state.emulator_status = "stopped"
+        if emulator is not None:
+            emulator.stopping()  # its end from here on is no death to restart after
         state.close()
         if state.scene is not None:
             state.scene.close()
         if state.session is not None:
             state.session.close()
         if emulator is not None:
-            emulator.terminate()
-            try:
-                emulator.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                emulator.kill()
+            emulator.stop()
     return 0
 
 
-def watch_emulator(proc: subprocess.Popen, state) -> None:
-    """Say so, loudly, when the embedded emulator ends while the server runs."""
-    code = proc.wait()
-    if state.emulator_status == "running":
-        state.emulator_status = f"exited with code {code}"
-        log.error("the embedded emulator exited with code %s: no live data", code)
+class EmulatorSupervisor:
+    """The embedded emulator's process, started again whenever it ends while the server
+    runs: after ``emulator_restart_initial_s``, doubled after every death in a row up to
+    ``emulator_restart_max_s``, and back to the first wait once a process has run
+    ``emulator_restart_reset_s``. ``restarts`` and ``last_exit_code`` are counted for
+    ``/api/health``."""
+
+    STOP_TIMEOUT_S = 5.0  # terminate, then kill
+
+    def __init__(self, start, settings: dict):
+        self._start = start  # () -> subprocess.Popen
+        self.initial_s = settings["emulator_restart_initial_s"]
+        self.max_s = settings["emulator_restart_max_s"]
+        self.reset_s = settings["emulator_restart_reset_s"]
+        self.proc: subprocess.Popen | None = None
+        self.state = "starting"  # running | restarting | stopped
+        self.restarts = 0
+        self.last_exit_code: int | None = None
+        self.last_error: str | None = None
+        self.started_s = 0.0
+        self.next_start_s: float | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._watch, name="emulator-watch",
+                                        daemon=True)
+
+    def start(self) -> None:
+        """The first process (here, so a command that cannot start fails the server)."""
+        self.proc = self._start()
+        self.started_s = time.monotonic()
+        self.state = "running"
+        self._thread.start()
+
+    @property
+    def up(self) -> bool:
+        return self.state == "running"
+
+    @property
+    def running_s(self) -> float:
+        """Wall time since the running process was started."""
+        return time.monotonic() - self.started_s
+
+    def describe(self) -> str:
+        if self.state == "running" and not self.restarts:
+            return "running"
+        if self.state == "running":
+            return (f"running (restarted {self.restarts} time(s), last exit code "
+                    f"{self.last_exit_code})")
+        if self.state == "restarting":
+            wait = max(0.0, (self.next_start_s or 0.0) - time.monotonic())
+            why = (f"exited with code {self.last_exit_code}" if self.last_error is None
+                   else f"could not start ({self.last_error})")
+            return f"{why}, restarting in {wait:.1f} s"
+        return self.state
+
+    def _watch(self) -> None:
+        delay = self.initial_s
+        while True:
+            proc = self.proc
+            code = proc.wait() if proc is not None else None
+            if self._stop.is_set():
+                return
+            ran_s = time.monotonic() - self.started_s
+            if ran_s >= self.reset_s:
+                delay = self.initial_s
+            if proc is not None:
+                self.last_exit_code, self.last_error = code, None
+            self.next_start_s = time.monotonic() + delay
+            self.state = "restarting"
+            log.error("the embedded emulator %s after %.1f s: restarting it in %.1f s",
+                      f"exited with code {code}" if proc is not None
+                      else f"could not start ({self.last_error})", ran_s, delay)
+            if self._stop.wait(delay):
+                return
+            with self._lock:
+                if self._stop.is_set():
+                    return
+                try:
+                    self.proc = self._start()
+                except OSError as exc:
+                    self.proc, self.last_error = None, str(exc)
+                self.started_s = time.monotonic()
+                self.restarts += 1
+                if self.proc is not None:
+                    self.state = "running"
+                    log.warning("the embedded emulator restarted (restart %d, pid %d)",
+                                self.restarts, self.proc.pid)
+            delay = min(2.0 * delay, self.max_s)
+
+    def stopping(self) -> None:
+        """The server stops: an end from now on is not restarted."""
+        with self._lock:
+            self._stop.set()
+
+    def stop(self) -> None:
+        self.stopping()
+        self.state = "stopped"
+        proc = self.proc
+        if proc is None:
+            return
+        proc.terminate()
+        try:
+            proc.wait(timeout=self.STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
 
 
 def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
     from twin.live.runner import LiveTwin
     from twin.server.ident_runs import IdentRunManager
+    from twin.server.run_store import RunStore
     state.session = open_session(bus, is_hub=False)
     state.live = LiveTwin(state.session, cfg["live"]["cars"], state.params.params,
                           on_output=state.hub.on_output)
     state.params.on_change(state.live.set_params)
     state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
-                                  state.recordings.dir, cfg["ident_runs"])
+                                  state.recordings.dir, cfg["ident_runs"],
+                                  store=RunStore(state.state_dir / "runs"))
 
 
 def announce(server, cfg: dict, token: str, fresh: bool, state) -> None:

@@ -34,7 +34,8 @@ class ServerState:
     ident: object = None  # twin.server.ident_runs.IdentRunManager
     scene: object = None  # twin.server.scene.CarScene
     viser_url: str | None = None
-    emulator_status: str | None = None  # None: not embedded; "running"; "exited with code N"
+    emulator: object = None  # twin.server.serve.EmulatorSupervisor (None: not embedded)
+    bus_wanted: bool = False  # the server should have a zenoh session (not --no-bus)
     scene_car: str | None = None  # tower/car shown in the 3D view (None: the first seen)
     deflection_scale: float = 1.0
     scene_recording: str | None = None  # the recording the 3D view plays back
@@ -43,6 +44,44 @@ class ServerState:
     @property
     def uptime_s(self) -> float:
         return time.monotonic() - self.started_s
+
+    @property
+    def emulator_status(self) -> str | None:
+        """None: not embedded; "running", "restarting ...", "stopped"."""
+        return None if self.emulator is None else self.emulator.describe()
+
+    @property
+    def state_dir(self) -> Path:
+        """Where what must survive a restart is kept (the last gap result, the runs)."""
+        return self.data_dir / "state"
+
+    def health(self) -> dict:
+        """``status`` ok or degraded, with ``reasons``: each part that is down (no bus
+        session; the embedded emulator dead, restarting, or restarted and no data from
+        it yet; a car whose twin failed, or whose data stopped ``[supervision]
+        car_stale_s`` ago)."""
+        reasons = []
+        stale_limit_s = self.config["supervision"]["car_stale_s"]
+        if self.bus_wanted and self.session is None:
+            reasons.append("bus: no zenoh session")
+        cars = self.live.status() if self.live is not None else {}
+        em = self.emulator
+        if em is not None and not em.up:
+            reasons.append(f"emulator: {em.describe()}")
+        elif em is not None and em.restarts:
+            ran_s = em.running_s
+            if any(c["stale_s"] > ran_s for c in cars.values()):
+                reasons.append(f"emulator: restarted {ran_s:.1f} s ago, no data from it "
+                               "yet")
+        failed = {base: c["reason"] for base, c in cars.items() if c["status"] == "failed"}
+        for base, c in cars.items():
+            name = base.removeprefix("multi/")
+            if base in failed:
+                reasons.append(f"car {name}: failed ({c['reason']})")
+            elif c["stale_s"] > stale_limit_s:
+                reasons.append(f"car {name}: no data for {c['stale_s']:.0f} s")
+        return {"status": "degraded" if reasons else "ok", "reasons": reasons,
+                "cars_failed": sorted(b.removeprefix("multi/") for b in failed)}
 
     def close(self) -> None:
         # a server that stops need not work off a backlog (a recording would)
@@ -65,11 +104,13 @@ def resolve_token(configured: str, environment: str | None) -> tuple[str, bool]:
     return secrets.token_urlsafe(18), True
 
 
-def build_state(config: dict, token: str, data_dir: Path,
-                initial: params_mod.Params) -> ServerState:
+def build_state(config: dict, token: str, data_dir: Path, initial: params_mod.Params,
+                keep_active: bool = False) -> ServerState:
+    """``keep_active``: the parameter version in force before a restart stays in force
+    (``initial`` only starts an empty data directory)."""
     data_dir.mkdir(parents=True, exist_ok=True)
     return ServerState(config=config, token=token, data_dir=data_dir,
-                       params=ParamsStore(data_dir / "params", initial),
+                       params=ParamsStore(data_dir / "params", initial, keep_active),
                        hub=LiveHub(config["live"]["buffer_s"]),
                        recordings=RecordingStore(data_dir / "recordings",
                                                  config["http"]["max_upload_bytes"]))

@@ -1,8 +1,8 @@
 // The car list with the live twin's health, refreshed every 2 s, and the selected car
 // that the other panels follow (kept in localStorage "twin-car").
 
-import { get, emit } from "./api.js";
-import { $, $$, el, fmtMs, fmtNum, isNum, showError, clearMsg, every } from "./util.js";
+import { api, get, emit } from "./api.js";
+import { $, $$, el, fmtMs, fmtNum, isNum, showError, clearMsg, every, errorText, toast } from "./util.js";
 
 const CAR_KEY = "twin-car";
 let cars = [];
@@ -40,6 +40,10 @@ export function classify(entry) {
   const stale = isNum(entry.stale_s) ? entry.stale_s : h.stale_s;
   const reasons = [];
   let state = "ok";
+  if (entry.status === "failed") {
+    // the twin of this car stopped: the server says why; a restart or a new set starts it
+    return { state: "bad", reasons: [`twin failed: ${entry.reason || "no reason given"}`], stale };
+  }
   if (!isNum(stale) || stale > 5) { state = "bad"; reasons.push(isNum(stale) ? `no data for ${stale.toFixed(0)} s` : "no data yet"); }
   else if (stale > 1) { state = "warn"; reasons.push(`no data for ${stale.toFixed(1)} s`); }
   if (isNum(h.lag_s) && h.lag_s > 0.25) {
@@ -72,10 +76,29 @@ function carItem(entry) {
   },
   el("div", { class: "car-name" }, el("span", { class: "dot", dataset: { health: state } }), entry.car),
   el("dl", { class: "car-stats" }, stats.flatMap(([k, v]) => [el("dt", {}, k), el("dd", {}, v)])),
-  reasons.length ? el("div", { class: "small muted" }, reasons.join("; ")) : null);
+  entry.status === "failed" ? failedLine(entry) :
+    reasons.length ? el("div", { class: "small muted" }, reasons.join("; ")) : null);
   li.addEventListener("click", () => selectCar(entry.car));
   li.addEventListener("keydown", (ev) => { if (ev.key === "Enter" || ev.key === " ") selectCar(entry.car); });
   return li;
+}
+
+/** A failed car: its reason and a button that starts its twin again (token needed). */
+function failedLine(entry) {
+  const button = el("button", { type: "button", class: "car-restart", title: `POST /api/cars/${entry.car}/restart` }, "restart twin");
+  button.addEventListener("click", async (ev) => {
+    ev.stopPropagation();
+    button.disabled = true;
+    try {
+      const r = await api("POST", `/api/cars/${entry.car}/restart`);
+      toast(r.status === "running" ? `${entry.car}: twin running again` : `${entry.car}: still failed: ${r.reason}`, r.status === "running" ? "ok" : "error");
+      refresh();
+    } catch (e) {
+      toast(`${entry.car}: restart refused: ${errorText(e)}`, "error");
+      button.disabled = false;
+    }
+  });
+  return el("div", { class: "car-failed" }, el("span", {}, `twin failed: ${entry.reason || "?"}`), button);
 }
 
 function renderList() {

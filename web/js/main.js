@@ -1,7 +1,7 @@
 // Entry point of the dashboard: token, tabs, server status, then the panels.
 
 import { get, on, getToken, setToken, initTokenFromUrl } from "./api.js";
-import { $, every, fmtDuration, toast } from "./util.js";
+import { $, el, every, fmtDuration, toast } from "./util.js";
 import { initTabs, showInitialTab } from "./tabs.js";
 import { initCars } from "./cars.js";
 import { initLive } from "./live.js";
@@ -48,17 +48,28 @@ function initAuthUi() {
   renderToken();
 }
 
+/** The pill: ok (green) only when every part is up; degraded (amber) with the reasons
+ *  in its title and in the banner below the header (a failed car, the emulator down or
+ *  restarting, no bus session); unreachable (red). */
 async function refreshHealth() {
   const pill = $("#server-status");
+  const banner = $("#health-banner");
   try {
     const h = await get("/api/health");
-    pill.dataset.state = h.status === "ok" ? "ok" : "warn";
+    const reasons = Array.isArray(h.reasons) ? h.reasons : [];
+    const ok = h.status === "ok";
+    pill.dataset.state = ok ? "ok" : "warn";
     pill.textContent = `server ${h.status}${h.version ? " v" + h.version : ""}`;
-    pill.title = `up ${fmtDuration(h.uptime_s)}; GET /api/health`;
+    const restarts = h.emulator_restarts ? `; emulator restarted ${h.emulator_restarts}x (last exit code ${h.emulator_last_exit_code})` : "";
+    pill.title = (ok ? "" : reasons.join("\n") + "\n") + `up ${fmtDuration(h.uptime_s)}${restarts}; GET /api/health`;
+    $("#health-reasons").replaceChildren(...reasons.map((r) => el("li", {}, r)));
+    banner.hidden = ok;
   } catch (e) {
     pill.dataset.state = "bad";
     pill.textContent = "server unreachable";
     pill.title = e.message;
+    $("#health-reasons").replaceChildren(el("li", {}, "server unreachable: " + e.message));
+    banner.hidden = false;
   }
 }
 

@@ -4,6 +4,9 @@ live car's last window, one at a time, and the last result.
 A diagnosis is CPU bound (seconds to about a minute): it runs in a worker thread, and a
 second request while one runs gets 409 rather than queueing behind it (two would only
 halve each other's speed on the server that also runs the live twin).
+
+The last result is kept in a file (``<data_dir>/state/gap_last.json`` under ``twin
+serve``, written atomically), so ``GET /api/gap/last`` still answers after a restart.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from starlette.concurrency import run_in_threadpool
 from twin.errors import InputError
 from twin.jsonsafe import json_safe
 from twin.server.live_hub import car_name
+from twin.server.persist import read_json, write_json
 from twin.server.routes.common import (
     INVALID,
     NOT_FOUND,
@@ -89,12 +93,30 @@ GapRequest = Annotated[
 
 
 class GapService:
-    """One diagnosis at a time and the last result, for one app."""
+    """One diagnosis at a time and the last result, for one app; ``path``: the file the
+    last result is kept in over a restart (None: in memory only)."""
 
-    def __init__(self):
+    def __init__(self, path=None):
         self.lock = threading.Lock()
         self.running: dict | None = None  # what runs and since when (monotonic)
+        self.path = path
         self.last: dict | None = None
+        if path is not None:
+            doc = read_json(path, "the last gap diagnosis")
+            if isinstance(doc, dict) and isinstance(doc.get("server"), dict):
+                self.last = doc
+            elif doc is not None:
+                log.warning("%s: not a gap diagnosis of this server: skipped", path)
+
+    def remember(self, result: dict) -> None:
+        """The last result, and so after a restart (a failed write is logged)."""
+        self.last = result
+        if self.path is not None:
+            try:
+                write_json(self.path, result)
+            except (OSError, TypeError, ValueError) as exc:
+                log.error("%s: the last gap diagnosis is not kept on disk (%s)", self.path,
+                          exc)
 
     def begin(self, what: dict) -> None:
         """Claim the single slot or raise 409 (never waits)."""
@@ -171,7 +193,7 @@ async def post_gap(body: GapRequest, request: Request, state=State) -> JSONRespo
         raise
     result["server"] = {"params_version": version.number, "request": what,
                         "finished_utc": utc_iso()}
-    svc.last = result
+    await run_in_threadpool(svc.remember, result)
     return JSONResponse(result)
 
 

@@ -1,4 +1,5 @@
-"""``/api/health``, ``/api/cars``, ``/api/scene`` and the WebSocket ``/api/stream``."""
+"""``/api/health``, ``/api/cars`` (and a car's restart), ``/api/scene`` and the WebSocket
+``/api/stream``."""
 
 from __future__ import annotations
 
@@ -26,29 +27,53 @@ STREAM_BACKLOG_S = 2.0  # a new browser stream starts with this much history
 CAR_APPEAR_WAIT_S = 10.0  # a stream may be opened for a car just before its data arrive
 
 
-@router.get("/api/health", summary="is the server up")
+@router.get("/api/health", summary="is the server up, and is every part of it")
 def health(state=State) -> dict:
+    """``status`` is ``ok`` only when every part is up; ``degraded`` while any is down,
+    each named in ``reasons``: a car whose twin failed (``cars_failed``), the embedded
+    emulator dead or restarting (``emulator``, ``emulator_restarts``,
+    ``emulator_last_exit_code``), the bus session missing."""
     from twin import __version__
-    return {"status": "ok", "version": __version__, "uptime_s": round(state.uptime_s, 3),
+    sup = state.emulator
+    return {**state.health(), "version": __version__, "uptime_s": round(state.uptime_s, 3),
             "viser_url": state.viser_url, "bus": state.session is not None,
             "emulator": state.emulator_status,
+            "emulator_restarts": None if sup is None else sup.restarts,
+            "emulator_last_exit_code": None if sup is None else sup.last_exit_code,
             "cars": len(state.hub.cars)}
+
+
+def car_entry(state, base: str, rt) -> dict:
+    h = state.live.health(rt)
+    buf = state.hub.cars.get(base)
+    return {"car": car_name(base), "status": h["status"], "reason": h["reason"],
+            "health": h, "stale_s": h["stale_s"],
+            "samples_buffered": 0 if buf is None else min(buf.total, buf.t_s.capacity),
+            "fs_hz": None if buf is None else buf.fs_hz}
 
 
 @router.get("/api/cars", summary="cars on the bus and the twin's health for each")
 def cars(state=State) -> list[dict]:
-    """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops."""
+    """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops; and
+    ``status``: ``running``, or ``failed`` with the ``reason`` (the twin of that car
+    stopped; a new parameter set or ``POST /api/cars/{car}/restart`` starts it again)."""
     if state.live is None:
         return []
-    out = []
-    for base, rt in list(state.live.cars.items()):
-        h = state.live.health(rt)
-        buf = state.hub.cars.get(base)
-        out.append({"car": car_name(base), "health": h, "stale_s": h["stale_s"],
-                    "samples_buffered": 0 if buf is None else min(buf.total,
-                                                                  buf.t_s.capacity),
-                    "fs_hz": None if buf is None else buf.fs_hz})
-    return out
+    return [car_entry(state, base, rt) for base, rt in list(state.live.cars.items())]
+
+
+@router.post("/api/cars/{car:path}/restart", dependencies=[Authorized],
+             responses=UNAUTHORIZED | NOT_FOUND, summary="start a car's twin again")
+def restart_car(car: str, state=State) -> dict:
+    """Builds the car's twin again on the parameter set in force and answers with its
+    ``/api/cars`` entry (``status`` failed again, with the reason, if it cannot be
+    built), after at most ``[supervision] car_restart_wait_s``."""
+    base = car if car.startswith("multi/") else f"multi/{car}"
+    if state.live is None or base not in state.live.cars:
+        raise HTTPException(404, f"no car {car!r} on the bus")
+    done = state.live.restart(base)
+    done.wait(state.config["supervision"]["car_restart_wait_s"])
+    return car_entry(state, base, state.live.cars[base])
 
 
 class SceneChoice(BaseModel):
