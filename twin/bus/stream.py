@@ -4,7 +4,9 @@ A :class:`StreamGuard` checks each received batch of one key: it must decode (ri
 size, schema version, CRC, finite values), must not repeat the previous batch, and
 must not go back in sensor time. A bad batch is dropped, counted by reason, and logged
 once per key and reason; a gap in the sequence numbers is counted and passed on, so the
-consumer can bridge it.
+consumer can bridge it. Sequence numbers are 32 bits and wrap; a jump back (a gap of
+2**31 or more in unsigned arithmetic, :func:`seq_gap`) is a publisher that started again
+from 0, counted as ``restarted``, not as four billion missing batches.
 """
 
 from __future__ import annotations
@@ -18,6 +20,17 @@ from dataclasses import dataclass, field
 from twin.bus import wire
 
 log = logging.getLogger("twin.bus")
+
+SEQ_MODULUS = 1 << 32  # batch sequence numbers are uint32 (twin.bus.wire) and wrap
+SEQ_RESTART = 1 << 31  # an unsigned gap this large is a jump back
+
+
+def seq_gap(last: int, seq: int) -> int | None:
+    """Batches missing between sequence numbers ``last`` and ``seq`` (0: ``seq`` is the
+    next one, across a wrap too), or None when ``seq`` jumps back: the publisher started
+    again (a gap of 2**31 or more in unsigned arithmetic)."""
+    gap = (seq - last - 1) % SEQ_MODULUS
+    return None if gap >= SEQ_RESTART else gap
 
 
 @dataclass
@@ -58,6 +71,7 @@ class StreamGuard:
         self.last_end_ns: int | None = None
         self.accepted = 0
         self.missing_batches = 0
+        self.restarts = 0  # the publisher started again (its sequence jumped back)
 
     def check(self, payload: bytes) -> wire.Batch | None:
         try:
@@ -74,8 +88,12 @@ class StreamGuard:
                                f"batch starts at {batch.t0_ns} ns, previous ended at "
                                f"{self.last_end_ns} ns (seq {batch.seq})")
                 return None
-            gap = (batch.seq - self.last_seq - 1) & 0xFFFFFFFF
-            if gap:
+            gap = seq_gap(self.last_seq, batch.seq)
+            if gap is None:
+                self.restarts += 1
+                self.drops.add(self.key, "restarted", f"seq {batch.seq} after "
+                               f"{self.last_seq}: the publisher started again")
+            elif gap:
                 self.missing_batches += gap
                 self.drops.add(self.key, "gap", f"{gap} batch(es) missing before seq "
                                f"{batch.seq}", n=gap)
@@ -109,7 +127,7 @@ class BatchPublisher:
         payload = wire.encode(wire.Batch(self.kind, self.seq, t0_ns, dt_ns, data,
                                          time.time_ns()))
         self.pub.put(payload)
-        self.seq = (self.seq + 1) & 0xFFFFFFFF
+        self.seq = (self.seq + 1) % SEQ_MODULUS
         return payload
 
     def undeclare(self) -> None:

@@ -8,7 +8,9 @@ from twin.params import config_dir
 from twin.tomlconfig import read_toml, validate_sections
 
 SCHEMA: dict[str, dict[str, type]] = {
-    "http": {"host": str, "port": int, "token": str, "max_upload_bytes": int},
+    "http": {"host": str, "port": int, "token": str, "max_upload_bytes": int,
+             "allowed_origins": list},
+    "uploads": {},
     "viser": {"host": str, "port": int},
     "live": {"cars": str, "buffer_s": float, "stream_rate_hz": float,
              "stream_period_s": float},
@@ -33,9 +35,14 @@ def load_config(path: str | Path | None = None) -> dict:
     schema = dict(SCHEMA)
     # the 3D view's section has many keys of its own: twin.server.scene_geometry checks it
     from twin.server.scene_geometry import check_scene_config
-    own = ("scene", "ident_runs")  # sections whose modules check them
+    own = ("scene", "ident_runs", "uploads")  # sections whose modules check them
     out = validate_sections({k: v for k, v in raw.items() if k not in own},
                             {k: v for k, v in schema.items() if k not in own}, str(path))
+    from twin.server.origins import check_origins
+    from twin.server.recordings import check_upload_limits
+    out["http"]["allowed_origins"] = check_origins(out["http"]["allowed_origins"],
+                                                   f"{path}: key 'http.allowed_origins'")
+    out["uploads"] = check_upload_limits(raw.get("uploads", {}), f"{path}: [uploads]")
     out["scene"] = check_scene_config(raw.get("scene", {}), f"{path}: [scene]")
     from twin.server.ident_runs import run_settings
     out["ident_runs"] = run_settings(raw.get("ident_runs", {}))

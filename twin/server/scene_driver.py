@@ -15,7 +15,8 @@ class SceneDriver:
         from twin.server.scene import CarScene
         self.server = server
         self.state = state
-        self.scene = CarScene(server, state.params.params, scene_cfg)
+        # the viewers' controls need the API token (twin.server.scene)
+        self.scene = CarScene(server, state.params.params, scene_cfg, token=state.token)
         state.params.on_change(self.scene.set_params)
         self.period_s = 1.0 / scene_cfg["update_hz"]
         self.scene_label = None

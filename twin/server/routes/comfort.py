@@ -14,15 +14,31 @@ from twin.comfort.report import analyse
 from twin.comfort.sources import CabinSignals, read_cabin
 from twin.errors import InputError
 from twin.server.live_hub import car_name
-from twin.server.recordings import UploadTooLargeError, file_chunks, write_limited
-from twin.server.routes.common import INVALID, NOT_FOUND, UNAUTHORIZED, Authorized, State, not_found
+from twin.server.recordings import (
+    UploadTooLargeError,
+    check_name,
+    check_signals,
+    file_chunks,
+    user_error,
+    write_limited,
+)
+from twin.server.routes.common import (
+    INVALID,
+    NOT_FOUND,
+    UNAUTHORIZED,
+    Authorized,
+    ErrorBody,
+    State,
+    not_found,
+)
 from twin.server.routes.uploads import check_declared_size, too_large
 
 router = APIRouter(prefix="/api/comfort", tags=["comfort"])
 
 _CONFIG = load_config()
 
-TOO_LARGE = {413: {"description": "upload larger than [http] max_upload_bytes"}}
+TOO_LARGE = {413: {"description": "upload larger than [http] max_upload_bytes",
+                   "model": ErrorBody}}
 
 COMFORT_BODY = {"requestBody": {"required": True, "content": {
     "multipart/form-data": {"schema": {
@@ -83,7 +99,8 @@ async def file_comfort(request: Request, state=State) -> dict:
             path = state.recordings.path(name)
         except KeyError:
             raise not_found("recording", name) from None
-        return await run_in_threadpool(recording_report, path, name)
+        return await run_in_threadpool(recording_report, path, name,
+                                       state.recordings.limits)
     if not kind.startswith("multipart/form-data"):
         raise HTTPException(415, "send multipart/form-data with a 'file' field, or JSON "
                                  "{\"recording\": name}")
@@ -92,35 +109,47 @@ async def file_comfort(request: Request, state=State) -> dict:
     upload = form.get("file")
     if upload is None or isinstance(upload, str):
         raise InputError("form: missing the 'file' field (a file upload)")
+    limits = state.recordings.limits
+    name = check_name(upload.filename or "upload", limits, what="file name", stored=False)
     with tempfile.TemporaryDirectory() as tmp:
-        # errors name the file as the user knows it
-        path = Path(tmp) / (Path(upload.filename or "upload").name or "upload")
+        # a name of ours on disk; errors name the file as the user knows it
+        path = Path(tmp) / "upload"
         limit = state.recordings.max_upload_bytes
         try:
             await run_in_threadpool(write_limited, file_chunks(upload.file), path, limit,
-                                    path.name)
+                                    name)
         except UploadTooLargeError:
             raise too_large(limit) from None
-        return await run_in_threadpool(file_report, path, upload.filename or "upload")
+        return await run_in_threadpool(file_report, path, name, limits)
 
 
-def file_report(path: Path, name: str) -> dict:
+def file_report(path: Path, name: str, limits: dict) -> dict:
+    """The report of a file at ``path`` that the user knows as ``name`` (errors say
+    ``name``), after the checks of a stored recording (sampling rate, duration)."""
     try:
         signals = read_cabin(path, _CONFIG["input"])
+        check_signals(signals, limits, name)
     except InputError as exc:  # say the name the user knows, not our temporary path
-        raise InputError(str(exc).replace(str(path), name)) from None
+        raise user_error(exc, path, name) from None
     out = report(signals)
     out["source"] = name
     return out
 
 
-def recording_report(path: Path, name: str) -> dict:
+def recording_report(path: Path, name: str, limits: dict) -> dict:
     from twin.server.recordings import sniff_format
-    if sniff_format(path) != "mcap":
-        return file_report(path, name)
+    try:
+        fmt = sniff_format(path)
+    except InputError as exc:
+        raise user_error(exc, path, name) from None
+    if fmt != "mcap":
+        return file_report(path, name, limits)
     from twin.record.csv_io import export_csv
     with tempfile.TemporaryDirectory() as tmp:
         csv = Path(tmp) / "export.csv"
-        export_csv(path, csv)
-        return file_report(csv, name)
+        try:
+            export_csv(path, csv)
+        except InputError as exc:
+            raise user_error(exc, path, name) from None
+        return file_report(csv, name, limits)
 

@@ -3,19 +3,35 @@
 from __future__ import annotations
 
 import secrets
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import BaseModel, Field
 
 from twin.server.state import ServerState
 
 _bearer = HTTPBearer(auto_error=False, description="the token `twin serve` printed at start")
 
-UNAUTHORIZED = {401: {"description": "missing or wrong bearer token"}}
-INVALID = {422: {"description": "invalid input; `detail` says what and where"}}
-NOT_FOUND = {404: {"description": "no such item"}}
-CONFLICT = {409: {"description": "the request does not fit the current state"}}
+
+
+class ErrorBody(BaseModel):
+    """Every error answer of the API (twin.server.app: one shape for all)."""
+
+    detail: str = Field(description="what went wrong and where, for a person")
+    status: int = Field(description="the HTTP status again")
+    errors: list[dict[str, Any]] | None = Field(
+        None, description="request validation only: each {loc, msg, type}")
+    error_id: str | None = Field(None, description="500 only: the traceback's id in the "
+                                                   "server log")
+
+
+UNAUTHORIZED = {401: {"description": "missing or wrong bearer token", "model": ErrorBody}}
+INVALID = {422: {"description": "invalid input; `detail` says what and where",
+                 "model": ErrorBody}}
+NOT_FOUND = {404: {"description": "no such item", "model": ErrorBody}}
+CONFLICT = {409: {"description": "the request does not fit the current state",
+                  "model": ErrorBody}}
 
 
 def get_state(request: Request) -> ServerState:

@@ -7,7 +7,15 @@ from typing import Literal
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
-from twin.server.routes.common import CONFLICT, INVALID, NOT_FOUND, UNAUTHORIZED, Authorized, State
+from twin.server.routes.common import (
+    CONFLICT,
+    INVALID,
+    NOT_FOUND,
+    UNAUTHORIZED,
+    Authorized,
+    State,
+    not_found,
+)
 
 router = APIRouter(prefix="/api/ident/runs", tags=["identification"])
 
@@ -44,12 +52,35 @@ def _run(state, run_id: str) -> dict:
         raise HTTPException(404, f"no identification run {run_id!r}") from None
 
 
+def check_live_car(state, car: str) -> None:
+    """404 for a well-formed ``tower/car`` the twin has not seen on the bus (a malformed
+    one is left to the run's own check, which answers 422 saying the form)."""
+    from twin.bus.keys import CarKeys
+    from twin.errors import InputError
+    if not isinstance(car, str) or car.count("/") != 1:
+        return
+    try:
+        CarKeys(*car.split("/"))
+    except InputError:
+        return
+    try:
+        state.hub.car(car)
+    except KeyError:
+        raise not_found("car", car) from None
+
+
 @router.post("", status_code=202, dependencies=[Authorized],
-             responses=UNAUTHORIZED | INVALID | CONFLICT, summary="start a run")
+             responses=UNAUTHORIZED | NOT_FOUND | INVALID | CONFLICT, summary="start a run")
 def start_run(request: RunRequest, state=State) -> dict:
     """Returns at once with the run's id; poll ``GET /api/ident/runs/{id}``. A live run
-    commands the actuators over the bus, within the tower's safety limits."""
+    commands the actuators over the bus, within the tower's safety limits; a car the
+    twin does not follow is 404."""
     from twin.server.ident_runs import RunConflict
+    from twin.server.recordings import check_name
+    if request.recording is not None:
+        check_name(request.recording, state.recordings.limits)
+    if request.source == "live" and state.ident is not None:
+        check_live_car(state, request.car)
     body = request.model_dump(exclude_none=True)
     if request.plan is not None:
         body["plan"] = request.plan.model_dump()

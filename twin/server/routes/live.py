@@ -145,9 +145,21 @@ async def stream(ws: WebSocket, car: str = Query(...),
                  rate_hz: float | None = Query(None, gt=0, le=1000)) -> None:
     """Measured and predicted cabin IMU specific force and the residual of one car,
     block means of ``decimation`` samples (``rate_hz``, default ``[live]
-    stream_rate_hz``), about every ``[live] stream_period_s``."""
+    stream_rate_hz``), about every ``[live] stream_period_s``. A page of another origin
+    than the server's own (or one of ``[http] allowed_origins``) is refused before the
+    handshake completes (HTTP 403); a car that is not ``tower/car`` is closed at once,
+    one that has not appeared on the bus within ``CAR_APPEAR_WAIT_S`` then, both with
+    code 4404 and the reason."""
+    from twin.server.origins import origin_allowed
     state = ws.app.state.twin
+    if not origin_allowed(ws.headers.get("origin"), ws.scope.get("server"),
+                          state.config["http"].get("allowed_origins", [])):
+        await ws.close(code=1008, reason="origin not allowed")  # before accept: HTTP 403
+        return
     await ws.accept()
+    if not _car_form_ok(car):
+        await ws.close(code=4404, reason=f"no car {car[:60]!r}: a car is 'tower/car'")
+        return
     period_s = state.config["live"]["stream_period_s"]
     buf = None
     for _ in range(int(CAR_APPEAR_WAIT_S / period_s)):
@@ -175,6 +187,20 @@ async def stream(ws: WebSocket, car: str = Query(...),
             await asyncio.sleep(period_s)
     except (WebSocketDisconnect, RuntimeError):
         return
+
+
+def _car_form_ok(car: str) -> bool:
+    """``tower/car`` (or ``multi/tower/car``) with names the bus allows."""
+    from twin.bus.keys import CarKeys
+    from twin.errors import InputError
+    parts = car.removeprefix("multi/").split("/")
+    if len(parts) != 2:
+        return False
+    try:
+        CarKeys(*parts)
+    except InputError:
+        return False
+    return True
 
 
 def stream_message(car: str, t, measured, predicted, decimation: int, dropped: int) -> dict:

@@ -14,6 +14,7 @@ from twin.server.routes.common import (
     NOT_FOUND,
     UNAUTHORIZED,
     Authorized,
+    ErrorBody,
     State,
     not_found,
 )
@@ -22,7 +23,8 @@ from twin.server.state import DEFAULT_RECORD_KEYS
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"])
 
-TOO_LARGE = {413: {"description": "upload larger than [http] max_upload_bytes"}}
+TOO_LARGE = {413: {"description": "upload larger than [http] max_upload_bytes",
+                   "model": ErrorBody}}
 
 
 class StartRecording(BaseModel):
