@@ -166,5 +166,7 @@ def test_bad_input_counted_logged_once_twin_runs_on_nothing_recorded_lost(tmp_pa
     for key in EXPECTED_DROPS:
         assert [p for k, p in got if k == key] == [p for k, p, ok in sent if ok and k == key]
     n_bad = sum(not ok for *_, ok in sent)
-    assert sum(sum(v.values()) for k, v in rsum["dropped"].items()
-               if k.startswith("multi/")) == n_bad == 8
+    assert sum(n for k, v in rsum["dropped"].items() if k.startswith("multi/")
+               for reason, n in v.items() if reason.startswith("not recorded")) == n_bad == 8
+    # the batch never sent is no bad message, but the recorder says it is missing
+    assert rsum["dropped"][f"{CAR2}/imu/sledge"]["missing before recording (sequence gap)"] == 1

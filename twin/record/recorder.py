@@ -25,7 +25,7 @@ from pathlib import Path
 
 from twin.bus import wire
 from twin.bus.cli_common import set_on_signals
-from twin.bus.stream import DropLog
+from twin.bus.stream import DropLog, seq_gap
 from twin.errors import InputError
 from twin.record import mcap_io
 
@@ -116,8 +116,8 @@ class Recorder:
         (a jump back is a publisher that started again, not a loss)."""
         last = self._last_seq.get(key)
         self._last_seq[key] = seq
-        gap = (seq - last - 1) & 0xFFFFFFFF if last is not None else 0
-        if 0 < gap < 1 << 31:
+        gap = seq_gap(last, seq) if last is not None else None
+        if gap:
             self.drops.add(key, "missing before recording (sequence gap)",
                            f"{gap} batch(es) before seq {seq}", n=gap)
 
