@@ -196,6 +196,8 @@ def test_a_killed_emulator_is_restarted(tmp_path):
         waiting = [r for rs in seen for r in rs if "no data from it yet" in r]
         print(f"ok again after {t_ok:.2f} s; on the way: {waiting[-1:]}")
         assert waiting, seen
+        # the emulator is the hub: without it the server's session is linked to nobody
+        assert any(r.startswith("bus: connected to no peer") for rs in seen for r in rs), seen
         assert h["emulator_restarts"] == 1 and h["emulator_last_exit_code"] == -9
         assert h["emulator"].startswith("running (restarted 1 time(s)")
         new_pid = emulator_pid(s)

@@ -57,13 +57,17 @@ class ServerState:
 
     def health(self) -> dict:
         """``status`` ok or degraded, with ``reasons``: each part that is down (no bus
-        session; the embedded emulator dead, restarting, or restarted and no data from
-        it yet; a car whose twin failed, or whose data stopped ``[supervision]
-        car_stale_s`` ago)."""
+        session, or one linked to nobody; the embedded emulator dead, restarting, or
+        restarted and no data from it yet; a car whose twin failed, or whose data stopped
+        ``[supervision] car_stale_s`` ago)."""
         reasons = []
         stale_limit_s = self.config["supervision"]["car_stale_s"]
         if self.bus_wanted and self.session is None:
             reasons.append("bus: no zenoh session")
+        elif self.session is not None:
+            bus = bus_problem(self.session)
+            if bus:
+                reasons.append(f"bus: {bus}")
         cars = self.live.status() if self.live is not None else {}
         em = self.emulator
         if em is not None and not em.up:
@@ -93,6 +97,20 @@ class ServerState:
                     log.exception("closing %s", type(part).__name__)
         if self.recordings.active is not None:
             self.recordings.stop()
+
+
+def bus_problem(session) -> str | None:
+    """What is wrong with the zenoh session, or None: closed, or linked to no peer and
+    no router (the hub is gone: nothing reaches the twin)."""
+    try:
+        if session.is_closed():
+            return "the zenoh session is closed"
+        if not any(True for _ in session.info.peers_zid()) \
+                and not any(True for _ in session.info.routers_zid()):
+            return "connected to no peer or router (the hub is down or unreachable)"
+    except Exception as exc:  # a session in trouble: say so rather than fail the health
+        return f"the zenoh session cannot be queried ({type(exc).__name__}: {exc})"
+    return None
 
 
 def resolve_token(configured: str, environment: str | None) -> tuple[str, bool]:
