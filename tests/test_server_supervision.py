@@ -206,6 +206,13 @@ def test_a_killed_emulator_is_restarted(tmp_path):
         entry = car(s, CAR1)
         assert entry["status"] == "running" and entry["stale_s"] < 1.0
         assert "restarted (restart 1" in s.proc.stderr
+        assert "restarting it in 1.0 s" in s.proc.stderr
+
+        # killed again before it ran [supervision] emulator_restart_reset_s: twice the wait
+        os.kill(new_pid, signal.SIGKILL)
+        wait_for(lambda: "restarting it in 2.0 s" in s.proc.stderr, 5, "the doubled wait")
+        h = wait_for(lambda: (x := health(s))["status"] == "ok" and x, 40, "ok again")
+        assert h["emulator_restarts"] == 2 and flowing(s, CAR1, 1.0)
 
 
 def test_the_twin_restarts_on_a_restarted_emulator(tmp_path):
