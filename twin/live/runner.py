@@ -203,8 +203,8 @@ class LiveTwin:
             self.drops.add(key, "wrong rate", f"{batch.dt_ns} ns, car runs at "
                            f"{rt.dt_ns} ns")
             return
-        rt.last_arrival_s = arrival_s
         if rt.status == "failed" or rt.twin is None:
+            rt.last_arrival_s = arrival_s  # data arrive; the twin is what is down
             return  # set aside until the car's twin is started again
         try:
             self._step(rt, stream, key, batch, arrival_s)
@@ -219,6 +219,7 @@ class LiveTwin:
             self.drops.add(key, "far ahead", f"batch at {batch.t0_ns} ns beyond the buffer")
             return
         rt.newest_sensor_ns = max(rt.newest_sensor_ns, batch.t_end_ns)
+        rt.last_arrival_s = arrival_s
         while True:
             faults.check("car_step", base)  # a no-op unless TWIN_FAULT_INJECT (tests)
             out = rt.twin.process()
