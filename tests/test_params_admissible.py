@@ -9,6 +9,7 @@ plausible change (frame mass +5 %).
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -207,6 +208,28 @@ def test_store_refuses_and_keeps_the_set_in_force(tmp_path):
             assert w in str(exc.value), (case, str(exc.value))
     assert store.params.values == before and store.active == active
     assert sorted(p.name for p in (tmp_path / "params").iterdir()) == files
+
+
+def test_store_refuses_to_activate_a_stored_version_that_is_not_admissible(tmp_path):
+    """A version stored before today's checks (written straight to its file here) is
+    listed, but putting it in force is refused and the set in force stays."""
+    from twin.server.params_store import ParamsStore
+
+    store = ParamsStore(tmp_path / "params", params_mod.load())
+    good = store.active
+    values, _, words = HOSTILE[next(iter(HOSTILE))]
+    updates = {k.replace(".", "__"): v for k, v in values.items()}
+    tree = params_mod.load().replace(**updates).to_tree()
+    doc = {"version": 7, "created_utc": "2026-01-01T00:00:00Z", "note": "old",
+           "changed": list(values), "tree": tree}
+    (tmp_path / "params" / "v0007.json").write_text(json.dumps(doc))
+    store = ParamsStore(tmp_path / "params", params_mod.load())
+    assert 7 in store.versions and store.active == good
+    with pytest.raises(InputError) as exc:
+        store.activate(7)
+    for w in words:
+        assert w in str(exc.value), str(exc.value)
+    assert store.active == good
 
 
 # ---- a real twin serve ---------------------------------------------------------------------

@@ -137,7 +137,10 @@ class ParamsStore:
         return version
 
     def activate(self, number: int) -> Version:
+        """Put an earlier version in force, if it is admissible by today's checks (one
+        stored before them may not be): else InputError (422), the set in force kept."""
         version = self.get(number)
+        params_mod.check_admissible(version.params, f"version {number}")
         with self.lock:
             self._set_active(number)
         self._notify()
