@@ -184,6 +184,7 @@ def run_benchmark(size: str, out_dir: str | Path, jobs: int | None = None,
         paths = sorted(str(p) for p in rec_dir.glob("*.csv"))
         if not label_file.exists() or not paths:
             raise InputError(f"{out}: no recordings and labels of an earlier run to reuse")
+        fit_dir.mkdir(exist_ok=True)
         for old in fit_dir.glob("*.json"):
             old.unlink()
     else:
