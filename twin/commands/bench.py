@@ -1,4 +1,4 @@
-"""``twin bench model|comfort|ident|live|serve|gap|plant``: benchmarks that print figures."""
+"""``twin bench model|comfort|ident|live|serve|gap|plant|stop``: benchmarks that print figures."""
 
 from __future__ import annotations
 
@@ -38,6 +38,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                       "sensor seconds per wall second")
     plant_bench.add_arguments(t)
     t.set_defaults(func=plant_bench.report)
+    from twin.server import stop_bench
+    st = bsub.add_parser("stop", help="SIGTERM to twin serve after mixed use: how long "
+                                      "until every part is gone")
+    stop_bench.add_arguments(st)
+    st.set_defaults(func=stop_bench.report)
 
 
 def _comfort(args: argparse.Namespace) -> int:

@@ -19,6 +19,13 @@ SCHEMA: dict[str, dict[str, type]] = {
     "supervision": {"emulator_restart_initial_s": float, "emulator_restart_max_s": float,
                     "emulator_restart_reset_s": float, "car_restart_wait_s": float,
                     "car_stale_s": float},
+    "shutdown": {"deadline_s": float, "http_connections_s": float, "live_drain_s": float,
+                 "emulator_kill_margin_s": float, "slow_part_s": float,
+                 "watchdog_grace_s": float},
+    "stop_bench": {"emulator_speed": float, "ws_clients": int, "ws_rcvbuf_bytes": int,
+                   "ws_rate_hz": float, "kill_after_samples": int,
+                   "back_up_settle_s": float, "back_up_timeout_s": float, "upload_s": float,
+                   "ready_timeout_s": float, "watch_s": float, "limit_s": float},
     "scene": {},
 }
 

@@ -11,11 +11,15 @@ fails is marked failed (:mod:`twin.live.runner`); ``/api/health`` says ``degrade
 with the reasons while any part is down. What must survive a restart is kept under the
 data directory: the parameter version in force (``params/active.json``), the last gap
 result and the finished identification runs (``state/``).
+
+Stop: SIGTERM or SIGINT ends every part within ``[shutdown] deadline_s``, a second
+signal at once (:mod:`twin.server.shutdown`, :func:`stop_parts`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import subprocess
@@ -27,6 +31,7 @@ from pathlib import Path
 
 from twin.bus.session import load_bus_config, open_session
 from twin.errors import InputError
+from twin.server.shutdown import Shutdown, uvicorn_server
 
 log = logging.getLogger("twin.server")
 
@@ -147,37 +152,61 @@ def run(args: argparse.Namespace) -> int:
                         keep_active=args.params is None)
     state.bus_wanted = not args.no_bus
     bus = load_bus_config(args.bus).with_hub(args.hub)
+    stop = Shutdown(cfg["shutdown"])
+    stop.install()  # before the first part starts: a signal during start-up stops it too
     emulator = None
     try:
         if cfg["embedded"]["emulator"]:
             emulator = EmulatorSupervisor(
                 lambda: start_emulator(cfg, bus.hub, args.bus, args.emulator_cars),
                 cfg["supervision"])
-            state.emulator = emulator
+            state.emulator = stop.emulator = emulator
             emulator.start()
-        if not args.no_bus:
+        if not args.no_bus and not stop.requested:
             attach_bus(state, bus, cfg, load_ident_config())
-        start_viser(state, cfg, args.no_viser)
+        if not stop.requested:
+            start_viser(state, cfg, args.no_viser)
         app = create_app(state)
         from twin.server.routes.gap import GapService
         app.state.gap = GapService(state.state_dir / "gap_last.json")  # kept over restarts
-        server = uvicorn.Server(uvicorn.Config(app, host=cfg["http"]["host"],
-                                               port=cfg["http"]["port"],
-                                               log_level=args.log_level, ws="websockets-sansio"))
-        threading.Thread(target=announce, args=(server, cfg, token, fresh, state),
-                         daemon=True).start()
-        server.run()
+        server = uvicorn_server(uvicorn.Config(
+            app, host=cfg["http"]["host"], port=cfg["http"]["port"], log_level=args.log_level,
+            ws="websockets-sansio",
+            timeout_graceful_shutdown=cfg["shutdown"]["http_connections_s"]))
+        stop.server = server
+        if not stop.requested:
+            threading.Thread(target=announce, args=(server, cfg, token, fresh, state),
+                             daemon=True).start()
+            server.run()
+            stop.http_done()
     finally:
-        if emulator is not None:
-            emulator.stopping()  # its end from here on is no death to restart after
-        state.close()
-        if state.scene is not None:
-            state.scene.close()
-        if state.session is not None:
-            state.session.close()
-        if emulator is not None:
-            emulator.stop()
-    return 0
+        stop_parts(stop, state, emulator)
+    return stop.finish()
+
+
+def stop_parts(stop: Shutdown, state, emulator) -> None:
+    """Every part but the HTTP server, in turn, within what is left of the deadline: the
+    runs first (a live run publishes its abort on the bus), the emulator last (the hub
+    of the others' sessions)."""
+    if emulator is not None:
+        emulator.stopping()  # its end from here on is no death to restart after
+    if state.ident is not None:
+        stop.part("identification runs", lambda: state.ident.close(timeout_s=stop.remaining()))
+    if state.live is not None:
+        drain_s = stop.settings["live_drain_s"]
+        stop.part("live twin", lambda: state.live.close(drain_s=min(drain_s, stop.remaining())))
+    if state.recordings.active is not None:
+        stop.part("recorder", state.recordings.stop)
+    if state.scene is not None:
+        stop.part("3D view", state.scene.close)
+    if state.session is not None:
+        stop.part("zenoh session", state.session.close)
+    if emulator is not None:
+        # SIGTERM, and SIGKILL in time for the kill to land before the deadline
+        margin_s = stop.settings["emulator_kill_margin_s"]
+        if not stop.part("emulator", lambda: emulator.stop(max(0.0, stop.remaining()
+                                                                - margin_s))):
+            emulator.kill_now()
 
 
 class EmulatorSupervisor:
@@ -186,8 +215,6 @@ class EmulatorSupervisor:
     ``emulator_restart_max_s``, and back to the first wait once a process has run
     ``emulator_restart_reset_s``. ``restarts`` and ``last_exit_code`` are counted for
     ``/api/health``."""
-
-    STOP_TIMEOUT_S = 5.0  # terminate, then kill
 
     def __init__(self, start, settings: dict):
         self._start = start  # () -> subprocess.Popen
@@ -274,7 +301,8 @@ class EmulatorSupervisor:
         with self._lock:
             self._stop.set()
 
-    def stop(self) -> None:
+    def stop(self, timeout_s: float) -> None:
+        """SIGTERM, and SIGKILL if it has not ended within ``timeout_s``."""
         self.stopping()
         self.state = "stopped"
         proc = self.proc
@@ -282,9 +310,20 @@ class EmulatorSupervisor:
             return
         proc.terminate()
         try:
-            proc.wait(timeout=self.STOP_TIMEOUT_S)
+            proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
+            log.error("stop: the embedded emulator (pid %d) did not end within %.2f s of "
+                      "SIGTERM: SIGKILL", proc.pid, timeout_s)
             proc.kill()
+            proc.wait()
+
+    def kill_now(self) -> None:
+        """SIGKILL without a lock (from a signal handler or the stop's watchdog)."""
+        self._stop.set()
+        proc = self.proc
+        if proc is not None and proc.poll() is None:
+            with contextlib.suppress(OSError):
+                proc.kill()
 
 
 def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:

@@ -15,7 +15,6 @@ from twin.server.recordings import RecordingStore
 
 log = logging.getLogger("twin.server")
 
-SHUTDOWN_DRAIN_S = 2.0  # the live twin's queue worked off at most this long on stop
 DEFAULT_RECORD_KEYS = ["multi/**", "twin/*/*/predicted/**", "twin/*/*/residual/**"]
 
 
@@ -86,17 +85,6 @@ class ServerState:
                 reasons.append(f"car {name}: no data for {c['stale_s']:.0f} s")
         return {"status": "degraded" if reasons else "ok", "reasons": reasons,
                 "cars_failed": sorted(b.removeprefix("multi/") for b in failed)}
-
-    def close(self) -> None:
-        # a server that stops need not work off a backlog (a recording would)
-        for part, kwargs in ((self.ident, {}), (self.live, {"drain_s": SHUTDOWN_DRAIN_S})):
-            if part is not None:
-                try:
-                    part.close(**kwargs)
-                except Exception:  # a failing part must not keep the others open
-                    log.exception("closing %s", type(part).__name__)
-        if self.recordings.active is not None:
-            self.recordings.stop()
 
 
 def bus_problem(session) -> str | None:
