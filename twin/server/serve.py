@@ -181,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
             stop.http_done()
     finally:
         stop_parts(stop, state, emulator)
-    return stop.finish()
+    stop.finish()  # leaves the process
+    return 0
 
 
 def stop_parts(stop: Shutdown, state, emulator) -> None:

@@ -5,9 +5,9 @@ for open connections at most ``[shutdown] http_connections_s`` (a WebSocket clie
 never reads never answers the close handshake), then each part is closed in turn on a
 thread of its own and given what is left of ``deadline_s``; a part that misses it is
 logged by name and abandoned (its threads are daemons; the emulator child gets SIGKILL).
-A watchdog ends the process ``watchdog_grace_s`` after the deadline if the sequence or
-the interpreter's exit is stuck, and ``os._exit`` ends it when threads that are not
-daemons would hold the interpreter. A second signal ends it at once (exit code 128 +
+A watchdog ends the process ``watchdog_grace_s`` after the deadline if the sequence is
+stuck, and the process leaves by ``os._exit`` (threads that are not daemons, the
+interpreter's own teardown cannot hold it). A second signal ends it at once (exit code 128 +
 the signal).
 """
 
@@ -114,22 +114,22 @@ class Shutdown:
                 log.warning("stop: the HTTP server took %.2f s", took)
 
     # ---- the end -----------------------------------------------------------------------
-    def finish(self) -> int:
-        """The exit code of a stop that came this far (0: every part ended); leaves by
-        ``os._exit`` when threads that are not daemons are still running."""
+    def finish(self) -> None:
+        """The end of a stop that came this far: exit code 0 if every part ended, 1 if
+        one was abandoned. By ``os._exit``: with every part closed the interpreter's own
+        exit has nothing left to do, and on a busy machine it took seconds (module
+        teardown, finalizers), or for ever with threads that are not daemons."""
         self._done.set()
         took = 0.0 if self.t0 is None else time.monotonic() - self.t0
-        code = 1 if self.abandoned else 0
         held = [t.name for t in threading.enumerate()
                 if t.is_alive() and not t.daemon and t is not threading.main_thread()]
-        print(f"twin serve: stopped in {took:.2f} s"
-              + (f" (abandoned: {', '.join(self.abandoned)})" if self.abandoned else ""),
-              file=sys.stderr, flush=True)
         if held:
             log.error("stop: threads %s still run: leaving without waiting for them",
                       ", ".join(held))
-            _exit(code)
-        return code
+        print(f"twin serve: stopped in {took:.2f} s"
+              + (f" (abandoned: {', '.join(self.abandoned)})" if self.abandoned else ""),
+              file=sys.stderr, flush=True)
+        _exit(1 if self.abandoned else 0)
 
     def force(self, why: str, code: int) -> None:
         """End now: SIGKILL the emulator child, one last line, ``os._exit``."""
@@ -141,12 +141,10 @@ class Shutdown:
         _exit(code)
 
     def _watchdog(self) -> None:
-        # not called off by finish(): the interpreter's own exit (atexit handlers, the
-        # libraries' finalizers) comes after it and must not hang the stop either
         limit_s = self.deadline_s + self.watchdog_grace_s
-        time.sleep(limit_s)
-        stuck = "the interpreter's exit" if self._done.is_set() else "the stop's sequence"
-        self.force(f"stop: {stuck} still ran {limit_s:.1f} s after the signal", 1)
+        if not self._done.wait(limit_s):
+            self.force(f"stop: the stop's sequence still ran {limit_s:.1f} s after the "
+                       "signal", 1)
 
 
 def _exit(code: int) -> None:
