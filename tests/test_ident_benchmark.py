@@ -7,6 +7,7 @@ The scoring itself is checked on made-up fits."""
 
 import json
 
+import numpy as np
 import pytest
 
 from twin.ident.benchmark import Case, draw_cases, load_benchmark_config, score
@@ -59,6 +60,9 @@ def test_cases_are_drawn_within_the_range():
     r = cfg["rel_range"]
     assert min(factors) >= 1 - r and max(factors) <= 1 + r
     assert max(factors) - min(factors) > r  # drawn, not all alike
+    drift = np.array([c.clock_drift_ppm for c in cases])
+    x = cfg["clock_drift_ppm"]
+    assert np.all(np.abs(drift) <= x) and drift.min() < -x / 2 and drift.max() > x / 2
 
 
 def test_benchmark_ci_size(tmp_path):

@@ -39,6 +39,7 @@ class Case:
     seed: int
     c_Nm_per_rad: list[float]
     d_Nms_per_rad: list[float]
+    clock_drift_ppm: float = 0.0  # the sensor clock's rate error in this recording
 
     @property
     def truth(self) -> dict[str, float]:
@@ -51,11 +52,13 @@ def load_benchmark_config(path: str | Path | None = None) -> dict:
     raw = read_toml(path)
     if raw.get("schema") != BENCHMARK_SCHEMA:
         raise InputError(f"{path}: key 'schema': expected {BENCHMARK_SCHEMA!r}")
-    for key in ("seed", "rel_range", "bounds", "sizes"):
+    for key in ("seed", "rel_range", "clock_drift_ppm", "bounds", "sizes"):
         if key not in raw:
             raise InputError(f"{path}: missing key '{key}'")
     if not 0 < raw["rel_range"] < 1:
         raise InputError(f"{path}: key 'rel_range': must lie in (0, 1)")
+    if not 0 <= raw["clock_drift_ppm"] < 1e4:
+        raise InputError(f"{path}: key 'clock_drift_ppm': must lie in [0, 1e4)")
     for name, size in raw["sizes"].items():
         for key in ("cases", "scenario"):
             if key not in size:
@@ -69,19 +72,22 @@ def load_benchmark_config(path: str | Path | None = None) -> dict:
 
 
 def draw_cases(cfg: dict, size: str, seed: int | None = None) -> list[Case]:
-    """The cases of one size: every parameter Table 1's times U(1 - r, 1 + r)."""
+    """The cases of one size: every parameter Table 1's times U(1 - r, 1 + r), the sensor
+    clock's drift U(-x, x) ppm (x: ``clock_drift_ppm``; its own stream of draws)."""
     if size not in cfg["sizes"]:
         raise InputError(f"unknown benchmark size {size!r} (choose from "
                          f"{', '.join(cfg['sizes'])})")
     base = params_mod.load()
     c0, d0 = np.asarray(base[C_KEY], float), np.asarray(base[D_KEY], float)
     rng = np.random.default_rng(cfg["seed"] if seed is None else seed)
-    r = cfg["rel_range"]
+    clock_rng = np.random.default_rng([cfg["seed"] if seed is None else seed, 1])
+    r, x = cfg["rel_range"], cfg["clock_drift_ppm"]
     cases = []
     for i in range(cfg["sizes"][size]["cases"]):
         factors = rng.uniform(1 - r, 1 + r, 6)
         cases.append(Case(f"case_{i:03d}", int(rng.integers(1, 2**31 - 1)),
-                          (c0 * factors[:3]).tolist(), (d0 * factors[3:]).tolist()))
+                          (c0 * factors[:3]).tolist(), (d0 * factors[3:]).tolist(),
+                          float(clock_rng.uniform(-x, x))))
     return cases
 
 
@@ -99,6 +105,7 @@ def _make(args) -> str:
     from twin.tower.scenario import load_scenario
     case = Case(**case_dict)
     scenario = load_scenario(scenario_name).with_effects({}, seed=case.seed)
+    scenario.values["sensors"]["clock_drift_ppm"] = case.clock_drift_ppm
     plant = params_mod.load().replace(**{C_KEY: case.c_Nm_per_rad,
                                          D_KEY: case.d_Nms_per_rad})
     write_scenario_csv(scenario, recording_duration_s(scenario), path, params=plant)
