@@ -62,15 +62,16 @@ def cars(state=State) -> list[dict]:
     return [car_entry(state, base, rt) for base, rt in list(state.live.cars.items())]
 
 
-@router.post("/api/cars/{car:path}/restart", dependencies=[Authorized],
+@router.post("/api/cars/{tower}/{car}/restart", dependencies=[Authorized],
              responses=UNAUTHORIZED | NOT_FOUND, summary="start a car's twin again")
-def restart_car(car: str, state=State) -> dict:
-    """Builds the car's twin again on the parameter set in force and answers with its
-    ``/api/cars`` entry (``status`` failed again, with the reason, if it cannot be
-    built), after at most ``[supervision] car_restart_wait_s``."""
-    base = car if car.startswith("multi/") else f"multi/{car}"
+def restart_car(tower: str, car: str, state=State) -> dict:
+    """Builds the car's twin (``tower/car``, as ``/api/cars`` names it) again on the
+    parameter set in force and answers with its ``/api/cars`` entry (``status`` failed
+    again, with the reason, if it cannot be built), after at most ``[supervision]
+    car_restart_wait_s``."""
+    base = f"multi/{tower}/{car}"
     if state.live is None or base not in state.live.cars:
-        raise HTTPException(404, f"no car {car!r} on the bus")
+        raise HTTPException(404, f"no car '{tower}/{car}' on the bus")
     done = state.live.restart(base)
     done.wait(state.config["supervision"]["car_restart_wait_s"])
     return car_entry(state, base, state.live.cars[base])
