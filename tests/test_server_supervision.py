@@ -18,7 +18,6 @@ the embedded emulator in its own process, zenoh peer mode on loopback, no multic
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
@@ -34,6 +33,7 @@ from test_path_helpers import ROOT
 
 from twin import params as params_mod
 from twin.live.faults import ENV as FAULT_ENV
+from twin.server.stop_bench import emulator_pid
 
 CAR1, CAR2 = "rottweil/car1", "rottweil/car2"
 D_KEY = "bearing.d_Nms_per_rad"
@@ -68,25 +68,6 @@ def flowing(served, name: str, seconds: float = 1.5) -> bool:
     before = outputs(served, name)
     time.sleep(seconds)
     return outputs(served, name) > before
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        with contextlib.suppress(OSError):
-            out += [int(p) for p in (task / "children").read_text().split()]
-    return out
-
-
-def emulator_pid(served) -> int | None:
-    for pid in children(served.proc.p.pid):
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if b"emulate" in cmd:
-            return pid
-    return None
 
 
 def current_damping() -> list[float]:
@@ -175,7 +156,7 @@ def test_a_killed_emulator_is_restarted(tmp_path):
         s.wait_for_car(CAR1, samples=500)
         h = wait_for(lambda: (x := health(s))["status"] == "ok" and x, 60, "health ok")
         assert h["emulator"] == "running"
-        pid = wait_for(lambda: emulator_pid(s), 5, "the emulator's process")
+        pid = wait_for(lambda: emulator_pid(s.proc.p.pid), 5, "the emulator's process")
         t_kill = time.monotonic()
         os.kill(pid, signal.SIGKILL)
         h = wait_for(lambda: (x := health(s))["status"] == "degraded" and x, 5,
@@ -200,7 +181,7 @@ def test_a_killed_emulator_is_restarted(tmp_path):
         assert any(r.startswith("bus: connected to no peer") for rs in seen for r in rs), seen
         assert h["emulator_restarts"] == 1 and h["emulator_last_exit_code"] == -9
         assert h["emulator"].startswith("running (restarted 1 time(s)")
-        new_pid = emulator_pid(s)
+        new_pid = emulator_pid(s.proc.p.pid)
         assert new_pid is not None and new_pid != pid
         assert flowing(s, CAR1, 1.0)
         entry = car(s, CAR1)
