@@ -43,6 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                       "until every part is gone")
     stop_bench.add_arguments(st)
     st.set_defaults(func=stop_bench.report)
+    from twin.server import soak_bench
+    sk = bsub.add_parser("soak", help="twin serve for N minutes, 5 cars and the dashboard "
+                                      "streaming: memory and descriptors flat, nothing lost")
+    soak_bench.add_arguments(sk)
+    sk.set_defaults(func=soak_bench.report)
 
 
 def _comfort(args: argparse.Namespace) -> int:

@@ -26,6 +26,11 @@ SCHEMA: dict[str, dict[str, type]] = {
                    "ws_rate_hz": float, "kill_after_samples": int,
                    "back_up_settle_s": float, "back_up_timeout_s": float, "upload_s": float,
                    "ready_timeout_s": float, "watch_s": float, "limit_s": float},
+    "soak_bench": {"cars": int, "emulator_step_batches": int, "stream_rate_hz": float,
+                   "browser": bool, "chromium": str, "warmup_after_buffer_s": float,
+                   "sample_s": float,
+                   "rss_slope_max_mib_per_10min": float, "fd_slope_max_per_10min": float,
+                   "ready_timeout_s": float, "drain_timeout_s": float, "drain_poll_s": float},
     "scene": {},
 }
 
