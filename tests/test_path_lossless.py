@@ -142,7 +142,7 @@ class FakeSession:
         session = self
 
         class Pub:
-            def put(self, payload):
+            def put(self, payload, attachment=None):  # a BatchPublisher's source id
                 session.put.append((key, bytes(payload)))
 
             def undeclare(self):
@@ -191,7 +191,7 @@ def test_bridge_counts_lost_and_reordered_datagrams(monkeypatch):
 
 
 def _fake_pub_init(self, session, key, kind, block=True):
-    self.key, self.kind, self.seq = key, kind, 0
+    self.key, self.kind, self.seq, self.source = key, kind, 0, b"\0" * 8
     self.pub = session.declare_publisher(key)
 
 

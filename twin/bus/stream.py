@@ -4,14 +4,25 @@ A :class:`StreamGuard` checks each received batch of one key: it must decode (ri
 size, schema version, CRC, finite values), must not repeat the previous batch, and
 must not go back in sensor time. A bad batch is dropped, counted by reason, and logged
 once per key and reason; a gap in the sequence numbers is counted and passed on, so the
-consumer can bridge it. Sequence numbers are 32 bits and wrap; a jump back (a gap of
-2**31 or more in unsigned arithmetic, :func:`seq_gap`) is a publisher that started again
-from 0, counted as ``restarted``, not as four billion missing batches.
+consumer can bridge it. Sequence numbers are 32 bits and wrap.
+
+A publisher that started again (a restarted emulator, bridge or live twin) is counted
+as ``restarted``, never as missing batches: every :class:`BatchPublisher` sends a random
+source id of its own as the zenoh attachment of each batch (:func:`source_of` reads it),
+so a batch from another source than the last one is a restart, whatever its sequence
+number. A subscriber that finds a restarted publisher only seconds later sees its
+sequence past the dead one's last number (it went on publishing meanwhile): by the
+numbers alone a gap, and the new publisher's clock, started again too, reads as a
+continuation. Without ids (``twin replay``, which republishes recorded batches as they
+were, restarts of the recorded publisher included, and publishers of other code), a jump
+back (a gap of 2**31 or more in unsigned arithmetic) is a restart, not four billion
+missing batches. Both are one rule, :func:`seq_gap`.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections import Counter
@@ -23,14 +34,39 @@ log = logging.getLogger("twin.bus")
 
 SEQ_MODULUS = 1 << 32  # batch sequence numbers are uint32 (twin.bus.wire) and wrap
 SEQ_RESTART = 1 << 31  # an unsigned gap this large is a jump back
+SOURCE_ID_BYTES = 8  # the random id of a BatchPublisher, sent as each batch's attachment
 
 
-def seq_gap(last: int, seq: int) -> int | None:
+def seq_gap(last: int, seq: int, last_source: bytes | None = None,
+            source: bytes | None = None) -> int | None:
     """Batches missing between sequence numbers ``last`` and ``seq`` (0: ``seq`` is the
-    next one, across a wrap too), or None when ``seq`` jumps back: the publisher started
-    again (a gap of 2**31 or more in unsigned arithmetic)."""
+    next one, across a wrap too), or None when ``seq`` comes from a publisher that
+    started again: another source id than the last batch's (``last_source``, ``source``:
+    :func:`source_of`; a batch without one has None), or, without ids, a jump back (a
+    gap of 2**31 or more in unsigned arithmetic). A jump back from the same id is a late
+    or repeated batch of that publisher: 0, nothing missing (the guard drops it as time
+    going backwards)."""
+    if source != last_source:
+        return None
     gap = (seq - last - 1) % SEQ_MODULUS
-    return None if gap >= SEQ_RESTART else gap
+    if gap >= SEQ_RESTART:
+        return None if source is None else 0
+    return gap
+
+
+def source_of(sample) -> bytes | None:
+    """The source id a :class:`BatchPublisher` attached to a zenoh sample (None: the
+    sample has no attachment, or one that is not a source id)."""
+    att = sample.attachment
+    if att is None:
+        return None
+    raw = att.to_bytes()
+    return raw if len(raw) == SOURCE_ID_BYTES else None
+
+
+def new_source_id() -> bytes:
+    """A random source id: a publisher started again gets another."""
+    return os.urandom(SOURCE_ID_BYTES)
 
 
 @dataclass
@@ -68,27 +104,44 @@ class StreamGuard:
         self.kind = kind
         self.drops = drops
         self.last_seq: int | None = None
+        self.last_source: bytes | None = None
         self.last_end_ns: int | None = None
         self.accepted = 0
         self.missing_batches = 0
         self.restarts = 0  # the publisher started again (its sequence jumped back)
 
-    def check(self, payload: bytes) -> wire.Batch | None:
+    def restarted(self, payload: bytes, source: bytes | None = None) -> bool:
+        """Whether ``payload`` (from ``source``) comes from a publisher that started again
+        since the last batch this guard took (:func:`seq_gap`); the same number from the
+        same source is a duplicate, for :meth:`check`."""
+        if self.last_seq is None or len(payload) < wire.HEADER_SIZE:
+            return False
+        seq = wire.HEADER.unpack_from(payload, 0)[5]
+        if seq == self.last_seq and source == self.last_source:
+            return False
+        return seq_gap(self.last_seq, seq, self.last_source, source) is None
+
+    def check(self, payload: bytes, source: bytes | None = None) -> wire.Batch | None:
+        """The batch, or None when it is dropped; ``source``: its publisher's id
+        (:func:`source_of`)."""
         try:
             batch = wire.decode(payload, self.kind)
         except wire.WireError as exc:
             self.drops.add(self.key, f"malformed ({_reason_class(str(exc))})", str(exc))
             return None
         if self.last_seq is not None:
-            if batch.seq == self.last_seq:
+            if batch.seq == self.last_seq and source == self.last_source:
                 self.drops.add(self.key, "duplicate", f"seq {batch.seq} again")
                 return None
+            # a restarted publisher whose clock started again is dropped here too: a
+            # consumer that follows restarts asks :meth:`restarted` first and starts a
+            # new guard (the live twin does)
             if batch.t0_ns <= self.last_end_ns:
                 self.drops.add(self.key, "time backwards",
                                f"batch starts at {batch.t0_ns} ns, previous ended at "
                                f"{self.last_end_ns} ns (seq {batch.seq})")
                 return None
-            gap = seq_gap(self.last_seq, batch.seq)
+            gap = seq_gap(self.last_seq, batch.seq, self.last_source, source)
             if gap is None:
                 self.restarts += 1
                 self.drops.add(self.key, "restarted", f"seq {batch.seq} after "
@@ -98,6 +151,7 @@ class StreamGuard:
                 self.drops.add(self.key, "gap", f"{gap} batch(es) missing before seq "
                                f"{batch.seq}", n=gap)
         self.last_seq = batch.seq
+        self.last_source = source
         self.last_end_ns = batch.t_end_ns
         self.accepted += 1
         return batch
@@ -112,13 +166,15 @@ def _reason_class(msg: str) -> str:
 
 
 class BatchPublisher:
-    """Publishes batches of one kind on one key with running sequence numbers."""
+    """Publishes batches of one kind on one key with running sequence numbers from 0,
+    each with this publisher's random source id as its attachment (:func:`seq_gap`)."""
 
     def __init__(self, session, key: str, kind: wire.Kind, block: bool = True):
         import zenoh
         self.key = key
         self.kind = kind
         self.seq = 0
+        self.source = new_source_id()
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self.pub = session.declare_publisher(key, encoding=wire.encoding_for(kind),
                                              congestion_control=cc, express=True)
@@ -126,7 +182,7 @@ class BatchPublisher:
     def publish(self, t0_ns: int, dt_ns: int, data) -> bytes:
         payload = wire.encode(wire.Batch(self.kind, self.seq, t0_ns, dt_ns, data,
                                          time.time_ns()))
-        self.pub.put(payload)
+        self.pub.put(payload, attachment=self.source)
         self.seq = (self.seq + 1) % SEQ_MODULUS
         return payload
 

@@ -16,9 +16,11 @@ Each car's twin is supervised: an exception while building or stepping it (no st
 equilibrium for a new set, a bug) marks that car ``failed`` with the reason (its
 health's ``status`` and ``reason``) and its batches are set aside; the worker thread and
 the other cars go on. A new parameter set (:meth:`LiveTwin.set_params`) or
-:meth:`LiveTwin.restart` builds the car's twin again. A sensor stream whose sequence
-number jumps back (a restarted tower or emulator, whose clock starts again) restarts the
-car's twin on the new stream instead of refusing it as time running backwards.
+:meth:`LiveTwin.restart` builds the car's twin again. A sensor stream whose publisher
+started again (a restarted tower or emulator, whose clock starts again: another source
+id, or a sequence number that jumps back, :func:`twin.bus.stream.seq_gap`) restarts the
+car's twin on the new stream instead of refusing it as time running backwards or as
+batches far ahead of the old stream.
 """
 
 from __future__ import annotations
@@ -37,14 +39,12 @@ import numpy as np
 from twin import params as params_mod
 from twin.bus import wire
 from twin.bus.keys import CarKeys, parse_sensor_key
-from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
+from twin.bus.stream import BatchPublisher, DropLog, StreamGuard, seq_gap, source_of
 from twin.live import faults
 from twin.live.car import CarTwin
 
 log = logging.getLogger("twin.live")
 
-SEQ_MODULUS = 1 << 32  # batch sequence numbers are uint32 (twin.bus.wire) and wrap
-SEQ_RESTART = 1 << 31  # an unsigned gap this large is a jump back
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
                  "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
@@ -112,7 +112,7 @@ class LiveTwin:
             return  # commands, abort and other keys are not the twin's input
         try:
             self.queue.put_nowait((car_keys, stream, key, bytes(sample.payload.to_bytes()),
-                                   arrival))
+                                   arrival, source_of(sample)))
         except queue.Full:
             self.drops.add(key, "queue full", "the twin falls behind")
 
@@ -177,14 +177,15 @@ class LiveTwin:
                 next_health = now + self.health_period_s
 
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
-               arrival_s: float) -> None:
+               arrival_s: float, source: bytes | None = None) -> None:
         base = car_keys.base
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
-        if guard is not None and _restarted(guard, payload):
+        if guard is not None and guard.restarted(payload, source):
             # the source started again (its clock with it): a new twin on the new stream
-            log.warning("%s: %s jumps back in sequence (its publisher started again): "
-                        "the twin restarts on it", base, key)
+            seq = wire.HEADER.unpack_from(payload, 0)[5]
+            log.warning("%s: %s comes from a publisher that started again (its batch %d "
+                        "is the first to arrive): the twin restarts on it", base, key, seq)
             rt.guards.clear()
             guard = None
             if rt.status == "running":  # a failed car waits for a restart
@@ -192,7 +193,8 @@ class LiveTwin:
                 self._build(rt, "restarting on a restarted stream")
         if guard is None:
             guard = StreamGuard(key, self.drops, wire.KIND_BY_NAME[EXPECTED_KIND[stream]])
-        batch = guard.check(payload)
+        prev_seq, prev_source = guard.last_seq, guard.last_source
+        batch = guard.check(payload, source)
         if batch is None:
             if rt is not None:
                 rt.guards[key] = guard
@@ -206,18 +208,34 @@ class LiveTwin:
         if rt.status == "failed" or rt.twin is None:
             rt.last_arrival_s = arrival_s  # data arrive; the twin is what is down
             return  # set aside until the car's twin is started again
+        # batches lost on the way just before this one (a link that was down)
+        after_gap = prev_seq is not None and bool(
+            seq_gap(prev_seq, batch.seq, prev_source, source))
         try:
-            self._step(rt, stream, key, batch, arrival_s)
+            self._step(rt, stream, key, batch, arrival_s, after_gap)
         except Exception as exc:
             self._failed(rt, exc, "stepping")
 
-    def _step(self, rt: CarRuntime, stream: str, key: str, batch, arrival_s: float) -> None:
+    def _step(self, rt: CarRuntime, stream: str, key: str, batch, arrival_s: float,
+              after_gap: bool = False) -> None:
         base = rt.keys.base
         try:
             rt.twin.add(stream, batch.t0_ns, batch.data)
         except OverflowError:
             self.drops.add(key, "far ahead", f"batch at {batch.t0_ns} ns beyond the buffer")
-            return
+            if not after_gap:
+                return  # one stream's time is off: the batch is set aside
+            # the data resume after a break longer than the twin's buffer can bridge (the
+            # bus was down, a router restarted): the twin starts again on them, as on a
+            # restarted stream; before, every later batch was far ahead too, for ever
+            log.warning("%s: %s resumes %.1f s after its last batch, more than the twin "
+                        "can bridge: the twin restarts on it", base, key,
+                        (batch.t0_ns - rt.newest_sensor_ns) * 1e-9)
+            rt.restarts += 1
+            self._build(rt, "restarting after a break in the data")
+            if rt.twin is None:
+                return
+            rt.twin.add(stream, batch.t0_ns, batch.data)
         rt.newest_sensor_ns = max(rt.newest_sensor_ns, batch.t_end_ns)
         rt.last_arrival_s = arrival_s
         while True:
@@ -301,13 +319,3 @@ class LiveTwin:
         self.stop_event.set()
         self.worker.join(timeout=2)
 
-
-def _restarted(guard: StreamGuard, payload: bytes) -> bool:
-    """Whether ``payload``'s sequence number jumps back from the last one ``guard`` took
-    (by 2**31 or more in unsigned arithmetic, so a wrap of the 32-bit counter is not a
-    jump; the same number again is a duplicate, for the guard): its publisher started
-    again, and a session that reconnected late may see it first at any number."""
-    if guard.last_seq is None or len(payload) < wire.HEADER_SIZE:
-        return False
-    seq = wire.HEADER.unpack_from(payload, 0)[5]
-    return seq != guard.last_seq and (seq - guard.last_seq - 1) % SEQ_MODULUS >= SEQ_RESTART

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from twin.bus import wire
 from twin.bus.cli_common import set_on_signals
-from twin.bus.stream import DropLog, seq_gap
+from twin.bus.stream import DropLog, seq_gap, source_of
 from twin.errors import InputError
 from twin.record import mcap_io
 
@@ -66,7 +66,7 @@ class Recorder:
         import zenoh
         self.writer = writer
         self.drops = DropLog()
-        self._last_seq: dict[str, int] = {}
+        self._last_seq: dict[str, tuple[int, bytes | None]] = {}  # seq, source id
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._exprs = [zenoh.KeyExpr(k) for k in keys]
         self._subs = []
@@ -85,7 +85,8 @@ class Recorder:
             # Overlapping expressions deliver a sample to each subscriber: keep the first.
             if earlier and any(e.intersects(sample.key_expr) for e in earlier):
                 return
-            self._queue.put((key, str(sample.encoding), sample.payload.to_bytes()))
+            self._queue.put((key, str(sample.encoding), sample.payload.to_bytes(),
+                             source_of(sample)))
         return on_sample
 
     def _run(self) -> None:
@@ -102,21 +103,22 @@ class Recorder:
                 return
             self._write(*item)
 
-    def _write(self, key: str, encoding: str, payload: bytes) -> None:
+    def _write(self, key: str, encoding: str, payload: bytes,
+               source: bytes | None = None) -> None:
         try:
             batch = wire.decode(payload, self.writer.kind_of(key))
         except wire.WireError as exc:
             self.drops.add(key, "not recorded: " + _reason(str(exc)), str(exc))
             return
-        self._count_missing(key, batch.seq)
+        self._count_missing(key, batch.seq, source)
         self.writer.add(key, payload, batch, encoding)
 
-    def _count_missing(self, key: str, seq: int) -> None:
+    def _count_missing(self, key: str, seq: int, source: bytes | None = None) -> None:
         """Batches lost before they reached the recorder: a gap in the sequence numbers
-        (a jump back is a publisher that started again, not a loss)."""
+        (a publisher that started again, :func:`twin.bus.stream.seq_gap`, is no loss)."""
         last = self._last_seq.get(key)
-        self._last_seq[key] = seq
-        gap = seq_gap(last, seq) if last is not None else None
+        self._last_seq[key] = (seq, source)
+        gap = seq_gap(last[0], seq, last[1], source) if last is not None else None
         if gap:
             self.drops.add(key, "missing before recording (sequence gap)",
                            f"{gap} batch(es) before seq {seq}", n=gap)
