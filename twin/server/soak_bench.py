@@ -278,11 +278,26 @@ def start_system(cars: int, settings: dict, data_dir: str, started: list[Child])
     return System(em, srv, base_url, token, names)
 
 
+async def get_json(client, path: str, errors: list[str]):
+    """GET ``path``; a transport error is retried once on a new connection (and kept in
+    ``errors``): an idle keep-alive connection the server closed is not its failure."""
+    import httpx
+    for attempt in range(2):
+        try:
+            r = await client.get(path)
+            r.raise_for_status()
+            return r.json()
+        except httpx.TransportError as exc:
+            errors.append(f"{path}: {type(exc).__name__} {exc}"[:200])
+            if attempt:
+                raise
+
+
 async def sample(client, system: System, t0: float, streams: list[StreamCount],
-                 dashboard: Dashboard | None) -> dict:
-    entries = (await client.get("/api/cars")).json()
+                 dashboard: Dashboard | None, errors: list[str]) -> dict:
+    entries = await get_json(client, "/api/cars", errors)
     cars = {c["car"]: car_counters(c) for c in entries}
-    health = (await client.get("/api/health")).json()
+    health = await get_json(client, "/api/health", errors)
     per_car = {}
     for st in streams:
         c = cars.get(st.car)
@@ -304,7 +319,7 @@ async def sample(client, system: System, t0: float, streams: list[StreamCount],
 
 
 async def soak(system: System, seconds: float, settings: dict, use_browser: bool,
-               progress) -> tuple[list[dict], list[StreamCount], dict | None]:
+               progress) -> tuple[list[dict], list[StreamCount], dict | None, list[str]]:
     import httpx
     ws_url = system.base_url.replace("http://", "ws://") + "/api/stream"
     streams = [StreamCount(car) for car in system.cars]
@@ -316,14 +331,24 @@ async def soak(system: System, seconds: float, settings: dict, use_browser: bool
         await dashboard.open(f"{system.base_url}/?token={system.token}",
                              chromium_path(settings))
     samples: list[dict] = []
+    api_errors: list[str] = []
     t0 = time.monotonic()
     try:
-        async with httpx.AsyncClient(base_url=system.base_url, timeout=30.0) as client:
+        # idle connections are dropped before uvicorn's keep-alive of 5 s closes them
+        # under a request that reuses one (a sample_s of 5 s raced it)
+        limits = httpx.Limits(keepalive_expiry=settings["keepalive_s"])
+        async with httpx.AsyncClient(base_url=system.base_url, timeout=30.0,
+                                     limits=limits) as client:
             k = 0
             while True:
-                samples.append(await sample(client, system, t0, streams, dashboard))
-                progress(samples[-1])
-                if samples[-1]["t_s"] >= seconds or samples[-1]["server"] is None:
+                try:
+                    samples.append(await sample(client, system, t0, streams, dashboard,
+                                                api_errors))
+                    progress(samples[-1])
+                except (httpx.HTTPError, ValueError) as exc:  # kept; the server may live on
+                    api_errors.append(f"sample at {time.monotonic() - t0:.1f} s failed: "
+                                      f"{type(exc).__name__} {exc}"[:200])
+                if not alive(system.server.proc.pid) or time.monotonic() - t0 >= seconds:
                     break
                 k += 1
                 await asyncio.sleep(max(0.0, t0 + k * settings["sample_s"] - time.monotonic()))
@@ -332,7 +357,7 @@ async def soak(system: System, seconds: float, settings: dict, use_browser: bool
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         browser = await dashboard.close() if dashboard is not None else None
-    return samples, streams, browser
+    return samples, streams, browser, api_errors
 
 
 def drain(system: System, settings: dict) -> dict:
@@ -424,7 +449,7 @@ def run(minutes: float, cars: int, settings: dict, use_browser: bool, progress) 
     with tempfile.TemporaryDirectory(prefix="twin-bench-soak-") as data_dir:
         try:
             system = start_system(cars, settings, data_dir, started)
-            samples, streams, browser = asyncio.run(
+            samples, streams, browser, api_errors = asyncio.run(
                 soak(system, seconds, settings, use_browser, progress))
             end = drain(system, settings)
         finally:
@@ -462,6 +487,7 @@ def run(minutes: float, cars: int, settings: dict, use_browser: bool, progress) 
                                             "dropped_by_bridge", "behind_s_max",
                                             "late_batches", "wall_s", "cpu_s")},
         "server_errors": server_errors(system.server.err),
+        "api_errors": {"count": len(api_errors), "first": api_errors[:10]},
         "server_log_warnings": [ln[:200] for ln in system.server.err
                                 if "WARNING" in ln or "ERROR" in ln][:20],
         "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0],
@@ -520,6 +546,9 @@ def format_report(r: dict) -> str:
                      f"{d['stream']['samples']} samples, holes {d['stream']['holes']}, "
                      f"dropped {d['stream']['dropped']}, console errors "
                      f"{len(d['console_errors'])}")
+    if r["api_errors"]["count"]:
+        lines.append(f"API errors of the bench's own requests: {r['api_errors']['count']} "
+                     f"(first: {r['api_errors']['first'][0]})")
     lines.append(f"health degraded in {r['health_degraded_samples']} of "
                  f"{len(r['series']['t_s'])} samples; server tracebacks "
                  f"{r['server_errors']['tracebacks']}; load average "
