@@ -43,6 +43,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                                       "until every part is gone")
     stop_bench.add_arguments(st)
     st.set_defaults(func=stop_bench.report)
+    from twin.server import fault_bench
+    fb = bsub.add_parser("faults", help="kill -9 of the emulator, a live worker, the recorder, "
+                                        "the server and the router: what recovers, how fast, "
+                                        "what is lost")
+    fault_bench.add_arguments(fb)
+    fb.set_defaults(func=fault_bench.report)
     from twin.server import soak_bench
     sk = bsub.add_parser("soak", help="twin serve for N minutes, 5 cars and the dashboard "
                                       "streaming: memory and descriptors flat, nothing lost")
