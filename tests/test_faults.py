@@ -180,8 +180,10 @@ def test_a_router_restart_with_every_part_a_client(cluster):
     assert r.details["kill_to_router_up_s"] >= S["router_down_s"]
     # batches published while no router was up are lost, and counted, at the bench and
     # in the recording alike; what was recorded before the fault is all there
-    assert r.lost["sensor_batches_recording"] > 0
-    assert r.lost["sensor_batches_bench"] == r.lost["sensor_batches_recording"]
+    # (each client counts its own: they find the new router a few batches apart)
+    assert r.lost["sensor_batches_recording"] > 0 and r.lost["sensor_batches_bench"] > 0
+    # the outage is counted in sensor time too, and covers the time the router was down
+    assert r.lost["sensor_s"] >= S["router_down_s"]
     assert r.kept
     assert r.details["recording_after_router_up_s"] is not None
 

@@ -492,7 +492,9 @@ def case_emulator(settings: dict) -> CaseResult:
             first = None
             m = None
             for line in srv.child.err:
-                m = re.search(r"imu/cabin comes from a publisher that started again "
+                # the first of the car's streams to arrive (the twin starts again on it,
+                # the others follow on fresh guards); all five are published together
+                m = re.search(r"comes from a publisher that started again "
                               r"\(its batch (\d+)", line)
                 if m:
                     first = int(m.group(1))
@@ -617,8 +619,18 @@ def run_cases(cases: list[str], settings: dict) -> list[CaseResult]:
     return results
 
 
+def _median_counts(losts: list[dict]) -> dict:
+    """Per key, the median over the runs of what was lost (None where a run has none)."""
+    keys = [k for k in losts[0]] if losts else []
+    out = {}
+    for k in keys:
+        vals = [x.get(k) for x in losts]
+        out[k] = statistics.median(vals) if all(v is not None for v in vals) else None
+    return out
+
+
 def lost_text(r: dict) -> str:
-    return ", ".join(f"{k} {v}" for k, v in r["lost"].items())
+    return ", ".join(f"{k} {'-' if v is None else f'{v:g}'}" for k, v in r["lost"].items())
 
 
 def report(args: argparse.Namespace) -> int:
@@ -638,15 +650,18 @@ def report(args: argparse.Namespace) -> int:
                      "recovery_s": statistics.median(times) if len(times) == len(rs)
                      else None,
                      "recovery_max_s": max(times) if len(times) == len(rs) else None,
-                     "lost": rs[len(rs) // 2]["lost"], "kept": all(r["kept"] for r in rs),
+                     "lost": _median_counts([r["lost"] for r in rs]),
+                     "kept": all(r["kept"] for r in rs),
                      "runs": rs})
     ok = all(r["kept"] and r["recovery_s"] is not None for r in rows)
     if args.json:
         print(json.dumps({"repeats": args.repeats, "cases": rows, "ok": ok}))
         return 0 if ok else 1
-    print(f"{'case':9} {'what recovers':70} {'recovery s':>10}  lost")
+    print(f"{'case':9} {'what recovers':76} {'recovery s':>10} {'max s':>6}  lost"
+          + (f" (median of {args.repeats})" if args.repeats > 1 else ""))
     for r in rows:
         rec = "-" if r["recovery_s"] is None else f"{r['recovery_s']:.2f}"
-        print(f"{r['case']:9} {r['recovers'][:70]:70} {rec:>10}  {lost_text(r)}"
+        top = "-" if r["recovery_max_s"] is None else f"{r['recovery_max_s']:.2f}"
+        print(f"{r['case']:9} {r['recovers'][:76]:76} {rec:>10} {top:>6}  {lost_text(r)}"
               f"{'' if r['kept'] else '  (NOT KEPT)'}")
     return 0 if ok else 1
