@@ -572,8 +572,8 @@ def case_server(settings: dict) -> CaseResult:
             if srv2 is not None:
                 srv2.close()
     return CaseResult(
-        "server", "the API on the same data directory: version in force, last gap result, "
-                  "identification runs", t_api - t_kill,
+        "server", "the API on the same data directory: version in force, gap result, runs",
+        t_api - t_kill,
         lost, kept=not any(lost.values()),
         details={"spawn_to_api_s": round(t_api - t_spawn, 3),
                  "kill_to_health_ok_s": None if t_ok is None else round(t_ok, 3),
@@ -610,13 +610,20 @@ def _emulators_of_dead(srv: Server) -> list[int]:
 def run_cases(cases: list[str], settings: dict) -> list[CaseResult]:
     results = []
     if "emulator" in cases:
-        results.append(case_emulator(settings))
+        results.append(_or_failed("emulator", case_emulator, settings))
     cluster = [c for c in cases if c in ("live", "record", "router")]
     if cluster:
         results += run_cluster_cases(cluster, settings)
     if "server" in cases:
-        results.append(case_server(settings))
+        results.append(_or_failed("server", case_server, settings))
     return results
+
+
+def _or_failed(name: str, fn, settings: dict) -> CaseResult:
+    try:
+        return fn(settings)
+    except RuntimeError as exc:  # a step before the measurement did not happen in time
+        return CaseResult(name, "did not recover", None, {}, False, {"error": str(exc)})
 
 
 def _median_counts(losts: list[dict]) -> dict:
