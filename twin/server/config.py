@@ -39,8 +39,8 @@ SCHEMA: dict[str, dict[str, type]] = {
                    "browser": bool, "chromium": str, "warmup_after_buffer_s": float,
                    "sample_s": float,
                    "rss_slope_max_mib_per_10min": float, "fd_slope_max_per_10min": float,
-                   "ready_timeout_s": float, "drain_timeout_s": float, "drain_poll_s": float,
-                   "keepalive_s": float},
+                   "ready_timeout_s": float, "ready_stale_s": float,
+                   "drain_timeout_s": float, "drain_poll_s": float, "keepalive_s": float},
     "scene": {},
 }
 

@@ -55,7 +55,7 @@ from twin.server.bench import (
     start_server,
     wait_for_cars,
 )
-from twin.server.stop_bench import alive, children
+from twin.server.stop_bench import alive, children, wait_for
 
 MIB = 1024 * 1024
 SLOPE_PER_S = 600.0  # slopes are given per 10 minutes
@@ -275,7 +275,18 @@ def start_system(cars: int, settings: dict, data_dir: str, started: list[Child])
     base_url = f"http://127.0.0.1:{port}"
     names = [f"{TOWER}/car{i}" for i in range(1, cars + 1)]
     wait_for_cars(base_url, names, 1, settings["ready_timeout_s"])
+    # the soak starts once the twin keeps up: building the cars' twins at their first
+    # batches queues seconds of data, which a loaded machine takes a while to work off
+    wait_for(lambda: caught_up(base_url, names, settings["ready_stale_s"]),
+             settings["ready_timeout_s"], f"every car's data less than "
+             f"{settings['ready_stale_s']:g} s old in the twin", poll_s=settings["drain_poll_s"])
     return System(em, srv, base_url, token, names)
+
+
+def caught_up(base_url: str, names: list[str], stale_s: float) -> bool:
+    import httpx
+    entries = {c["car"]: c for c in httpx.get(base_url + "/api/cars", timeout=30.0).json()}
+    return all(n in entries and entries[n]["stale_s"] < stale_s for n in names)
 
 
 async def get_json(client, path: str, errors: list[str]):
