@@ -298,3 +298,25 @@ def test_sledge_input_of_the_twin_is_the_free_model(truth):
     rel = np.abs(pred - cabin).max(axis=1) / np.abs(cabin).max(axis=1)
     assert rel.max() < 2e-3, rel           # the sag of the free sledge: ~3e-4
     assert (np.abs(rest - cabin).max(axis=1) / np.abs(cabin).max(axis=1)).min() > 0.3
+
+
+def test_step_frequency_is_the_windows_not_the_settling_runs(cfg):
+    """Each step's frequency comes from its measurement window: a drive answering the
+    free decay that the ramp started (a 10.5 Hz beat at 2 % of the force, decaying in
+    0.6 s) moves the crossings of the run's first seconds (11 ppm here), and a few ppm
+    of frequency near a lightly damped mode are an error in G of 1 / (2 zeta) times as
+    much. The bound is 4 times the noise-limited spread of the window's estimate."""
+    det = {**cfg["detect"], "settle_s": 3.0}
+    fs, f0, amp = 1000.0, 10.0, 400.0
+    t = np.arange(int(6.0 * fs)) / fs
+    ramp = np.clip(t / 0.2, 0.0, 1.0)
+    beat = 0.02 * amp * np.exp(-t / 0.6) * np.sin(2 * np.pi * 10.5 * t + 0.3)
+    f1 = ramp * amp * np.sin(2 * np.pi * f0 * t) + beat
+    f1 = np.concatenate([np.zeros(500), f1, np.zeros(500)])
+    rng = np.random.default_rng(5)
+    f1 = f1 + 0.5 * rng.standard_normal(f1.size)
+    ws = find_windows(f1, np.zeros_like(f1), fs, det, idle_check=False)
+    assert len(ws) == 1
+    err_ppm = 1e6 * (ws[0].f_hz / f0 - 1)
+    print(f"\nstep frequency {ws[0].f_hz:.9f} Hz: {err_ppm:+.3f} ppm off")
+    assert abs(err_ppm) < 2.0, f"step frequency {err_ppm:+.3f} ppm off the drive's {f0} Hz"

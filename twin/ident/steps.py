@@ -3,11 +3,13 @@
 A step is a run of periods of the active actuator's force whose length agrees to
 ``period_rtol`` and whose half peak-to-peak holds within ``amplitude_rtol`` of the run's
 level. Its measurement window skips a settle time at the start and ``guard_periods``
-before the end. The settle time is a number of seconds from ``[detect] settle_s`` or,
-with ``settle_s = "auto"``, ``settle_time_constants`` decay time constants of the
-slowest mode of eq. (5) for the starting parameter set, or all of a long step but the
-window the plan keeps (``window_s``, ``window_periods``), cut down where a step is too
-short to leave the minimum window after it. Steps are grouped into experiments (one
+before the end; its frequency is the least-squares sine fit of the window
+(:func:`window_frequency`), not the crossings of the whole run. The settle time is a
+number of seconds from ``[detect] settle_s`` or, with ``settle_s = "auto"``,
+``settle_time_constants`` decay time constants of the slowest mode of eq. (5) for the
+starting parameter set, or all of a long step but the window the plan keeps
+(``window_s``, ``window_periods``), cut down where a step is too short to leave the
+minimum window after it. Steps are grouped into experiments (one
 actuator, one amplitude, one pass over the frequencies), never merged across them.
 Every step left out or shortened is named in the notes.
 """
@@ -175,7 +177,7 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
                                     f"{cfg['amplitude_rtol']:.0%} (not steady)"),
                             []).append(f_hz)
         for tc, amp in runs:
-            # the period: least-squares slope of all crossing times of the run (noise on
+            # a first period: least-squares slope of all crossing times of the run (noise on
             # the force jitters each crossing; two end crossings alone leave the
             # frequency several times noisier, which near a lightly damped mode is
             # an error in G of the order of its standard error)
@@ -202,6 +204,8 @@ def find_windows(f1: np.ndarray, f2: np.ndarray, fs_hz: float, cfg: dict,
                                 []).append(f_hz)
                 continue
             stop = int(round(t_end))
+            start = int(round(t_end - n_per * fs_hz / f_hz))
+            f_hz = window_frequency(forces[a][start:stop], f_hz, fs_hz)
             start = int(round(t_end - n_per * fs_hz / f_hz))
             windows.append(Window(a + 1, f_hz, start, n_per, stop, amp,
                                   run_start=int(tc[0]), run_stop=int(np.ceil(tc[-1]))))
@@ -265,6 +269,27 @@ def assign_experiments(windows: list[Window], fs_hz: float, cfg: dict) -> None:
             exp, cur = exp + 1, []
         cur.append(w)
         w.experiment = exp
+
+
+def window_frequency(x: np.ndarray, f0_hz: float, fs_hz: float) -> float:
+    """The frequency (Hz) of the sine in ``x`` (one window, whole periods near ``f0_hz``):
+    the least-squares fit of :func:`_fundamentals`' model (mean, trend, fundamental and
+    two harmonics) with the least residual, searched within a quarter of the window's
+    frequency resolution around ``f0_hz``.
+
+    The crossings of the whole steady run time its start as well, where the free decay
+    that the ramp started still beats with the drive's own answer to it; a few ppm of
+    frequency there put a lightly damped mode's response off by ``1 / (2 zeta)`` times
+    as much, far beyond its standard error. Inside the window the mechanism has settled.
+    """
+    from scipy import optimize
+
+    half = 0.25 * fs_hz / len(x)
+    res = optimize.minimize_scalar(
+        lambda f: float(_fundamentals(x[:, None], f, fs_hz)[1][0]),
+        bounds=(f0_hz - half, f0_hz + half), method="bounded",
+        options={"xatol": 1e-10 * f0_hz})
+    return float(res.x) if res.fun <= _fundamentals(x[:, None], f0_hz, fs_hz)[1][0] else f0_hz
 
 
 def _fundamentals(D: np.ndarray, f_hz: float, fs_hz: float):
