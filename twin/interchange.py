@@ -174,8 +174,13 @@ class FilledGaps:
     @property
     def count(self) -> int:
         """The number of gaps filled."""
-        f = self.filled.astype(np.int8)
-        return int((np.diff(f, prepend=0) == 1).sum())
+        return len(true_runs(self.filled)[0])
+
+
+def true_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First index and one past the last of every run of True in a boolean ``mask``."""
+    edges = np.diff(np.asarray(mask, bool).astype(np.int8), prepend=0, append=0)
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
 def fill_short_gaps(columns: dict[str, np.ndarray], where: str, max_gap_s: float,

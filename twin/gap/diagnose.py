@@ -28,6 +28,7 @@ from twin.gap.data import AXES, GapData
 from twin.gap.effects import CANDIDATES, Fit, accel_change
 from twin.gap.problem import Excess, Problem
 from twin.gap.settings import load_settings
+from twin.interchange import true_runs
 from twin.params import Params
 
 SCHEMA = "multi-twin.gap.v1"
@@ -250,8 +251,7 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
 def _filled(prob: Problem) -> dict:
     """The short gaps put back in the recording, and what their settling cost."""
     filled = prob.data.filled
-    runs = int((np.diff(filled.astype(np.int8), prepend=0) == 1).sum())
-    return {"gaps": runs, "samples": int(filled.sum()),
+    return {"gaps": len(true_runs(filled)[0]), "samples": int(filled.sum()),
             "left_out_s": float(prob.left_out.sum() / prob.fs_hz)}
 
 

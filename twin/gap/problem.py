@@ -19,6 +19,7 @@ from twin.gap.data import GapData
 from twin.gap.linear_twin import LinearRun, LinearTwin
 from twin.gap.replay import TwinReplay, replay
 from twin.gap.segments import Segment, find_segments, held_out_groups
+from twin.interchange import true_runs
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.params import Params
@@ -55,8 +56,7 @@ class Excess:
 def after_filled(filled: np.ndarray, settle: int) -> np.ndarray:
     """Samples from each run of ``filled`` samples to ``settle`` samples past its end."""
     out = np.zeros(len(filled), dtype=bool)
-    edges = np.diff(filled.astype(np.int8), prepend=0, append=0)
-    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+    for a, b in zip(*true_runs(filled), strict=True):
         out[a:b + settle] = True
     return out
 
