@@ -8,7 +8,7 @@ from twin.errors import InputError
 from twin.tower.emulator import Emulator
 from twin.tower.ride import trip_profile
 from twin.tower.safety import CommandChannel
-from twin.tower.scenario import EFFECTS, load_scenario
+from twin.tower.scenario import EFFECTS, MUJOCO_ONLY, load_scenario
 
 SAFETY = {"force_limit_N": 800.0, "frequency_limit_hz": 40.0, "watchdog_s": 0.02,
           "ramp_s": 0.05, "standstill_speed_m_s": 0.01}
@@ -97,7 +97,7 @@ def test_to_file_needs_a_duration(capsys):
     assert "--duration" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", list(EFFECTS))
+@pytest.mark.parametrize("name", [e for e in EFFECTS if e not in MUJOCO_ONLY])
 def test_each_effect_file_changes_what_the_tower_reports(name):
     """Each scenario file switches its effect on over the demo: with the same seed, the
     cabin IMU (or, for the actuator lag, the force reported against the force applied)

@@ -85,14 +85,22 @@ class ForceRipple:
 
 class ActuatorLag:
     """The drive reports its force setpoint, but the force applied lags behind it by a
-    first-order loop of ``bandwidth_hz`` (a slower current loop than assumed)."""
+    first-order loop of ``bandwidth_hz`` (a slower current loop than assumed): the
+    continuous lag 1 / (1 + s / w) of the setpoint taken as a first-order hold, exact at
+    the samples (y_k = a y_(k-1) + g0 f_(k-1) + g1 (f_k - f_(k-1)), a = exp(-w h))."""
 
     def __init__(self, bandwidth_hz, fs_hz):
-        self.alpha = 1.0 - np.exp(-2 * np.pi * bandwidth_hz / fs_hz)
+        wh = 2 * np.pi * bandwidth_hz / fs_hz
+        self.a = np.exp(-wh)
+        self.g0 = 1.0 - self.a
+        self.g1 = 1.0 - self.g0 / wh
         self.state = np.zeros(2)
+        self.last = np.zeros(2)
 
     def applied(self, i: int, force: float) -> float:
-        self.state[i] += self.alpha * (force - self.state[i])
+        self.state[i] = (self.a * self.state[i] + self.g0 * self.last[i]
+                         + self.g1 * (force - self.last[i]))
+        self.last[i] = force
         return float(self.state[i])
 
 

@@ -24,6 +24,20 @@ in MuJoCo's own terms, sharing no equations with :mod:`twin.model.multibody`:
   ``|dp_perp|^2 / (2 * anchor)``, ~1e-9 m for millimetre motions, so each is a spring
   along a fixed direction in O. The propulsion is the slide z joint's stiffness and
   damping; the plant feeds the weight forward;
+* out-of-library effects (no candidate of :mod:`twin.gap.effects` has them; MuJoCo plant
+  only): ``mount_compliance`` puts a slide joint along x between the frame and actuator
+  i's passive part eu_i (the actuator's mount on the fork is elastic): stiffness
+  k = m (2 pi f_hz)^2 and damping 2 zeta m (2 pi f_hz), m the passive part's mass (the
+  mass that moves on the mount: the closing condition holds the active part's roller on
+  its rail, so the stroke l_i takes up the mount's travel). The force that reaches the
+  frame is the actuator's passed through that mount's mode. ``joint_play`` is the same
+  slide with the damping only; the plant adds the spring in MuJoCo's passive callback:
+  soft (``soft_ratio`` k) within +-``gap_m`` and k outside, i.e. play (backlash) in the
+  mount, crossed by every stroke whose force exceeds the soft spring over the gap.
+  With the PI drive (``plant.drive = "pi"``) the mount is unstable: the back-EMF of the
+  stroke speed through the 300 Hz current loop acts on the stroke like a negative mass
+  of about K_f lambda (pi / tau) / (R w_c) = 7 kg, more than the passive part's 4.7 kg
+  (an ideal drive, the paper's assumption, is stable);
 * IMU sites at P0 + [imu.cabin] offset (on bc) and S_u = C_s + [imu.sledge] offset (on
   the sledge), axes by the mount angles; accelerometer and gyro sensors on each.
 
@@ -97,6 +111,37 @@ def modal_mass_kg(scenario) -> float | None:
     return eff.get("mass_kg", scenario["plant"]["structural_mode_mass_kg"])
 
 
+MOUNT_EFFECTS = ("mount_compliance", "joint_play")
+
+
+def mount_effect(effects: dict) -> tuple[str, dict] | None:
+    """The scenario's elastic actuator mount, (name, parameters), or None."""
+    found = [(n, effects[n]) for n in MOUNT_EFFECTS if n in effects]
+    if len(found) > 1:
+        raise ValueError("mount_compliance and joint_play act on the same mount: one only")
+    return found[0] if found else None
+
+
+def mount_spring(params: params_mod.Params, eff: dict) -> tuple[float, float]:
+    """(stiffness N/m, damping N s/m) of an elastic actuator mount of ``f_hz`` and
+    ``zeta`` on the actuator's passive part (the mass that moves on it)."""
+    m = params["bodies.actuator_passive.mass_kg"]
+    w = 2 * np.pi * eff["f_hz"]
+    return m * w * w, 2 * eff["zeta"] * m * w
+
+
+def _mount_joint(params: params_mod.Params, effects: dict, i: int) -> list[str]:
+    """The slide joint of actuator i's mount on the frame, if an effect puts one there."""
+    found = mount_effect(effects)
+    if found is None or int(found[1]["actuator"]) != i:
+        return []
+    name, eff = found
+    k, c = mount_spring(params, eff)
+    k = k if name == "mount_compliance" else 0.0  # play: the spring is the callback's
+    return [f'          <joint name="mount_{i}" type="slide" axis="1 0 0" '
+            f'stiffness="{k:.17g}" damping="{c:.17g}" springref="0"/>']
+
+
 def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
                effects: dict | None = None, mode_mass_kg: float | None = None,
                integrator: str = "RK4", substeps: int = SUBSTEPS,
@@ -158,11 +203,14 @@ def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
     out.append(f'      <site name="sledge_imu" pos="{_v(su)}" '
                f'quat="{_v(_quat(v["imu.sledge.mount_rpy_rad"]))}"/>')
     out.append(f'      <body name="frame" pos="{_v(pts["Cs_to_Bs"])}">')
+    # friction loss as stiff as the closing condition: Coulomb friction, not a soft
+    # constraint that develops its force over MuJoCo's default 20 ms
+    solref = f"{2 * h:.17g} {EQ_DAMPRATIO:.17g}"
     for j, (name, ax, dj, fj) in enumerate(zip(BEARING_JOINTS, AXES, d, fric, strict=True)):
         stiff = _v([c[j]] if cubic is None else [c[j], 0.0, cubic[j]])
         out.append(f'        <joint name="{name}" type="hinge" axis="{_v(ax)}" '
                    f'stiffness="{stiff}" damping="{dj:.17g}" springref="0" '
-                   f'frictionloss="{fj:.17g}"/>')
+                   f'frictionloss="{fj:.17g}" solreffriction="{solref}"/>')
     m_bc = v["bodies.frame_cabin.mass_kg"]
     I_bc = np.asarray(v["bodies.frame_cabin.inertia_kgm2"], float)
     p_imu = pts["Bs_to_Pimu"]
@@ -192,6 +240,7 @@ def build_mjcf(params: params_mod.Params, dt_s: float, sledge: str = "free",
                 '        </body>']
     for i in (1, 2):
         out += [f'        <body name="eu{i}" pos="{_v(pts[f"Bs_to_Be{i}"])}">',
+                *_mount_joint(params, effects, i),
                 f'          <joint name="beta_{i}" type="hinge" axis="0 1 0"/>',
                 f'          <joint name="gamma_{i}" type="hinge" axis="0 0 1"/>',
                 f'          <inertial pos="{_v(pts[f"Be_to_Ceu{i}"])}" '

@@ -14,14 +14,22 @@ effects are physics here, not the candidate formulas the native plant applies:
     MuJoCo actuator dynamics (filterexact, time constant 1 / (2 pi bandwidth_hz)); the
     drive reports its setpoint.
 ``friction``
-    joint frictionloss ``torque_Nm`` on the bearing hinges. MuJoCo's friction is a soft
-    constraint: its softness (default solref) is the smoothing, so ``smoothing_rad_s``
-    is not used.
+    joint frictionloss ``torque_Nm`` on the bearing hinges, a constraint as stiff as the
+    closing condition (solreffriction: 2 internal steps), so Coulomb friction with
+    MuJoCo's own regularization; ``smoothing_rad_s`` is not used. With MuJoCo's default
+    (20 ms) the friction force lagged the reversals of a 10 Hz motion and the diagnosis
+    read 4.4 N m for 5.3.
 ``stiffness_nonlinearity``
     the cubic torque -c_j kappa_j q_j^3, kappa_j = cubic_ratio_j / reference_rad^2: the
     bearing hinges' polynomial stiffness where MuJoCo has it (>= 3.4), else added to the
     passive forces in MuJoCo's passive callback (process-global: one dispatcher by
     model, installed once, chained to whatever was there, suspended while compiling).
+``mount_compliance``, ``joint_play`` (out of the gap diagnosis's library)
+    actuator i's passive part on an elastic slide along x at its mount on the frame
+    (:mod:`twin.tower.mujoco_model`); for the play the spring is added here in the
+    passive callback: -soft_ratio k x within |x| <= gap_m, -k (x - gap_m sign x) -
+    soft_ratio k gap_m sign x outside (continuous at the gap: play whose dead band is
+    not quite free).
 ``delay``, ``sensor_misalignment``, ``force_ripple``
     in the sensor and force models (:mod:`twin.tower.effects`); the ripple scales the
     actuator's gain at the last sample's stroke.
@@ -47,6 +55,7 @@ from twin.tower.mujoco_model import (
     SUBSTEPS,
     build_mjcf,
     modal_mass_kg,
+    mount_spring,
 )
 from twin.tower.plant import PlantParts, SensorBlock
 from twin.tower.scenario import Scenario
@@ -149,8 +158,10 @@ class MujocoPlant(PlantParts):
         self.data = mujoco.MjData(self.model)
         self.free = sledge == "free"
         self._index_model()
+        handlers = [self._play_force(eff.get("joint_play"))]
         if not poly:
-            self._install_cubic(eff.get("stiffness_nonlinearity"))
+            handlers.append(self._cubic_force(eff.get("stiffness_nonlinearity")))
+        self._install_passive([h for h in handlers if h is not None])
         self._init_parts(scenario, rng)
         self._P = pack_params(self.params)  # only the roller points, for the rails
         self.lagged = "actuator_lag" in eff
@@ -198,9 +209,36 @@ class MujocoPlant(PlantParts):
             self.roller_normals = np.array([[1.0, 0, 0]] * 4 + [[0, 1.0, 0]] * 2)
         self._jac = np.zeros((3, m.nv))
 
-    def _install_cubic(self, nl) -> None:
-        if nl is None:
+    def _install_passive(self, handlers: list) -> None:
+        """Register the extra passive forces (each ``handler(m, d)``) for this model."""
+        if not handlers:
             return
+
+        def passive(m, d):
+            for handler in handlers:
+                handler(m, d)
+        register_passive(self.model, passive)
+
+    def _play_force(self, play):
+        """The passive force of ``joint_play``'s mount spring (module docstring), or None."""
+        if play is None:
+            return None
+        mj, m = self._mj, self.model
+        jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, f"mount_{int(play['actuator'])}")
+        qadr, dof = int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid])
+        k, _ = mount_spring(self.params, play)
+        soft, gap = play["soft_ratio"] * k, play["gap_m"]
+
+        def force(m, d):
+            x = d.qpos[qadr]
+            outside = max(abs(x) - gap, 0.0)
+            d.qfrc_passive[dof] -= soft * x + (k - soft) * outside * np.sign(x)
+        return force
+
+    def _cubic_force(self, nl):
+        """The bearing's cubic spring as a passive force (MuJoCo < 3.4), or None."""
+        if nl is None:
+            return None
         c = np.asarray(self.params["bearing.c_Nm_per_rad"], float)
         kappa = np.asarray(nl["cubic_ratio"], float) / nl["reference_rad"] ** 2
         ck, qadr = c * kappa, self.bearing_dofs  # hinges only: qpos index = dof index
@@ -209,7 +247,7 @@ class MujocoPlant(PlantParts):
         def cubic(m, d):
             q = d.qpos[qadr]
             d.qfrc_passive[dofs] -= ck * q * q * q
-        register_passive(self.model, cubic)
+        return cubic
 
     # ---- stepping ---------------------------------------------------------------
     def _set_inputs(self, u, acc, rail_f) -> None:

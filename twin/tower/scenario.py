@@ -47,7 +47,16 @@ EFFECTS: dict[str, dict[str, str]] = {
     "stiffness_nonlinearity": {"cubic_ratio": AXES, "reference_rad": NUM},
     # Coulomb friction at the bearing, -torque_Nm tanh(q' / smoothing_rad_s) per axis
     "friction": {"torque_Nm": AXES, "smoothing_rad_s": NUM},
+    # out of the gap diagnosis's library, MuJoCo plant only (twin.tower.mujoco_model):
+    # actuator i's mount on the frame elastic along x, a mode of f_hz and zeta on the
+    # actuator's masses
+    "mount_compliance": {"actuator": INT, "f_hz": NUM, "zeta": NUM},
+    # ... and with play: soft_ratio times that stiffness within +-gap_m, the full outside
+    "joint_play": {"actuator": INT, "gap_m": NUM, "f_hz": NUM, "zeta": NUM,
+                   "soft_ratio": NUM},
 }
+# effects only the MuJoCo plant has (the native plant refuses them)
+MUJOCO_ONLY = ("mount_compliance", "joint_play")
 # keys an effect may leave out (the default is named in the comment)
 EFFECTS_OPTIONAL: dict[str, dict[str, str]] = {
     # the modal mass of the MuJoCo plant's structural mode (default plant.structural_mode_
@@ -215,6 +224,25 @@ def _check_semantics(v: dict, effects: dict, where: str) -> None:
                 or not isinstance(block[1], (int, float)) or block[1] < 0):
             raise InputError(f"{where}: key 'excitation.program': block {k + 1} must be "
                              "[actuator (1 or 2), amplitude_N (>= 0)]")
+    _check_mount(v, effects, where)
     if "delay" in effects and effects["delay"]["stream"] not in ("cabin", "sledge",
                                                                  "actuator"):
         raise InputError(f"{where}: key 'effects.delay.stream': cabin, sledge or actuator")
+
+
+def _check_mount(v: dict, effects: dict, where: str) -> None:
+    """The out-of-library mount effects: MuJoCo plant only, one of them, actuator 1 or 2."""
+    mount = [name for name in MUJOCO_ONLY if name in effects]
+    if mount and v["plant"]["model"] != "mujoco":
+        raise InputError(f"{where}: effect 'effects.{mount[0]}' needs plant.model = "
+                         f"'mujoco' (the native plant has no such physics; got "
+                         f"{v['plant']['model']!r})")
+    if len(mount) > 1:
+        raise InputError(f"{where}: effects 'effects.{mount[0]}' and 'effects.{mount[1]}' "
+                         "act on the same actuator mount: one only")
+    for name in mount:
+        if effects[name]["actuator"] not in (1, 2):
+            raise InputError(f"{where}: key 'effects.{name}.actuator': 1 or 2")
+    if "joint_play" in effects and effects["joint_play"]["soft_ratio"] >= 1:
+        raise InputError(f"{where}: key 'effects.joint_play.soft_ratio': must be < 1 "
+                         "(the spring within the play is the softer)")
