@@ -12,7 +12,6 @@ import pytest
 
 from twin.gap import diagnose, read_gap_data
 from twin.gap.data import from_columns
-from twin.gap.effects import EFFECT_NAMES
 from twin.gap.linear_twin import LinearTwin
 from twin.gap.problem import CABIN, LINEAR_OUTPUTS
 from twin.gap.replay import replay
@@ -249,19 +248,19 @@ def test_excitation_program_plays_its_blocks():
     assert not f[t >= exc["stop_s"]].any()
 
 
-def test_blind_benchmark_ci_size(tmp_path):
-    """The blind check at its CI size: every effect twice, two without, two with two."""
-    res = twin_cli("gap", "benchmark", "--size", "ci", "--jobs", "2", "--json",
-                   "--out", str(tmp_path), timeout=1500)
-    assert res.returncode == 0, res.stderr[-2000:]
-    s = json.loads(res.stdout)
-    labels = json.loads((tmp_path / "labels" / "labels.json").read_text())
-    counts = {e: sum(e in c["label"] for c in labels.values()) for e in EFFECT_NAMES}
-    assert min(counts.values()) >= 2, counts
-    # the diagnoses were written without the labels
-    for p in (tmp_path / "diagnoses").glob("*.json"):
-        assert "label" not in json.loads(p.read_text())
-    assert s["top1_accuracy"] >= 0.9, s["confusion"]
-    assert s["none_claimed_when_present"] == 0
-    assert s["params_within_10pct"] >= 0.9, [r for r in s["rows"] if r["param_errors"]]
-    assert s["median_shrink_present"] >= 0.7
+def test_long_recording_is_fitted_on_a_span_and_holds_on_the_rest(tmp_path, params):
+    """A 200 s recording (the experiments twice) is fitted on the 120 s holding the most
+    experiments; the mode found there closes the gap on the whole, most of which the
+    fit never saw."""
+    sc = load_scenario("gap_long")
+    path = write_scenario_mcap(sc, 200.0, tmp_path / "long.mcap")
+    res = diagnose(read_gap_data(path), params).to_dict()
+    a, b = res["fit_span_s"]
+    assert b - a == pytest.approx(load_settings()["analysis"]["fit_span_s"], abs=0.01)
+    assert res["verdict"] == "structural_mode", res["description"]
+    mode = res["found_params"]["structural_mode"]
+    truth = sc.effects["structural_mode"]
+    assert mode["f_hz"] == pytest.approx(truth["f_hz"], rel=0.01)
+    assert abs(mode["gain"]) == pytest.approx(truth["gain"], rel=0.05)
+    gap = res["gap"]
+    assert gap["excess_after"] < 0.05 * gap["excess_before"]

@@ -354,6 +354,36 @@ class Params:
             flat[key] = value
         return Params(validate(_unflatten(flat), self.source), self.source)
 
+    def shifted(self, changes: dict[str, float], validate_set: bool = False) -> Params:
+        """A copy with entries moved by absolute SI ``changes``, keyed ``"section.key"``
+        for a number or ``"section.key[i]"`` for one entry of a vector.
+
+        A move of the frame-and-cabin's centre of gravity (``geometry.Bs_to_Cbc_m[i]``)
+        moves ``geometry.P0_to_Cbc_m[i]`` alike: the cabin floor P_0, where the cabin
+        IMU sits, stays where it is. Unvalidated (a fit's small steps) unless
+        ``validate_set``; then an impossible set is an InputError.
+        """
+        flat = copy.deepcopy(self.values)
+        for name, change in changes.items():
+            key, index = parse_entry(name)
+            if key not in SCHEMA:
+                raise InputError(f"{self.source}: unknown key '{key}'")
+            moved = [key] + (["geometry.P0_to_Cbc_m"] if key == "geometry.Bs_to_Cbc_m" else [])
+            for k in moved:
+                if index is None:
+                    flat[k] = flat[k] + change
+                else:
+                    flat[k] = list(flat[k])
+                    flat[k][index] = flat[k][index] + change
+        if validate_set:
+            return Params(validate(_unflatten(flat), self.source), self.source)
+        return Params(flat, self.source)
+
+    def entry(self, name: str) -> float:
+        """The value of ``"section.key"`` or ``"section.key[i]"`` (see :meth:`shifted`)."""
+        key, index = parse_entry(name)
+        return float(self.values[key] if index is None else self.values[key][index])
+
     def to_tree(self) -> dict:
         return _unflatten(copy.deepcopy(self.values))
 
@@ -366,6 +396,16 @@ class Params:
     @property
     def g(self) -> float:
         return self.values["gravity.g_m_per_s2"]
+
+
+def parse_entry(name: str) -> tuple[str, int | None]:
+    """``"section.key[i]"`` -> ("section.key", i); ``"section.key"`` -> (key, None)."""
+    if name.endswith("]") and "[" in name:
+        key, index = name[:-1].split("[", 1)
+        if not index.isdigit():
+            raise InputError(f"parameter entry {name!r}: the index must be a number")
+        return key, int(index)
+    return name, None
 
 
 def derive_points(v: dict[str, Any]) -> dict[str, np.ndarray]:

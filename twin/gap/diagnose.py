@@ -10,10 +10,19 @@ effect explains it on held-out experiments, and how far it shrinks with it.
    the group they did not see. The score is the held-out excess left, plus
    ``penalty_per_param`` (in the same noise-floor units) per parameter.
 4. Verdict: ``none`` when the held-out excess is within ``none_excess`` of the floor;
-   the best candidate when it closes at least ``min_shrink`` of the excess; else
-   ``unexplained``, described by the largest cell of the gap map. After a winner, the
-   diagnosis looks for a second effect in what is left, and re-fits the first with the
-   second in place.
+   the best candidate when it closes at least ``min_shrink`` of the excess and its
+   parameters lie in their physical range (:mod:`twin.gap.physical`); one closing
+   ``clear_shrink`` stands alone, below that it is weighed against the best pair of the
+   ``pair_screen`` best, fitted jointly (each re-fitted with the other's change out);
+   else ``unexplained``, described by the largest cell of the gap map and a black-box
+   model of what is missing (:mod:`twin.gap.blackbox`). After a winner the diagnosis
+   looks for a second effect in what is left, the ``pair_screen`` best each fitted
+   jointly with it; the best is kept only where it lowers the excess of every held-out
+   group by more than ``min_fold_gain`` plus its parameters' price, in its physical
+   range.
+
+A recording much longer than ``fit_span_s`` is fitted on the span holding the most
+experiments (:mod:`twin.gap.span`) and the effects found are carried over the whole.
 """
 
 from __future__ import annotations
@@ -24,11 +33,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.gap import locate
+from twin.gap.blackbox import describe_missing
 from twin.gap.data import AXES, GapData
 from twin.gap.effects import CANDIDATES, Fit, accel_change
+from twin.gap.physical import out_of_range
 from twin.gap.problem import Excess, Problem
 from twin.gap.settings import load_settings
+from twin.gap.span import fit_span, sliced
 from twin.interchange import true_runs
+from twin.model import layout as L
 from twin.params import Params
 
 SCHEMA = "multi-twin.gap.v1"
@@ -132,71 +145,185 @@ def _set_context(prob: Problem, residual: np.ndarray, fits: list[Fit]) -> None:
     car = [f for f in fits if all(f is not g for g, _ in sensor)]
     prob.pred_shift = sum((f.dy_bp for f in car), np.zeros((1, 6)))
     prob.accel_shift = sum((accel_change(prob, f) for f in car), np.zeros((1, 3)))
+    shifts = [CANDIDATES[f.effect].motion_change(prob, f.params) for f in car]
+    shifts = [d for d in shifts if d is not None]
+    prob.motion_shift = sum(shifts[1:], shifts[0]) if shifts else None
     # a sensor effect's own part: what it does to the twin's prediction alone (its fit's
     # change, made on the shifted prediction, holds the car effects' sensed change too)
     own = [t(prob.predicted_bp) - prob.predicted_bp for _, t in sensor]
     prob.target = residual - sum(car_f.dy_bp for car_f in car) - sum(own, np.zeros((1, 6)))
 
 
-def _accept(best: Ranked | None, cfg: dict) -> bool:
+def _physical(prob: Problem, r: Ranked) -> bool:
+    return not out_of_range(r.effect, r.fit.params, prob.settings)
+
+
+def _accept(prob: Problem, best: Ranked | None) -> bool:
+    """A first effect: the gap is over the floor, it closes ``min_shrink`` of the
+    held-out excess, and its parameters could exist."""
+    cfg = prob.settings["ranking"]
     return best is not None and best.before.ratio > cfg["none_excess"] \
-        and best.shrink >= cfg["min_shrink"] and np.isfinite(best.score)
+        and best.shrink >= cfg["min_shrink"] and np.isfinite(best.score) \
+        and _physical(prob, best)
+
+
+def _significant(prob: Problem, r: Ranked) -> bool:
+    """An effect found with another: on every held-out group it lowers the excess left
+    by the other by more than ``min_fold_gain`` plus the price of its parameters, and
+    its parameters could exist."""
+    cfg = prob.settings["ranking"]
+    need = cfg["min_fold_gain"] + cfg["penalty_per_param"] * r.fit.n_params
+    return bool(r.folds) and _physical(prob, r) and all(
+        f["excess_before"] - f["excess_after"] > need for f in r.folds)
+
+
+def _pair_shrink(prob: Problem, pair: list[Ranked]) -> tuple[float, float]:
+    """(score, shrink) of effects fitted jointly, on the excess held out."""
+    cfg = prob.settings["ranking"]
+    _set_context(prob, prob.residual_bp, [])
+    before = prob.excess(None, prob.scored)
+    after = prob.excess(sum(r.held_out_dy for r in pair), prob.scored)
+    score = max(after.ratio, 0.0) + cfg["penalty_per_param"] * sum(
+        r.fit.n_params for r in pair)
+    return score, 1.0 - max(after.ratio, 0.0) / before.ratio if before.ratio > 0 else 0.0
+
+
+def _best_joint(prob: Problem, residual: np.ndarray, trials: list[list[Ranked]]
+                ) -> list[Ranked] | None:
+    """Of sets of effects, the one that fits best jointly in-sample (one back-fit round
+    each), back-fitted and held out in full."""
+    scored = []
+    for trial in trials:
+        trial = list(trial)
+        _backfit(prob, residual, trial, hold_out=False, rounds=1)
+        scored.append((_pair_shrink(prob, trial)[0], trial))
+    if not scored:
+        return None
+    best = min(scored, key=lambda p: p[0])[1]
+    _backfit(prob, residual, best)
+    return best
+
+
+def _first(prob: Problem, residual: np.ndarray, ranking: list[Ranked]) -> list[Ranked]:
+    """The first effect, or a pair fitted jointly: a single effect that closes
+    ``clear_shrink`` of the held-out gap stands; below that, pairs of the
+    ``pair_screen`` best candidates (held out or not) are fitted jointly, and the best
+    pair is taken where its held-out score beats the single's by ``min_fold_gain``, each
+    member significant in it (an effect that explains half of two effects alone is
+    not their explanation)."""
+    cfg = prob.settings["ranking"]
+    single = ranking[0] if _accept(prob, ranking[0]) else None
+    if single is not None and single.shrink >= cfg["clear_shrink"]:
+        return [single]
+    if ranking[0].before.ratio <= cfg["none_excess"]:
+        return []
+    pair = _best_pair(prob, residual, ranking)
+    if pair is not None:
+        score, shrink = _pair_shrink(prob, pair)
+        ok = all(_significant(prob, r) for r in pair) and shrink >= cfg["min_shrink"]
+        if ok and (single is None or score < single.score - cfg["min_fold_gain"]):
+            return pair
+    return [single] if single is not None else []
+
+
+def _best_pair(prob: Problem, residual: np.ndarray, ranking: list[Ranked]
+               ) -> list[Ranked] | None:
+    """The pair of the ``pair_screen`` best candidates in physical range (by held-out
+    score, then in-sample) that fits best jointly in-sample, then held out."""
+    pool = [r for r in ranking if _physical(prob, r)][:prob.settings["ranking"]["pair_screen"]]
+    return _best_joint(prob, residual, [[pool[i], pool[j]] for i in range(len(pool))
+                                        for j in range(i + 1, len(pool))])
 
 
 def diagnose(data: GapData, params: Params, settings: dict | None = None) -> Diagnosis:
     """Diagnose the gap between the twin and one recording (see the module docstring)."""
     t_start = time.perf_counter()
     settings = settings or load_settings()
-    cfg = settings["ranking"]
-    prob = Problem(data, params, settings)
-    residual = prob.residual_bp
-    before = prob.excess(None, prob.scored)
+    full = Problem(data, params, settings)
+    before = full.excess(None, full.scored)
+    span = fit_span(full)
+    prob = full if span is None else sliced(full, *span)
     rounds: list[list[Ranked]] = []
     found: list[Ranked] = []
-    if before.ratio > cfg["none_excess"]:
-        ranking = rank(prob)
-        rounds.append(ranking)
-        if _accept(ranking[0], cfg):
-            found.append(ranking[0])
-        while found and len(found) < cfg["max_effects"]:
-            _set_context(prob, residual, [r.fit for r in found])
-            left = prob.excess(None, prob.scored)
-            if left.ratio <= cfg["second_excess"]:
-                break
-            nxt = rank(prob, exclude=tuple(r.effect for r in found))
-            rounds.append(nxt)
-            if not _accept(nxt[0], cfg):
-                break
-            found.append(nxt[0])
-            _backfit(prob, residual, found)
-    _set_context(prob, residual, [])
-    payload = _report(prob, before, rounds, found)
+    if before.ratio > settings["ranking"]["none_excess"]:
+        rounds, found = _search(prob)
+        if span is not None:
+            found = _carried(full, found)
+    _set_context(full, full.residual_bp, [])
+    payload = _report(full, before, rounds, found, prob)
+    payload["fit_span_s"] = None if span is None else [s / full.fs_hz for s in span]
     payload["elapsed_s"] = time.perf_counter() - t_start
     from twin.jsonsafe import json_safe
     return Diagnosis(json_safe(payload))
 
 
-def _backfit(prob: Problem, residual: np.ndarray, found: list[Ranked]) -> None:
+def _search(prob: Problem) -> tuple[list[list[Ranked]], list[Ranked]]:
+    """The rankings of each round and the effects found (steps 3 and 4 of the module
+    docstring)."""
+    cfg = prob.settings["ranking"]
+    residual = prob.residual_bp
+    ranking = rank(prob)
+    rounds = [ranking]
+    found = _first(prob, residual, ranking)
+    while found and len(found) < cfg["max_effects"]:
+        _set_context(prob, residual, [r.fit for r in found])
+        if prob.excess(None, prob.scored).ratio <= cfg["second_excess"]:
+            break
+        nxt = rank(prob, exclude=tuple(r.effect for r in found))
+        rounds.append(nxt)
+        # the next effect is chosen fitted jointly with those found: alone, on what a
+        # first effect fitted by itself has left, a re-fit with many parameters can
+        # stand in for the first effect's own error
+        pool = [r for r in nxt if np.isfinite(r.score) and _significant(prob, r)]
+        joint = _best_joint(prob, residual, [[*found, r] for r in
+                                             pool[:cfg["pair_screen"]]])
+        if joint is None or not all(_significant(prob, r) for r in joint):
+            break  # those found stand as they were fitted
+        found = joint
+    _set_context(prob, residual, [])
+    return rounds, found
+
+
+def _carried(full: Problem, found: list[Ranked]) -> list[Ranked]:
+    """The effects fitted on a span, carried over the whole recording: each one's
+    change with the others' in place, as after a back-fit."""
+    fits = [Fit(r.effect, r.fit.params, r.fit.n_params,
+                CANDIDATES[r.effect].redo(full, r.fit.params)) for r in found]
+    out = []
+    for k, r in enumerate(found):
+        _set_context(full, full.residual_bp, [f for j, f in enumerate(fits) if j != k])
+        dy = CANDIDATES[r.effect].redo(full, r.fit.params)
+        fit = Fit(r.effect, r.fit.params, r.fit.n_params, dy)
+        out.append(Ranked(r.effect, fit, dy, full.excess(None, full.scored),
+                          full.excess(dy, full.scored), full.excess(dy, full.scored),
+                          r.score, r.folds))
+    _set_context(full, full.residual_bp, [])
+    return out
+
+
+def _backfit(prob: Problem, residual: np.ndarray, found: list[Ranked],
+             hold_out: bool = True, rounds: int | None = None) -> None:
     """Fit each found effect again with the others' changes taken out, in turn
-    (``backfit_rounds`` times), then hold each out again the same way."""
+    (``rounds``, default ``backfit_rounds`` times), then (``hold_out``) hold each out
+    again the same way."""
     fits = [r.fit for r in found]
 
     def others(k):
         _set_context(prob, residual, [f for j, f in enumerate(fits) if j != k])
 
-    for _ in range(prob.settings["ranking"]["backfit_rounds"]):
+    for _ in range(prob.settings["ranking"]["backfit_rounds"] if rounds is None else rounds):
         for k, r in enumerate(found):
             others(k)
             fits[k] = CANDIDATES[r.effect].fit(prob, prob.scored)
     for k, r in enumerate(found):
         others(k)
-        dy, folds = _held_out(prob, r.effect)
+        dy, folds = _held_out(prob, r.effect) if hold_out else (fits[k].dy_bp, [])
         found[k] = Ranked(r.effect, fits[k], dy, r.before, prob.excess(dy, prob.scored),
                           prob.excess(fits[k].dy_bp, prob.scored), r.score, folds)
 
 
 def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
-            found: list[Ranked]) -> dict:
+            found: list[Ranked], fit_prob: Problem) -> dict:
     s = prob.settings
     cfg = s["ranking"]
     residual = prob.residual_bp
@@ -220,7 +347,11 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
                        + (f"on {top['axis']} in {top['f_lo_hz']:.3g}-{top['f_hi_hz']:.3g} Hz"
                           f" ({100 * top['share']:.0f} % of the excess)" if top else
                           "nowhere in particular"))
-    ranking = [_ranked_dict(prob, r) for r in (rounds[0] if rounds else [])]
+        missing = _missing(fit_prob)
+        description += "; " + missing["sentence"]
+    if verdict != "unexplained":
+        missing = None
+    ranking = [_ranked_dict(fit_prob, r) for r in (rounds[0] if rounds else [])]
     detect = _detect_config()
     return {
         "schema": SCHEMA, "source": prob.data.source, "car": prob.data.car,
@@ -230,12 +361,13 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
         "found_params": {r.effect: r.fit.params for r in found},
         "description": description,
         "where": where,
+        "missing": missing,
         "map": {"axes": list(AXES), "bands_hz": prob.bands.tolist(),
                 "share": locate.shares(emap).tolist(),
                 "share_after": locate.shares(emap_after).tolist(),
                 "excess": emap.tolist(), "excess_after": emap_after.tolist()},
         "ranking": ranking,
-        "rounds": [[_ranked_dict(prob, r) for r in rnd] for rnd in rounds[1:]],
+        "rounds": [[_ranked_dict(fit_prob, r) for r in rnd] for rnd in rounds[1:]],
         "noise_floor": before.floor,
         "gap": _gap_figures(prob, before, after, held_out_dy, where, emap, emap_after),
         "segments": locate.segment_shares(prob, residual),
@@ -246,6 +378,18 @@ def _report(prob: Problem, before: Excess, rounds: list[list[Ranked]],
                   "excess": "residual energy over the noise floor's, minus 1",
                   "map.excess": "excess power over the axis's floor in the analysis band"},
     }
+
+
+def _missing(prob: Problem) -> dict:
+    """A black-box model of the residual from the measured inputs (the two actuator
+    forces and the travel acceleration): what no candidate explains, as poles."""
+    travel = prob.run.U[:, L.U_TRAVEL_ACC]
+    inputs = np.column_stack([prob.forces_bp, prob.bandpass(travel - np.median(travel))])
+    an = prob.settings["analysis"]
+    return describe_missing(inputs, ("f1", "f2", "travel_acc"), prob.residual_bp,
+                            prob.weights, prob.fs_hz, prob.scored,
+                            (an["f_lo_hz"], an["f_hi_hz"]),
+                            prob.settings["blackbox"]).to_dict()
 
 
 def _filled(prob: Problem) -> dict:

@@ -25,213 +25,19 @@ Effects on the inputs and in the mechanics change the linear twin's response
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy import optimize, signal
 
+from twin.gap.candidate import Candidate, Fit, combine, linear_fit, lsq, time_shift
+from twin.gap.mode import StructuralMode
 from twin.gap.problem import CABIN, FORCE_COLUMNS, SLEDGE_COLUMNS, Problem
+from twin.gap.refit import ParameterError
 from twin.model.layout import rpy_matrix
 
 EFFECT_NAMES = ("parameter_error", "structural_mode", "actuator_lag", "delay",
                 "force_ripple", "stiffness_nonlinearity", "friction", "sensor_misalignment")
 DELAY_STREAMS = ("cabin", "actuator", "sledge")
 REFERENCE_RAD = 1e-3  # the cubic spring's ratio is reported at this angle
-
-
-@dataclass
-class Fit:
-    """A candidate's parameters and the change they make (band-passed, all samples)."""
-
-    effect: str
-    params: dict
-    n_params: int
-    dy_bp: np.ndarray
-
-
-def _lsq(fun, x0, bounds=(-np.inf, np.inf), max_nfev=60, x_scale=1.0):
-    sol = optimize.least_squares(fun, x0, bounds=bounds, max_nfev=max_nfev,
-                                 x_scale=x_scale, method="trf")
-    return sol.x
-
-
-def _linear(prob: Problem, rows: np.ndarray, regressors: list[np.ndarray]) -> np.ndarray:
-    """Coefficients of band-passed changes that best explain the target at ``rows``."""
-    A = np.column_stack([prob.weighted_residual(None, rows, target=prob.sensed(r))
-                         for r in regressors])
-    b = prob.weighted_residual(None, rows)
-    coef, *_ = np.linalg.lstsq(A, b, rcond=None)
-    return coef
-
-
-def _combine(coef, regressors):
-    return sum(c * r for c, r in zip(coef, regressors, strict=True))
-
-
-def _shift(x: np.ndarray, samples: float, rows: np.ndarray | None = None) -> np.ndarray:
-    """x(t - samples) by linear interpolation down the rows (ends held); only at
-    ``rows`` (zero elsewhere) when given."""
-    k = np.arange(len(x), dtype=float)
-    at = k if rows is None else rows.astype(float)
-    cols = [np.interp(at - samples, k, x[:, j]) for j in range(x.shape[1])]
-    if rows is None:
-        return np.column_stack(cols)
-    out = np.zeros_like(x)
-    out[rows] = np.column_stack(cols)
-    return out
-
-
-class Candidate:
-    name = ""
-    n_params = 0
-    input_side = False  # acts on the car's motion (so on P0's acceleration too)
-
-    def fit(self, prob: Problem, mask: np.ndarray) -> Fit:
-        raise NotImplementedError
-
-    def redo(self, prob: Problem, params: dict) -> np.ndarray:
-        """The change of a fit's parameters again, with the problem's linear twin."""
-        raise NotImplementedError
-
-    def transform(self, prob: Problem, params: dict):
-        """For an effect of the cabin IMU itself: how it reads any change of the motion
-        (a callable on (n, 6) changes); None for effects on the car."""
-        return None
-
-    def signature(self, prob: Problem, fit: Fit) -> list[str]:
-        """What the fitted parameters say, in words."""
-        return []
-
-
-class ParameterError(Candidate):
-    """The twin's own bearing parameters re-fitted: c_j (1 + s_j), d_j (1 + r_j) on the
-    three Cardan axes (Table 1's identified set; eq. 5, 6)."""
-
-    name = "parameter_error"
-    n_params = 6
-    input_side = True
-
-    def redo(self, prob, params):
-        return self.change(prob, np.array(params["c_rel_change"] + params["d_rel_change"]))
-
-    def change(self, prob: Problem, theta: np.ndarray) -> np.ndarray:
-        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
-        d = np.asarray(prob.params["bearing.d_Nms_per_rad"])
-        K = np.hstack([np.diag(c * theta[:3]), np.diag(d * theta[3:])])
-        return prob.lin.feedback_change(prob.base_states_bp, K)[:, CABIN]
-
-    def _sensitivities(self, prob: Problem) -> list[np.ndarray]:
-        """d(change)/d(theta_j) at theta = 0: the torque -dK/dtheta_j x of the base run."""
-        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
-        d = np.asarray(prob.params["bearing.d_Nms_per_rad"])
-        X = prob.base_states_bp
-        out = []
-        for j in range(6):
-            tau = np.zeros((prob.n, 3))
-            tau[:, j % 3] = -(c if j < 3 else d)[j % 3] * X[:, j]
-            out.append(prob.lin.run_torque(tau).Y[:, CABIN])
-        return out
-
-    def fit(self, prob, mask):
-        rows = prob.rows(mask)
-        # Gauss-Newton with the Jacobian at the twin's own parameters (the change is
-        # nearly linear in them for errors of some per cent): one run per iteration
-        J = np.column_stack([prob.weighted_residual(None, rows, target=prob.sensed(s))
-                             for s in self._sensitivities(prob)])
-        theta = np.zeros(6)
-        r = prob.weighted_residual(None, rows)
-        for _ in range(prob.settings["fit"]["max_nfev"] // 6):
-            step, *_ = np.linalg.lstsq(J, r, rcond=None)
-            theta = np.clip(theta + step, -0.6, 1.5)
-            r = prob.weighted_residual(self.change(prob, theta), rows)
-            if np.max(np.abs(step)) < 1e-5:
-                break
-        c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
-        d = np.asarray(prob.params["bearing.d_Nms_per_rad"])
-        params = {"c_rel_change": theta[:3].tolist(), "d_rel_change": theta[3:].tolist(),
-                  "c_Nm_per_rad": (c * (1 + theta[:3])).tolist(),
-                  "d_Nms_per_rad": (d * (1 + theta[3:])).tolist()}
-        return Fit(self.name, params, self.n_params, self.change(prob, theta))
-
-    def signature(self, prob, fit):
-        names = ("alpha", "beta", "gamma")
-        parts = [f"c_{n} {100 * v:+.1f} %" for n, v in zip(names, fit.params["c_rel_change"],
-                                                           strict=True)]
-        parts += [f"d_{n} {100 * v:+.1f} %" for n, v in zip(names, fit.params["d_rel_change"],
-                                                           strict=True)]
-        return ["re-fitted bearing: " + ", ".join(parts)]
-
-
-class StructuralMode(Candidate):
-    """An elastic mode the cabin IMU sees (cabin plate, cabin on its passive dampers,
-    frame fork): base-excited by P0's acceleration along a unit direction d, the IMU
-    reads g d H(s) (d . a_P0), H = -s^2 / (s^2 + 2 zeta w s + w^2) its relative
-    acceleration. Parameters f, zeta, g and d (two angles)."""
-
-    name = "structural_mode"
-    n_params = 5
-
-    def _base(self, prob: Problem) -> np.ndarray:
-        """P0's acceleration as the mode feels it: the twin's, with the change the
-        other effects found make to it (an actuator lag changes what shakes the cabin)."""
-        a = prob.a_p0
-        return prob.bandpass(a - np.median(a, axis=0)) + prob.accel_shift
-
-    @staticmethod
-    def _filtered(base: np.ndarray, f_hz: float, zeta: float, fs: float) -> np.ndarray:
-        w = 2 * np.pi * f_hz
-        b, a = signal.bilinear([-1.0, 0.0, 0.0], [1.0, 2 * zeta * w, w * w], fs=fs)
-        return signal.lfilter(b, a, base, axis=0)
-
-    def _project(self, prob, rows, h):
-        """The best rank-one g d d^T for a filtered base ``h``: (g, d, dy)."""
-        target = prob.target[rows, 0:3]
-        M, *_ = np.linalg.lstsq(h[rows], target, rcond=None)  # target ~ h M
-        S = 0.5 * (M + M.T)
-        lam, vec = np.linalg.eigh(S)
-        k = int(np.argmax(np.abs(lam)))
-        d = vec[:, k] * (1 if vec[np.argmax(np.abs(vec[:, k])), k] > 0 else -1)
-        g = float(d @ M @ d)
-        return g, d
-
-    def _dy(self, prob, h, g, d):
-        dy = np.zeros((prob.n, 6))
-        dy[:, 0:3] = g * (h @ d)[:, None] * d[None, :]
-        return dy
-
-    def _cost(self, prob, rows, base, f, zeta):
-        h = self._filtered(base, f, zeta, prob.fs_hz)
-        g, d = self._project(prob, rows, h)
-        return prob.weighted_residual(self._dy(prob, h, g, d), rows)
-
-    def fit(self, prob, mask):
-        cfg = prob.settings["fit"]
-        rows = prob.rows(mask)
-        base = self._base(prob)
-        grid = np.exp(np.arange(np.log(cfg["mode_f_lo_hz"]), np.log(cfg["mode_f_hi_hz"]),
-                                np.log1p(cfg["mode_grid_step"])))
-        best = None
-        for zeta in (0.03,):
-            for f in grid:
-                c = float(np.sum(self._cost(prob, rows, base, f, zeta) ** 2))
-                if best is None or c < best[0]:
-                    best = (c, f, zeta)
-        _, f0, z0 = best
-        x = _lsq(lambda v: self._cost(prob, rows, base, np.exp(v[0]), np.exp(v[1])),
-                 np.log([f0, z0]), bounds=(np.log([cfg["mode_f_lo_hz"] / 1.1, 1e-3]),
-                                           np.log([cfg["mode_f_hi_hz"] * 1.1, 0.7])),
-                 max_nfev=cfg["max_nfev"])
-        f, zeta = float(np.exp(x[0])), float(np.exp(x[1]))
-        h = self._filtered(base, f, zeta, prob.fs_hz)
-        g, d = self._project(prob, rows, h)
-        params = {"f_hz": f, "zeta": zeta, "gain": g, "direction": d.tolist()}
-        return Fit(self.name, params, self.n_params, self._dy(prob, h, g, d))
-
-    def signature(self, prob, fit):
-        p = fit.params
-        d = ", ".join(f"{v:.2f}" for v in p["direction"])
-        return [f"a mode at {p['f_hz']:.2f} Hz, zeta {p['zeta']:.3f}, gain {p['gain']:.3f} "
-                f"along ({d}) in the cabin IMU's axes"]
 
 
 class SensorMisalignment(Candidate):
@@ -247,14 +53,21 @@ class SensorMisalignment(Candidate):
         p = prob.sensor_input
         return np.hstack([p[:, 0:3] @ R, p[:, 3:6] @ R])
 
+    def redo(self, prob, params):
+        return self.change(prob, params["rpy_rad"])
+
     def transform(self, prob, params):
         """How the rotated IMU reads a change of the motion."""
         R = rpy_matrix(params["rpy_rad"])
-        return lambda dy: np.hstack([dy[:, 0:3] @ R, dy[:, 3:6] @ R])
+
+        def read(dy):
+            return np.hstack([dy[:, 0:3] @ R, dy[:, 3:6] @ R])
+        read.pointwise = True  # sample by sample: the loss may read its rows alone
+        return read
 
     def fit(self, prob, mask):
         rows = prob.rows(mask)
-        rpy = _lsq(lambda v: prob.weighted_residual(self.change(prob, v), rows), np.zeros(3),
+        rpy = lsq(lambda v: prob.weighted_residual(self.change(prob, v), rows), np.zeros(3),
                    bounds=(-0.3, 0.3), x_scale=0.01, max_nfev=prob.settings["fit"]["max_nfev"])
         return Fit(self.name, {"rpy_rad": rpy.tolist()}, self.n_params,
                    self.change(prob, rpy))
@@ -289,13 +102,26 @@ class Delay(Candidate):
             else np.zeros_like(parts["actuator"])
         return parts
 
+    def motion_change(self, prob, params):
+        """A late input stream: the states' share of that stream, shifted (a late cabin
+        IMU leaves the motion as it is)."""
+        stream = params["stream"]
+        if stream == "cabin":
+            return None
+        cache = prob.__dict__.setdefault("_delay_states", {})
+        if stream not in cache:
+            cols = FORCE_COLUMNS if stream == "actuator" else SLEDGE_COLUMNS
+            cache[stream] = prob.lin_cabin.run(prob.du[:, cols], cols).X
+        part = cache[stream]
+        return time_shift(part, -params["delay_s"] * prob.fs_hz) - part
+
     def transform(self, prob, params):
         """How a late cabin IMU reads a change of the motion: late (None when the late
         stream is an input, not the IMU)."""
         if params["stream"] != "cabin":
             return None
         samples = params["delay_s"] * prob.fs_hz
-        return lambda dy: _shift(dy, samples)
+        return lambda dy: time_shift(dy, samples)
 
     def redo(self, prob, params):
         return self.change(prob, params["stream"], params["delay_s"])
@@ -306,7 +132,7 @@ class Delay(Candidate):
         part = self._parts(prob)[stream]
         samples = delay_s * prob.fs_hz
         # a late cabin IMU reads y(t - d); late inputs act at t + d of their stamps
-        shifted = _shift(part, samples if stream == "cabin" else -samples, rows)
+        shifted = time_shift(part, samples if stream == "cabin" else -samples, rows)
         if rows is None:
             return shifted - part
         shifted[rows] -= part[rows]
@@ -315,7 +141,7 @@ class Delay(Candidate):
     def fit(self, prob, mask):
         rows = prob.rows(mask)
         span = prob.settings["fit"]["max_delay_s"]
-        grid = np.arange(-span, span + 1e-12, 1.0 / prob.fs_hz)
+        grid = np.arange(0.0, span + 1e-12, 1.0 / prob.fs_hz)  # a stream is late, never early
         best = None
         for stream in DELAY_STREAMS:
             costs = [np.sum(prob.weighted_residual(self.change(prob, stream, d, rows),
@@ -350,10 +176,26 @@ class ActuatorLag(Candidate):
     def redo(self, prob, params):
         return self.change(prob, params["bandwidth_hz"])
 
+    @staticmethod
+    def lag(f: np.ndarray, bandwidth_hz: float, fs_hz: float) -> np.ndarray:
+        """The first-order lag 1 / (1 + s / w) of samples ``f`` taken as a first-order
+        hold (as the twin and a drive's continuous force), exactly at the samples:
+        y_{k+1} = a y_k + g0 f_k + g1 (f_{k+1} - f_k), a = exp(-w h)."""
+        wh = 2 * np.pi * bandwidth_hz / fs_hz
+        a = np.exp(-wh)
+        g0 = 1.0 - a
+        g1 = 1.0 - g0 / wh
+        return signal.lfilter([g1, g0 - g1], [1.0, -a], f, axis=0)
+
+    def motion_change(self, prob, params):
+        """The states' change under the lagged force (unfiltered, about the equilibrium)."""
+        f = prob.du[:, FORCE_COLUMNS]
+        lagged = self.lag(f, params["bandwidth_hz"], prob.fs_hz)
+        return prob.lin_cabin.run(lagged - f, FORCE_COLUMNS).X
+
     def change(self, prob, bandwidth_hz):
-        alpha = 1.0 - np.exp(-2 * np.pi * bandwidth_hz / prob.fs_hz)
         f = prob.forces_bp  # the lag and the twin are linear: band-pass their input
-        lagged = signal.lfilter([alpha], [1.0, alpha - 1.0], f, axis=0)
+        lagged = self.lag(f, bandwidth_hz, prob.fs_hz)
         return prob.lin.run(lagged - f, FORCE_COLUMNS).Y[:, CABIN]
 
     def fit(self, prob, mask):
@@ -395,16 +237,16 @@ class ForceRipple(Candidate):
 
     def redo(self, prob, params):
         a, phi = params["amplitude"], params["phase_rad"]
-        return _combine((a * np.cos(phi), a * np.sin(phi)), self._regressors(prob))
+        return combine((a * np.cos(phi), a * np.sin(phi)), self._regressors(prob))
 
     def fit(self, prob, mask):
         tau = prob.params["pmlsm.pole_pitch_m"]
         rows = prob.rows(mask)
         regs = self._regressors(prob)
-        A, B = _linear(prob, rows, regs)
+        A, B = linear_fit(prob, rows, regs)
         params = {"amplitude": float(np.hypot(A, B)), "phase_rad": float(np.arctan2(B, A)),
                   "period_m": tau}
-        return Fit(self.name, params, self.n_params, _combine((A, B), regs))
+        return Fit(self.name, params, self.n_params, combine((A, B), regs))
 
     def signature(self, prob, fit):
         p = fit.params
@@ -427,19 +269,19 @@ class StiffnessNonlinearity(Candidate):
 
     def change(self, prob, kappa):
         c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
-        dy = prob.lin.bearing_change(prob.base.X, c * kappa, np.zeros(3), np.ones(3))
+        dy = prob.lin.bearing_change(prob.motion, c * kappa, np.zeros(3), np.ones(3))
         return prob.bandpass(dy[:, CABIN])
 
     def fit(self, prob, mask):
         rows = prob.rows(mask)
         c = np.asarray(prob.params["bearing.c_Nm_per_rad"])
         q_eq = prob.lin.q_eq
-        q = q_eq + prob.base.X[:, :3]
+        q = q_eq + prob.motion[:, :3]
         tau = -c * (q ** 3 - q_eq ** 3)  # per unit kappa, about the twin's motion
         reg = prob.bandpass(prob.lin.run_torque(tau).Y[:, CABIN])
-        (k0,) = _linear(prob, rows, [reg])
+        (k0,) = linear_fit(prob, rows, [reg])
         scale = max(abs(k0), 1e3)
-        (kappa,) = _lsq(lambda v: prob.weighted_residual(self.change(prob, v[0]), rows),
+        (kappa,) = lsq(lambda v: prob.weighted_residual(self.change(prob, v[0]), rows),
                         [k0], x_scale=scale, max_nfev=prob.settings["fit"]["max_nfev"] // 3)
         params = {"kappa_per_rad2": float(kappa),
                   "cubic_ratio_at_1mrad": float(kappa * REFERENCE_RAD ** 2)}
@@ -464,17 +306,17 @@ class Friction(Candidate):
         return self.change(prob, params["torque_Nm"], params["smoothing_rad_s"])
 
     def change(self, prob, T, w):
-        dy = prob.lin.bearing_change(prob.base.X, np.zeros(3), np.full(3, T), np.full(3, w))
+        dy = prob.lin.bearing_change(prob.motion, np.zeros(3), np.full(3, T), np.full(3, w))
         return prob.bandpass(dy[:, CABIN])
 
     def fit(self, prob, mask):
         rows = prob.rows(mask)
         w0 = prob.settings["fit"]["friction_w_rad_s"]
-        qd = prob.base.X[:, 3:6]
+        qd = prob.motion[:, 3:6]
         reg = prob.bandpass(prob.lin.run_torque(-np.tanh(qd / w0)).Y[:, CABIN])
-        (T0,) = _linear(prob, rows, [reg])
+        (T0,) = linear_fit(prob, rows, [reg])
         T0 = max(T0, 1e-3)
-        x = _lsq(lambda v: prob.weighted_residual(self.change(prob, v[0], np.exp(v[1])), rows),
+        x = lsq(lambda v: prob.weighted_residual(self.change(prob, v[0], np.exp(v[1])), rows),
                  [T0, np.log(w0)], bounds=([0.0, np.log(1e-6)], [np.inf, np.log(1.0)]),
                  x_scale=[T0, 1.0], max_nfev=prob.settings["fit"]["max_nfev"] // 2)
         T, w = float(x[0]), float(np.exp(x[1]))

@@ -88,6 +88,7 @@ class Problem:
         self.accel_shift = np.zeros((1, 3))  # what found effects change in P0's motion
         self.pred_shift = np.zeros((1, 6))  # ... and in the cabin IMU's prediction
         self.sense = None  # the sensor effect found: how the IMU reads a change
+        self.motion_shift: np.ndarray | None = None  # ... and its change of the states
         self.du = self.lin.input_deviation(self.run.U)
         self.base: LinearRun = self.lin.run(self.du)
         # without their medians (biases, gravity), so the filter starts near its rest
@@ -113,19 +114,11 @@ class Problem:
 
     def _noise(self, data: GapData, params: Params, settings: dict) -> None:
         f, S = spectra.noise_floor_psd(data, params, settings)
-        an = settings["analysis"]
-        bands = spectra.fractional_octave_bands(an["f_lo_hz"], an["f_hi_hz"],
-                                                an["bands_per_octave"])
-        df = f[1] - f[0]
-        # a band needs two spectral lines to hold a power; the lowest merge upwards
-        while len(bands) > 1 and ((f >= bands[0, 0]) & (f < bands[0, 1])).sum() < 2:
-            bands = np.vstack([[bands[0, 0], bands[1, 1]], bands[2:]])
-        self.bands = bands
+        self.bands = spectra.analysis_bands(f, settings["analysis"])
         self.noise_f, self.noise_S = f, S
-        self.noise_band = spectra.band_power(f, S, bands)  # (nb, 6)
+        self.noise_band = spectra.band_power(f, S, self.bands)  # (nb, 6)
         # the floor in the analysis band as the band-pass passes it
-        h = np.abs(spectra.sos_response(self.bandpass.sos, f, self.fs_hz)) ** 2
-        self.noise_var = (S * h[:, None]).sum(axis=0) * df  # (6,)
+        self.noise_var = spectra.floor_variance(f, S, self.bandpass.sos, self.fs_hz)
         self.weights = 1.0 / self.noise_var
 
     @property
@@ -142,10 +135,22 @@ class Problem:
         idx = np.flatnonzero(mask)
         return idx[::self.decimate]
 
+    @property
+    def pointwise_sense(self) -> bool:
+        """The IMU reads each sample's change alone (no sensor effect, or a rotation):
+        the loss needs the change at its rows only."""
+        return self.sense is None or getattr(self.sense, "pointwise", False)
+
     def sensed(self, dy_bp: np.ndarray) -> np.ndarray:
         """A change of the car's motion as the cabin IMU reads it: through the sensor
         effect found already (a rotated or late IMU reads every change rotated or late)."""
         return dy_bp if self.sense is None else self.sense(dy_bp)
+
+    @property
+    def motion(self) -> np.ndarray:
+        """The car's states (n, nx) as the found effects leave them: what an effect of
+        the motion itself (a cubic spring, friction) acts on."""
+        return self.base.X if self.motion_shift is None else self.base.X + self.motion_shift
 
     @property
     def sensor_input(self) -> np.ndarray:
@@ -158,7 +163,12 @@ class Problem:
         """sqrt(w) (target - dy) at ``rows``, flattened: the least-squares vector (a
         change ``dy_bp`` is read through :meth:`sensed`)."""
         t = self.target if target is None else target
-        r = t[rows] if dy_bp is None else t[rows] - self.sensed(dy_bp)[rows]
+        if dy_bp is None:
+            r = t[rows]
+        elif self.pointwise_sense:
+            r = t[rows] - self.sensed(dy_bp[rows])
+        else:
+            r = t[rows] - self.sensed(dy_bp)[rows]
         return (r * np.sqrt(self.weights)).ravel()
 
     def excess(self, dy_bp: np.ndarray | None, mask: np.ndarray,

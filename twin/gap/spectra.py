@@ -102,3 +102,21 @@ def noise_floor_psd(data: GapData, params: Params, settings: dict):
     run = replay(noise, params)
     skip = int(round(settings["analysis"]["settle_s"] * data.fs_hz))
     return psd(run.residual[skip:], data.fs_hz, settings["noise"]["nperseg"])
+
+
+def analysis_bands(f: np.ndarray, analysis: dict) -> np.ndarray:
+    """(nb, 2) the fractional-octave bands of the gap map over the analysis band, the
+    lowest merged upwards until each holds two lines of the PSD grid ``f`` (a band
+    needs two to hold a power)."""
+    bands = fractional_octave_bands(analysis["f_lo_hz"], analysis["f_hi_hz"],
+                                    analysis["bands_per_octave"])
+    while len(bands) > 1 and ((f >= bands[0, 0]) & (f < bands[0, 1])).sum() < 2:
+        bands = np.vstack([[bands[0, 0], bands[1, 1]], bands[2:]])
+    return bands
+
+
+def floor_variance(f: np.ndarray, S: np.ndarray, sos: np.ndarray, fs_hz: float
+                   ) -> np.ndarray:
+    """(6,) the variance of a floor of PSD ``S`` (per channel) after the filter ``sos``."""
+    h = np.abs(sos_response(sos, f, fs_hz)) ** 2
+    return (S * h[:, None]).sum(axis=0) * (f[1] - f[0])

@@ -280,7 +280,17 @@ function verdictPanel(r) {
       el("span", { class: "verdict-name", dataset: { verdict: r.verdict || "" } }, effectName(r.verdict)),
       found.length > 1 ? el("span", { class: "small muted" }, `found one after the other: ${found.map(effectName).join(" → ")}`) : null),
     el("p", { class: "verdict-text", id: "gap-description" }, r.description || ""),
+    missingTable(r.missing),
     el("dl", { class: "kv small" }, meta.flatMap(([k, v]) => [el("dt", {}, k), el("dd", {}, String(v))])));
+}
+
+// the black box of an "unexplained" verdict: what is missing, pole by pole
+function missingTable(m) {
+  if (!m || !(m.poles || []).length) return null;
+  return el("div", { id: "gap-missing" }, el("h3", {}, "What is missing (a linear model of the residual)"),
+    smallTable("gap-missing-poles", [{ label: "f (Hz)", num: true }, { label: "zeta", num: true }, "driven by", "seen on", { label: "share", num: true }],
+      m.poles.map((p) => el("tr", {}, el("td", { class: "num" }, fmtNum(p.f_hz, 4)), el("td", { class: "num" }, fmtNum(p.zeta, 3)),
+        el("td", {}, p.input), el("td", {}, [p.axis, ...(p.also_on || [])].join(", ")), el("td", { class: "num" }, pct(p.share))))));
 }
 
 export function renderGap(r) {
