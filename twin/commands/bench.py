@@ -12,7 +12,7 @@ MODULE_BENCHES = (
     ("live", "twin.live.bench", "zenoh and twin latency side by side, cars per core"),
     ("serve", "twin.server.bench", "cars on the bus, twin serve, browser streams: API "
                                    "latency, drops"),
-    ("gap", "twin.gap.bench", "gap diagnosis of a five-minute 1 kHz recording on one core"),
+    ("gap", "twin.gap.bench", "gap diagnosis of a fifteen-minute 1 kHz recording on one core"),
     ("plant", "twin.tower.bench", "the tower emulator's plants, native and MuJoCo: "
                                   "sensor seconds per wall second"),
     ("stop", "twin.server.stop_bench", "SIGTERM to twin serve after mixed use: how long "

@@ -1,4 +1,4 @@
-"""Benchmark: the gap diagnosis of a five-minute 1 kHz recording on one core.
+"""Benchmark: the gap diagnosis of a fifteen-minute 1 kHz recording on one core.
 
 The recording is the ``gap_long`` scenario (the benchmark's experiments repeated, a
 cabin mode on) written as MCAP. The measuring process is started pinned to one CPU,
@@ -27,7 +27,7 @@ def _timed(fn, repeats: int):
     return statistics.median(walls), statistics.median(cpus), out
 
 
-def run(repeats: int = 3, duration_s: float = 300.0) -> dict:
+def run(repeats: int = 3, duration_s: float = 900.0) -> dict:
     from twin import params as params_mod
     from twin.gap import diagnose, read_gap_data
     from twin.gap.replay import replay
@@ -55,7 +55,7 @@ def run(repeats: int = 3, duration_s: float = 300.0) -> dict:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--duration-s", type=float, default=300.0)
+    p.add_argument("--duration-s", type=float, default=900.0)
     p.add_argument("--json", action="store_true")
 
 

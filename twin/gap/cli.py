@@ -34,6 +34,14 @@ def register(subparsers) -> None:
                    "(default: a temporary one); diagnosis: also write the JSON here")
     p.add_argument("--jobs", type=int, help="benchmark: worker processes (default: cores)")
     p.add_argument("--seed", type=int, help="benchmark: seed of the cases")
+    p.add_argument("--config", help="benchmark: its settings TOML (default "
+                   "config/gap_benchmark.toml)")
+    p.add_argument("--plant", choices=("mujoco", "native"), help="benchmark: the emulator's "
+                   "plant for the recordings (default config/gap_benchmark.toml's: mujoco, "
+                   "which shares no code with the twin's equations)")
+    p.add_argument("--reuse", action="store_true", help="benchmark: diagnose again the "
+                   "recordings of an earlier run in --out whose cases are drawn as now; "
+                   "make only the others")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -67,11 +75,18 @@ def run_benchmark(args: argparse.Namespace) -> int:
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: must be >= 1")
+    if args.reuse and not args.out:
+        raise InputError("--reuse needs --out, the folder of the earlier run")
+
+    def go(out):
+        return bench(args.size, out, args.jobs, args.seed, args.config, log=log,
+                     plant=args.plant, reuse=args.reuse)
+
     if args.out:
-        summary = bench(args.size, args.out, args.jobs, args.seed, log=log)
+        summary = go(args.out)
     else:
         with tempfile.TemporaryDirectory(prefix="twin-gap-bench-") as tmp:
-            summary = bench(args.size, tmp, args.jobs, args.seed, log=log)
+            summary = go(tmp)
     summary = json_safe(summary)
     if args.json:
         print_json(summary)
@@ -111,13 +126,27 @@ def format_benchmark(s: dict) -> str:
     def pct(v):
         return "n/a" if v is None else f"{100 * v:.1f} %"
 
-    lines = [f"gap benchmark '{s['size']}': {s['cases']} recordings of {s['duration_s']:.0f} s",
+    ool = s["out_of_library"]
+    not_scored = ", ".join(f"{n} {k}" for k, n in s["params_not_scored"].items()) or "none"
+    physical = (s["physical_range_violations"] if s["physical_range_violations"] is not None
+                else s["physical_range_note"])
+    lines = [f"gap benchmark '{s['size']}' on the {s['plant']} plant: {s['cases']} "
+             f"recordings of {s['duration_s']:.0f} s ({s['cases_by_kind']})",
              f"top-1 accuracy: {pct(s['top1_accuracy'])} (single effects "
-             f"{pct(s['top1_accuracy_single'])})",
+             f"{pct(s['top1_accuracy_single'])}, inertial and geometric parameter errors "
+             f"{pct(s['top1_accuracy_inertial'])})",
              f"'none' claimed with an effect present: {s['none_claimed_when_present']}",
-             f"fitted parameters within 10 %: {pct(s['params_within_10pct'])} "
-             f"(median error {pct(s['param_error_median'])}, max {pct(s['param_error_max'])})",
-             f"median held-out shrink where an effect was present: "
+             f"fitted parameters within 10 %: {pct(s['params_within_10pct'])} of "
+             f"{s['params_scored']} (median error {pct(s['param_error_median'])}, max "
+             f"{pct(s['param_error_max'])}); not scored: {not_scored}",
+             f"out of library: {ool['correct']} of {ool['cases']} correct (unexplained "
+             f"{ool['verdict_unexplained']}, axis {ool['axis_right']}, band "
+             f"{ool['band_right']}; black-box model reported {ool['missing_reported']}: "
+             f"pole within 10 % {ool['missing_pole_within_10pct']} (of the plant's mount "
+             f"mode {ool['missing_pole_within_10pct_of_mode']}), input right "
+             f"{ool['missing_input_right']})",
+             f"diagnoses with parameters out of their physical range: {physical}",
+             f"median held-out shrink where a library effect was present: "
              f"{pct(s['median_shrink_present'])}",
              f"diagnosis wall time, median: {s['diagnosis_wall_s_median']:.1f} s "
              f"({s['jobs']} jobs)", "confusion (truth -> verdicts):"]
