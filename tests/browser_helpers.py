@@ -20,6 +20,8 @@ CHROMIUM_ARGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
     "--enable-unsafe-swiftshader", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--no-first-run",
+    # every site in a renderer of its own (see test_browser.open_dashboard)
+    "--site-per-process",
 ]
 
 

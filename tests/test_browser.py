@@ -69,19 +69,28 @@ def browser():
 @pytest.fixture
 def page(browser, request):
     """A fresh context (empty localStorage) per test; a screenshot is kept at the end."""
+    from playwright.sync_api import Error as PlaywrightError
+
     context = browser.new_context(viewport=VIEWPORT)
     pg = context.new_page()
     pg.set_default_timeout(20_000)
     pg.console = Console(pg)
     yield pg
-    try:
-        pg.screenshot(path=str(artifact(f"{request.node.name}-end.png")), full_page=True)
+    try:  # a keepsake, not a check: a page busy rendering in software may not deliver it
+        pg.screenshot(path=str(artifact(f"{request.node.name}-end.png")), full_page=True,
+                      timeout=15_000)
+    except PlaywrightError as exc:
+        print(f"no end screenshot of {request.node.name}: {exc.message.splitlines()[0]}")
     finally:
         context.close()
 
 
 def open_dashboard(page, server, tab: str | None = None):
-    page.goto(server.dashboard_url + (f"#{tab}" if tab else ""))
+    # on localhost, while viser is on 127.0.0.1: two sites, so Chromium runs viser's
+    # WebGL in a renderer of its own, and the dashboard's page answers while SwiftShader
+    # draws the scene on the CPU (in one renderer it held the page for over 20 s)
+    url = server.dashboard_url.replace("://127.0.0.1:", "://localhost:", 1)
+    page.goto(url + (f"#{tab}" if tab else ""))
     page.wait_for_selector("body[data-ready=true]")
     # a car appears once the emulator's data reaches the twin
     page.wait_for_selector("#car-list li[data-car]", timeout=60_000)
@@ -222,6 +231,8 @@ def test_identification_run_from_the_page(page, server):
 
 
 def test_3d_view_renders(page, server):
+    from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
+
     # a smaller window: SwiftShader renders WebGL on the CPU, and every screenshot
     # waits for a fresh frame
     page.set_viewport_size({"width": 1100, "height": 720})
@@ -244,14 +255,17 @@ def test_3d_view_renders(page, server):
     seen = []
 
     def rendered():
-        png = page.screenshot(clip=box)
+        try:
+            png = page.screenshot(clip=box, timeout=30_000)
+        except PlaywrightTimeoutError:  # no fresh frame yet: SwiftShader is slow
+            return False
         st = image_stats(png)
         seen.append(st)
         ok = st["colours"] >= 4 and st["dominant_share"] < 0.97 and st["luminance_std"] > 2.0
         return ok and png
 
     try:
-        png = wait_until(rendered, timeout_s=60, interval_s=1.0, what="a non-blank 3D view")
+        png = wait_until(rendered, timeout_s=120, interval_s=1.0, what="a non-blank 3D view")
     finally:
         if seen:
             print("3D view pixels:", seen[-1])
@@ -273,7 +287,9 @@ def test_a_recording_plays_back_in_the_3d_view(page, server):
     assert "for-3d.mcap" in page.text_content("#scene-mode")
     scene = server.anonymous.get("/api/scene").json()
     assert scene["mode"] == "playback" and scene["recording"] == "for-3d.mcap"
-    page.click("#scene-live")
+    # the click event itself: a click's "stable" check waits for animation frames, which
+    # SwiftShader, busy playing the recording back, delivers slowly
+    page.locator("#scene-live").dispatch_event("click")
     page.wait_for_selector("#scene-mode[data-mode=live]")
     assert server.anonymous.get("/api/scene").json()["mode"] == "live"
     page.console.assert_clean()

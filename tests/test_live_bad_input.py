@@ -23,16 +23,18 @@ import pickle
 import time
 
 import numpy as np
+from browser_helpers import wait_until
 from test_path_helpers import Proc, cleanup, hub_endpoint, series, twin
 
 from twin.bus import wire
+from twin.bus.session import load_bus_config, open_session
 from twin.live.sledge_motion import LOOKAHEAD
 from twin.record import mcap_io
 
 CAR2 = "multi/rottweil/car2"
 
 INJECTOR = r"""
-import pickle, struct, sys, time, warnings, zlib
+import os, pickle, struct, sys, time, warnings, zlib
 import numpy as np
 from twin import params as pm
 from twin.bus import wire
@@ -41,7 +43,7 @@ from twin.bus.session import load_bus_config, open_session
 from twin.bus.stream import BatchPublisher
 from twin.tower.emulator import Emulator, block_streams, stream_keys, stream_kind
 from twin.tower.scenario import load_scenario
-hub, out, n_blocks = sys.argv[1], sys.argv[2], int(sys.argv[3])
+hub, out, n_blocks, go = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     params = pm.load()
@@ -50,9 +52,11 @@ blocks = [em.step_block() for _ in range(n_blocks)]
 keys = stream_keys(CarKeys("rottweil", "car2"))
 session = open_session(load_bus_config().with_hub(hub), is_hub=True)
 pubs = {name: BatchPublisher(session, key, stream_kind(name)) for name, key in keys.items()}
-deadline = time.monotonic() + 30
+print("listening", file=sys.stderr, flush=True)
+deadline = time.monotonic() + 60
+# the test writes ``go`` once the twin and the recorder both say they are subscribed
 while not (all(p.pub.matching_status.matching for p in pubs.values())
-           and len(list(session.info.peers_zid())) >= 2):
+           and len(list(session.info.peers_zid())) >= 2 and os.path.exists(go)):
     if time.monotonic() > deadline:
         sys.exit("no subscribers")
     time.sleep(0.02)
@@ -104,6 +108,28 @@ print("done", file=sys.stderr, flush=True)
 session.close()
 """
 
+class ResidualWatch:
+    """The arrival times of the twin's residual batches on one key, seen from a zenoh
+    session of the test's own."""
+
+    def __init__(self, hub: str, key: str):
+        self.hub, self.key, self.arrivals = hub, key, []
+
+    def __enter__(self):
+        self.session = open_session(load_bus_config().with_hub(self.hub))
+        self.sub = self.session.declare_subscriber(
+            self.key, lambda _: self.arrivals.append(time.monotonic()))
+        return self
+
+    def __exit__(self, *exc):
+        self.sub.undeclare()
+        self.session.close()
+
+    def quiet(self, quiet_s: float) -> bool:
+        """No batch has come for ``quiet_s`` (after one at least)."""
+        return bool(self.arrivals) and time.monotonic() - self.arrivals[-1] > quiet_s
+
+
 EXPECTED_DROPS = {
     f"{CAR2}/imu/cabin": {"malformed (truncated)": 2, "duplicate": 2},
     f"{CAR2}/imu/sledge": {"malformed (oversized)": 2, "gap": 1},
@@ -115,16 +141,23 @@ EXPECTED_DROPS = {
 
 def test_bad_input_counted_logged_once_twin_runs_on_nothing_recorded_lost(tmp_path):
     hub, sent_file, out = hub_endpoint(), tmp_path / "sent.pkl", tmp_path / "bad.mcap"
+    go = tmp_path / "go"
     inj = live = rec = None
     n_blocks = 300
     try:
-        inj = Proc(["-c", INJECTOR, hub, sent_file, n_blocks], name="injector")
-        time.sleep(1.5)  # its session listens after the plant's 3 s are computed
+        inj = Proc(["-c", INJECTOR, hub, sent_file, n_blocks, go], name="injector")
+        inj.wait_line("listening", timeout_s=60)  # after the plant's 3 s are computed
         live = twin("live", "--hub", hub, "--json")
         rec = twin("record", out, "--hub", hub, "--json")
+        live.wait_line("twin live: following", timeout_s=60)
+        rec.wait_line("twin record: recording", timeout_s=60)
+        go.write_text("go")
         inj.wait_line("publishing", timeout_s=40)
-        inj.finish(timeout_s=40)
-        time.sleep(1.5)  # the twin works its queue off
+        # subscribed only now: a subscriber earlier would count as one of the injector's
+        with ResidualWatch(hub, "twin/rottweil/car2/residual/imu/cabin") as watch:
+            inj.finish(timeout_s=40)
+            wait_until(lambda: watch.quiet(1.0), timeout_s=30, interval_s=0.05,
+                       what="the twin to work its queue off (its residual quiet for 1 s)")
         assert live.p.poll() is None, "the twin died:\n" + live.stderr
         live.interrupt()
         summary = live.json()
