@@ -40,6 +40,9 @@ C_KEY, D_KEY = "bearing.c_Nm_per_rad", "bearing.d_Nms_per_rad"
 IDENT_HZ = [4.8, 5.2, 5.6, 6.0, 10.8, 11.1, 11.4, 11.7, 12.0]
 HELD_OUT_HZ = [7.0, 9.5]     # the recording diagnosed afterwards: between the modes
 START_C, START_D = 0.9, 1.2  # the server's starting set against the plant's
+# a diagnosis against the starting set searches every candidate and pair: 46 s on an
+# idle machine, past the client's 60 s in a loaded CI run
+GAP_TIMEOUT_S = 600.0
 
 
 def plant_params():
@@ -120,7 +123,8 @@ def test_identify_adopt_and_close_the_gap_on_the_mujoco_plant(tmp_path):
             stop = served.client.post("/api/recordings/stop")
         assert stop.status_code == 200, stop.text
         assert held["status"] == "done", held["error"]
-        r = served.client.post("/api/gap", json={"recording": "after-adopt.mcap"})
+        r = served.client.post("/api/gap", json={"recording": "after-adopt.mcap"},
+                               timeout=GAP_TIMEOUT_S)
         assert r.status_code == 200, r.text
         gap = r.json()
         print(f"recording: dropped {stop.json()['dropped']}, filled {gap['filled']}")
@@ -132,7 +136,10 @@ def test_identify_adopt_and_close_the_gap_on_the_mujoco_plant(tmp_path):
         # the control: the same recording against the starting set is not at the floor
         start = adopted.json()["version"] - 1
         assert served.client.post(f"/api/params/versions/{start}/activate").status_code == 200
-        before = served.client.post("/api/gap", json={"recording": "after-adopt.mcap"}).json()
+        t_gap = time.monotonic()
+        before = served.client.post("/api/gap", json={"recording": "after-adopt.mcap"},
+                                    timeout=GAP_TIMEOUT_S).json()
         print(f"the same recording against the starting set (version {start}): verdict "
-              f"{before['verdict']}, {before['description']!r}")
+              f"{before['verdict']}, {before['description']!r} "
+              f"({time.monotonic() - t_gap:.0f} s wall)")
         assert before["verdict"] != "none"
