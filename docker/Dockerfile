@@ -5,6 +5,21 @@
 #     docker run --rm -p 127.0.0.1:8000:8000 -p 127.0.0.1:8080:8080 multi-twin:0.1.0
 #
 # or start the whole system (router, emulator, twin) with docker/compose.yaml.
+
+# ---- builder: the wheel, with config/ and web/ inside it (setup.py) --------------------
+FROM python:3.11-slim AS builder
+
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+WORKDIR /src
+COPY pyproject.toml setup.py MANIFEST.in README.md ./
+COPY twin ./twin
+COPY config ./config
+COPY web ./web
+RUN pip wheel --no-deps --wheel-dir /wheels .
+
+# ---- the image: the installed wheel, no checkout ---------------------------------------
 FROM python:3.11-slim
 
 # The eclipse-zenoh Python package, pinned to the release of the router image in
@@ -15,22 +30,22 @@ ENV PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 
-# The package in place (editable), so that config/ and web/ stay next to twin/ where
-# the code finds them, as in a checkout; /data holds recordings and parameter versions.
+# The package finds its config/ and web/ inside itself (twin/resources.py); /app is the
+# working directory (the compose file's docker/bus.toml), /data holds recordings and
+# parameter versions.
 WORKDIR /app
 RUN useradd --create-home --uid 1000 twin \
     && mkdir /data \
     && chown twin:twin /data /app
-COPY --chown=twin:twin pyproject.toml README.md ./
-COPY --chown=twin:twin twin ./twin
-COPY --chown=twin:twin config ./config
-COPY --chown=twin:twin web ./web
+COPY --from=builder /wheels /tmp/wheels
+RUN pip install /tmp/wheels/*.whl "eclipse-zenoh==${ZENOH_VERSION}" \
+    && rm -rf /tmp/wheels
 COPY --chown=twin:twin docker/bus.toml ./docker/bus.toml
-RUN pip install -e . "eclipse-zenoh==${ZENOH_VERSION}"
 
 USER twin
-# Compile the model once now (numba caches it under twin/**/__pycache__): the emulator's
-# 9-DOF plant and the live twin's 3-DOF stepper, so a container starts in seconds.
+# Compile the model once now (numba caches it in ~/.cache/multi-twin/numba of the user
+# twin): the emulator's 9-DOF plant and the live twin's 3-DOF stepper, so a container
+# starts in seconds.
 RUN python -c "from twin.live.bench import cars_per_core; cars_per_core(0.2)"
 
 # [http] port and [viser] port of config/server.toml

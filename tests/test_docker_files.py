@@ -4,7 +4,8 @@ machines).
 The compose file parses; the router is the ``eclipse/zenoh`` image at a pinned release,
 the same as the eclipse-zenoh Python package the image installs; every command of the
 twin image parses with the real ``twin`` argument parser; the published ports are those
-of config/server.toml and the router's; the Dockerfile's base, ports and COPY sources;
+of config/server.toml and the router's; the Dockerfile's stages (a builder makes the
+wheel from all it needs, the image installs it), base, ports and COPY sources;
 the .dockerignore; and the emulator service's command really runs as a zenoh client of
 a router (a ``twin router`` on loopback standing in for the eclipse/zenoh container).
 """
@@ -72,6 +73,26 @@ def instructions(name: str) -> list[str]:
     return [args for word, args in dockerfile_instructions() if word == name]
 
 
+def stages() -> list[tuple[str, list[tuple[str, str]]]]:
+    """(the FROM arguments, the stage's instructions) of each build stage, in order."""
+    out: list[tuple[str, list[tuple[str, str]]]] = []
+    for word, args in dockerfile_instructions():
+        if word == "FROM":
+            out.append((args, []))
+        else:
+            assert out, f"{word} before the first FROM"
+            out[-1][1].append((word, args))
+    return out
+
+
+def stage_words(stage, name: str) -> list[str]:
+    return [args for word, args in stage[1] if word == name]
+
+
+def copy_words(args: str) -> list[str]:
+    return shlex.split(args)
+
+
 def dockerfile_arg(name: str) -> str:
     for args in instructions("ARG"):
         key, _, value = args.partition("=")
@@ -80,12 +101,26 @@ def dockerfile_arg(name: str) -> str:
     raise AssertionError(f"no ARG {name} in {DOCKERFILE}")
 
 
-def copy_sources() -> list[str]:
+def copy_sources(copies: list[str] | None = None) -> list[str]:
+    """The build context's paths the COPY instructions read (``COPY --from`` reads a
+    stage, not the context)."""
     sources = []
-    for args in instructions("COPY"):
-        words = [w for w in shlex.split(args) if not w.startswith("--")]
+    for args in instructions("COPY") if copies is None else copies:
+        words = copy_words(args)
+        if any(w.startswith("--from=") for w in words):
+            continue
+        words = [w for w in words if not w.startswith("--")]
         sources += words[:-1]  # the last one is the destination
     return sources
+
+
+def wheel_inputs() -> set[str]:
+    """What building the wheel reads: the build files, the readme, the package and the
+    folders MANIFEST.in grafts (setup.py copies them into the wheel)."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    grafts = {line.split()[1] for line in (ROOT / "MANIFEST.in").read_text().splitlines()
+              if line.startswith("graft ")}
+    return {"pyproject.toml", "setup.py", "MANIFEST.in", project["readme"], "twin", *grafts}
 
 
 def server_ports() -> tuple[int, int]:
@@ -206,7 +241,10 @@ def test_twin_keeps_its_data_in_a_volume():
 # ---- Dockerfile ---------------------------------------------------------------------------
 
 def test_dockerfile_base_image():
-    assert instructions("FROM") == ["python:3.11-slim"]
+    """A builder stage and the image, both on the same Python."""
+    bases = [args.split()[0] for args in instructions("FROM")]
+    assert bases == ["python:3.11-slim"] * 2
+    assert instructions("FROM")[0].split()[1:] == ["AS", "builder"]
 
 
 def test_dockerfile_exposes_the_ports_of_server_toml():
@@ -227,10 +265,36 @@ def test_dockerfile_runs_twin_as_a_non_root_user():
     assert json.loads(instructions("ENTRYPOINT")[-1]) == ["twin"]
 
 
-def test_dockerfile_installs_the_package_from_the_context():
-    runs = " ".join(instructions("RUN"))
-    assert re.search(r"pip install (-e )?\.", runs)
+def test_every_copy_from_names_an_earlier_stage():
+    names = []
+    for stage in stages():
+        for args in stage_words(stage, "COPY"):
+            for word in copy_words(args):
+                if word.startswith("--from="):
+                    assert word.split("=", 1)[1] in names, args
+        names += stage[0].split()[2:]  # "IMAGE AS NAME"
+
+
+def test_builder_builds_the_wheel_from_everything_it_needs():
+    builder = stages()[0]
+    runs = " ".join(stage_words(builder, "RUN"))
+    assert re.search(r"pip wheel (--no-deps )?--wheel-dir /wheels \.$", runs), runs
+    missing = wheel_inputs() - set(copy_sources(stage_words(builder, "COPY")))
+    assert not missing, f"the builder stage does not copy {sorted(missing)}"
+
+
+def test_image_installs_the_wheel_not_the_checkout():
+    """The image runs the installed wheel (config/ and web/ inside it), as a user's
+    `pip install` would: no editable install, no copy of the sources."""
+    image = stages()[-1]
+    runs = " ".join(stage_words(image, "RUN"))
+    assert re.search(r"pip install \S+\.whl ", runs), runs
     assert "eclipse-zenoh==${ZENOH_VERSION}" in runs
+    assert not re.search(r"pip install.* (-e|--editable) ", runs)
+    copied = {src.split("/")[0] for src in copy_sources(stage_words(image, "COPY"))}
+    assert not copied & {"twin", "config", "web", "pyproject.toml"}, copied
+    assert any(w.startswith("--from=builder") for args in stage_words(image, "COPY")
+               for w in copy_words(args))
 
 
 # ---- .dockerignore ------------------------------------------------------------------------

@@ -23,7 +23,6 @@ from __future__ import annotations
 import copy
 import difflib
 import fnmatch
-import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,16 +30,17 @@ from typing import Any
 
 import numpy as np
 
+from twin import resources
 from twin.errors import InputError
 from twin.tomlconfig import read_toml
 
 SCHEMA_NAME = "multi-twin.params.v1"
-REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 def config_dir() -> Path:
-    """The folder of parameter sets and scenarios (``$TWIN_CONFIG_DIR`` or ``config/``)."""
-    return Path(os.environ.get("TWIN_CONFIG_DIR", REPO_ROOT / "config"))
+    """The folder of parameter sets and scenarios (:func:`twin.resources.config_dir`:
+    ``$TWIN_CONFIG_DIR``, the checkout's ``config/`` or the installed copy)."""
+    return resources.config_dir()
 
 
 def default_params_path() -> Path:
@@ -234,10 +234,7 @@ def load_bounds(path: str | Path | None = None) -> Bounds:
     from twin.tomlconfig import validate_sections
 
     path = Path(path) if path is not None else bounds_path()
-    try:  # named relative to the project in messages (the API shows them)
-        where = str(path.resolve().relative_to(REPO_ROOT))
-    except ValueError:
-        where = str(path)
+    where = resources.shown(path)  # named relative to the project: the API shows it
     raw = read_toml(path)
     if raw.get("schema") != BOUNDS_SCHEMA_NAME:
         raise InputError(f"{where}: key 'schema': expected {BOUNDS_SCHEMA_NAME!r}")

@@ -12,7 +12,7 @@ import threading
 import time
 from pathlib import Path
 
-from twin.params import REPO_ROOT
+from twin.resources import import_root, source_root
 
 
 class Child:
@@ -21,8 +21,10 @@ class Child:
 
     def __init__(self, name: str, python_args: list[str]):
         self.name = name
-        env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "PYTHONUNBUFFERED": "1"}
-        self.proc = subprocess.Popen([sys.executable, *map(str, python_args)], cwd=REPO_ROOT,
+        env = {**os.environ, "PYTHONPATH": str(import_root()), "PYTHONUNBUFFERED": "1"}
+        # in the checkout (an installed twin: the caller's folder, never site-packages)
+        self.proc = subprocess.Popen([sys.executable, *map(str, python_args)],
+                                     cwd=source_root(),
                                      env=env, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True)
