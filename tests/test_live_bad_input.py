@@ -92,7 +92,9 @@ for k, b in enumerate(blocks):
         if name == "sledge" and k == 61:
             put(name, good + bytes(wire.MAX_PAYLOAD_BYTES), False)  # past the limit
         if name == "actuator1" and k in (70, 71):
-            put(name, recrc(good[:4] + bytes([2]) + good[5:]), False)  # schema v2
+            v1 = wire.V1_HEADER.pack(wire.MAGIC, 2, p.kind.code, data.shape[1], len(data),
+                                     p.seq - 1, b.t0_ns, b.dt_ns, 0) + data.tobytes()
+            put(name, recrc(v1 + bytes(4)), False)  # the MTWB layout's unknown version 2
         if name == "actuator2" and k in (80, 81):
             bad = data.copy()
             bad[3, 1] = np.nan

@@ -27,7 +27,6 @@ from test_path_helpers import (
 from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.live.sledge_motion import LOOKAHEAD
-from twin.tower import udp
 from twin.tower.scenario import load_scenario
 
 
@@ -91,7 +90,7 @@ def test_whole_hardware_path_with_the_live_twin(tmp_path):
     hub, out, port = hub_endpoint(), tmp_path / "hw.mcap", free_udp_port()
     br = rec = em = live = None
     try:
-        br = twin("bridge", "--udp-port", port, "--hub", hub, "--json")
+        br = twin("bridge", "--bind", f"127.0.0.1:{port}", "--hub", hub, "--json")
         br.wait_line("twin bridge:")
         live = twin("live", "--hub", hub, "--json")
         live.wait_line("twin live:")
@@ -151,7 +150,7 @@ class FakeSession:
 
 
 def test_bridge_counts_lost_and_reordered_datagrams(monkeypatch):
-    """Crafted frames to a Bridge's UDP socket: cabin 0, 1, 3 (2 lost), 2 (late:
+    """Crafted batches to a Bridge's UDP socket: cabin 0, 1, 3 (2 lost), 2 (late:
     reordered, dropped), 4; sledge 0, 1; one garbage datagram. The bus sequence follows
     the frames, so the twin sees the gap too."""
     import twin.bus.stream as stream_mod
@@ -164,14 +163,16 @@ def test_bridge_counts_lost_and_reordered_datagrams(monkeypatch):
     th.start()
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        def frame(sid, seq):
+        def frame(stream, seq):
             data = np.full((10, 6), float(seq))
-            return udp.pack_frame(sid, seq, 1_000_000 + seq * 10_000_000, 1_000_000, data)
+            return wire.encode(wire.Batch(wire.KIND_BY_NAME["imu"], seq,
+                                          1_000_000 + seq * 10_000_000, 1_000_000, data,
+                                          stream=stream))
         for seq in (0, 1, 3, 2, 4):
-            sender.sendto(frame(1, seq), bridge.address)
+            sender.sendto(frame("cabin", seq), bridge.address)
             time.sleep(0.02)  # loopback keeps the order we send
         for seq in (0, 1):
-            sender.sendto(frame(2, seq), bridge.address)
+            sender.sendto(frame("sledge", seq), bridge.address)
         sender.sendto(b"not a frame", bridge.address)
         deadline = time.monotonic() + 10
         while bridge.counts["published"] < 6 or not bridge.counts["malformed"]:
@@ -184,7 +185,7 @@ def test_bridge_counts_lost_and_reordered_datagrams(monkeypatch):
         bridge.sock.close()
     report = bridge.report()
     assert report == {"published": 6, "lost": {"cabin": 1}, "reordered": {"cabin": 1},
-                      "malformed": 1}, report
+                      "malformed": 1, "oversize": 0}, report
     cabin = [wire.decode(p) for k, p in session.put if k == f"{CAR}/imu/cabin"]
     assert [b.seq for b in cabin] == [0, 1, 3, 4]
     assert json.dumps(report)  # reportable as the CLI's --json

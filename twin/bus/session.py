@@ -26,6 +26,8 @@ class BusConfig:
     gossip: bool = True
     tower: str = "rottweil"
     car: str = "car1"
+    bridge_bind: str = "127.0.0.1:0"  # [bridge] bind: where twin bridge takes UDP datagrams
+    bridge_max_datagram_bytes: int = 65507  # [bridge] max_datagram_bytes
     extra: dict = field(default_factory=dict)
 
     def with_hub(self, hub: str | None) -> BusConfig:
@@ -58,13 +60,15 @@ def load_bus_config(path: str | Path | None = None) -> BusConfig:
     if raw.get("schema") != BUS_SCHEMA:
         raise InputError(f"{path}: key 'schema': expected {BUS_SCHEMA!r}")
     known = {"session": {"mode", "hub", "listen", "connect", "multicast_scouting", "gossip"},
-             "car": {"tower", "car"}}
+             "car": {"tower", "car"}, "bridge": {"bind", "max_datagram_bytes"}}
+    prefix = {"bridge": "bridge_"}  # BusConfig's field of [bridge] bind is bridge_bind
     values: dict = {}
     for section, keys in known.items():
         for key, value in raw.get(section, {}).items():
             if key not in keys:
                 raise InputError(f"{path}: unknown key '{section}.{key}'")
-            values[key] = tuple(value) if isinstance(value, list) else value
+            name = prefix.get(section, "") + key
+            values[name] = tuple(value) if isinstance(value, list) else value
     for key in raw:
         if key not in (*known, "schema"):
             raise InputError(f"{path}: unknown key '{key}'")

@@ -1,7 +1,8 @@
 """Publishing and receiving sample batches, with every bad message counted.
 
-A :class:`StreamGuard` checks each received batch of one key: it must decode (right
-size, schema version, CRC, finite values), must not repeat the previous batch, and
+A :class:`StreamGuard` checks each received batch of one key: it must decode (a
+``multi_twin.v2.SampleBatch`` or a version-1 batch, :mod:`twin.bus.wire`; right size,
+kind, CRC, finite values), must not repeat the previous batch, and
 must not go back in sensor time. A bad batch is dropped, counted by reason, and logged
 once per key and reason; a gap in the sequence numbers is counted and passed on, so the
 consumer can bridge it. Sequence numbers are 32 bits and wrap.
@@ -114,9 +115,10 @@ class StreamGuard:
         """Whether ``payload`` (from ``source``) comes from a publisher that started again
         since the last batch this guard took (:func:`seq_gap`); the same number from the
         same source is a duplicate, for :meth:`check`."""
-        if self.last_seq is None or len(payload) < wire.HEADER_SIZE:
+        head = wire.peek(payload) if self.last_seq is not None else None
+        if head is None:
             return False
-        seq = wire.HEADER.unpack_from(payload, 0)[5]
+        seq = head.seq
         if seq == self.last_seq and source == self.last_source:
             return False
         return seq_gap(self.last_seq, seq, self.last_source, source) is None
@@ -162,7 +164,7 @@ def _reason_class(msg: str) -> str:
                  "bad magic", "unknown stream kind", "channels"):
         if word in msg:
             return word
-    return "invalid"
+    return "not a batch" if f"not a {wire.SCHEMA}" in msg else "invalid"
 
 
 class BatchPublisher:

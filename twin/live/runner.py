@@ -183,7 +183,7 @@ class LiveTwin:
         guard = rt.guards.get(key) if rt else None
         if guard is not None and guard.restarted(payload, source):
             # the source started again (its clock with it): a new twin on the new stream
-            seq = wire.HEADER.unpack_from(payload, 0)[5]
+            seq = wire.peek(payload).seq
             log.warning("%s: %s comes from a publisher that started again (its batch %d "
                         "is the first to arrive): the twin restarts on it", base, key, seq)
             rt.guards.clear()

@@ -3,14 +3,13 @@
 It runs the plant in real time (or as fast as asked), publishes the sensor batches on
 the car's keys with the bridge's batching, jitter and dropouts, and obeys actuator
 commands from the bus within the scenario's safety limits. With ``--udp`` its sensor
-frames go as UDP datagrams to a ``twin bridge`` instead, which publishes them: the
-whole hardware path, sensors, bridge, zenoh, twin.
+batches go as UDP datagrams (:mod:`twin.tower.udp`) to a ``twin bridge`` instead,
+which publishes them: the whole hardware path, sensors, bridge, zenoh, twin.
 """
 
 from __future__ import annotations
 
 import logging
-import socket
 import threading
 import time
 
@@ -75,7 +74,7 @@ class Emulator:
         self._speed = 0.0
         self._subs = []
         if udp_target is not None:
-            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock, self.udp_target = udp.sending_socket(*udp_target, "--udp")
         if session is not None:
             if udp_target is None:
                 for name, key in stream_keys(self.keys).items():
@@ -124,8 +123,9 @@ class Emulator:
                 continue
             if self.udp_target is not None:
                 seq = self.udp_seq.get(name, 0)
-                self.sock.sendto(udp.pack_frame(udp.STREAM_IDS[name], seq, block.t0_ns,
-                                                block.dt_ns, data), self.udp_target)
+                batch = wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
+                                   time.time_ns(), stream=name)
+                self.sock.sendto(wire.encode(batch), self.udp_target)
                 self.udp_seq[name] = (seq + 1) & 0xFFFFFFFF
             else:
                 self.publishers[name].publish(block.t0_ns, block.dt_ns, data)

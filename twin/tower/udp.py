@@ -1,57 +1,71 @@
-"""Sensor frames as a data-acquisition unit sends them: UDP datagrams on loopback.
+"""Sensor batches as the data-acquisition unit sends them: UDP datagrams to the bridge.
 
-One datagram per stream and batch, little-endian::
+Every datagram is exactly one ``multi_twin.v2.SampleBatch``, the bus's own message
+(:mod:`twin.bus.wire`, ``twin/schemas/multi_twin/v2/batch.proto``), with its ``stream``
+field naming which of the car's sensor streams it is ("cabin", "sledge", "actuator1",
+"actuator2", "travel") and its sequence number counting that stream's datagrams. A
+datagram is at most ``[bridge] max_datagram_bytes`` long (``config/bus.toml``); a
+10-sample batch of six channels is about 530 bytes.
 
-    offset  size   type     field
-    0       4      bytes    magic b"MTWU"
-    4       1      uint8    version (1)
-    5       1      uint8    stream id: 1 cabin IMU, 2 sledge IMU, 3 actuator 1, 4 actuator 2,
-                            5 travel
-    6       2      uint16   samples n
-    8       4      uint32   frame sequence number (per stream, wraps)
-    12      8      int64    sensor-clock time of the first sample, ns
-    20      8      int64    sample interval, ns
-    28      2      uint16   channels c
-    30      8*n*c  float64  samples, row-major
-
-The channels per stream are those of the bus schema (twin.bus.wire.KINDS).
+The bridge listens where ``[bridge] bind`` (or ``twin bridge --bind HOST:PORT``) says:
+127.0.0.1 unless told otherwise, since anything that reaches the port can feed the
+twin with sensor data.
 """
 
 from __future__ import annotations
 
-import struct
+import socket
 
-import numpy as np
+from twin.errors import InputError
 
-MAGIC = b"MTWU"
-VERSION = 1
-HEAD = struct.Struct("<4sBBHIqqH")
-STREAM_IDS = {"cabin": 1, "sledge": 2, "actuator1": 3, "actuator2": 4, "travel": 5}
-STREAM_NAMES = {v: k for k, v in STREAM_IDS.items()}
-MAX_DATAGRAM = 65507
+RECEIVE_BUFFER_BYTES = 4 << 20  # bursts of a few thousand datagrams while the bridge waits
+UDP_MAX_PAYLOAD_BYTES = 65535 - 8  # the UDP length field less its header (IPv6 allows it)
 
 
-class FrameError(ValueError):
-    pass
+def parse_address(text: str, where: str) -> tuple[str, int]:
+    """``HOST:PORT`` (an IPv6 host in brackets, ``[::1]:9870``) -> (host, port); an
+    :class:`InputError` naming ``where`` (the option or the config key) when it is not."""
+    host, sep, port_text = str(text).rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not sep or not host or not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise InputError(f"{where}: {text!r} is not HOST:PORT (a port 0..65535, e.g. "
+                         f"127.0.0.1:9870 or [::1]:9870)")
+    return host, int(port_text)
 
 
-def pack_frame(stream_id: int, seq: int, t0_ns: int, dt_ns: int, data: np.ndarray) -> bytes:
-    data = np.ascontiguousarray(data, dtype="<f8")
-    n, c = data.shape
-    return HEAD.pack(MAGIC, VERSION, stream_id, n, seq & 0xFFFFFFFF, t0_ns, dt_ns, c) \
-        + data.tobytes()
+def resolve(host: str, port: int, where: str):
+    """(address family, socket address) of ``host``:``port`` for a datagram socket."""
+    try:
+        family, _, _, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+    except socket.gaierror as exc:
+        raise InputError(f"{where}: cannot resolve host {host!r} ({exc.strerror})") from None
+    return family, addr
 
 
-def unpack_frame(datagram: bytes):
-    """-> (stream name, seq, t0_ns, dt_ns, data); :class:`FrameError` on a bad frame."""
-    if len(datagram) < HEAD.size:
-        raise FrameError(f"truncated frame: {len(datagram)} bytes")
-    magic, version, sid, n, seq, t0, dt, c = HEAD.unpack_from(datagram, 0)
-    if magic != MAGIC or version != VERSION:
-        raise FrameError(f"not a version-{VERSION} frame (magic {magic!r}, version {version})")
-    if sid not in STREAM_NAMES:
-        raise FrameError(f"unknown stream id {sid}")
-    if len(datagram) != HEAD.size + 8 * n * c:
-        raise FrameError(f"frame of {len(datagram)} bytes for {n} x {c} samples")
-    data = np.frombuffer(datagram, dtype="<f8", offset=HEAD.size).reshape(n, c)
-    return STREAM_NAMES[sid], seq, t0, dt, data
+def listening_socket(host: str, port: int, where: str) -> socket.socket:
+    """A datagram socket bound to ``host``:``port``, with a receive buffer for bursts."""
+    family, addr = resolve(host, port, where)
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+    try:
+        sock.bind(addr)
+    except OSError as exc:
+        sock.close()
+        raise InputError(f"{where}: cannot listen on {host}:{port} ({exc.strerror})") from None
+    return sock
+
+
+def sending_socket(host: str, port: int, where: str) -> tuple[socket.socket, tuple]:
+    """A datagram socket for sending to ``host``:``port``, and the address to send to."""
+    family, addr = resolve(host, port, where)
+    return socket.socket(family, socket.SOCK_DGRAM), addr
+
+
+def check_datagram_limit(max_bytes, where: str) -> int:
+    """The configured datagram limit, checked: an integer 1..65527."""
+    if isinstance(max_bytes, bool) or not isinstance(max_bytes, int) \
+            or not 0 < max_bytes <= UDP_MAX_PAYLOAD_BYTES:
+        raise InputError(f"{where}: {max_bytes!r}, need an integer number of bytes "
+                         f"1..{UDP_MAX_PAYLOAD_BYTES}")
+    return max_bytes
