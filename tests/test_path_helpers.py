@@ -133,8 +133,8 @@ def batches(path, prefix: str = "") -> dict[str, list[wire.Batch]]:
     rec = mcap_io.read_recording(path)
     out: dict[str, list[wire.Batch]] = {}
     for m in rec.messages:
-        if m.key.startswith(prefix):
-            out.setdefault(m.key, []).append(wire.decode(m.data))
+        if m.key.startswith(prefix) and m.batch is not None:  # None: the twin's health
+            out.setdefault(m.key, []).append(m.batch)
     return out
 
 

@@ -122,20 +122,19 @@ def test_recorder_writes_every_valid_batch_byte_identical(tmp_path):
     # twin/**) run their callbacks independently, so only the per-key order is fixed.
     assert [r for r in recorded if r[0].startswith("multi/")] == \
         [v for v in valid if v[0].startswith("multi/")]
-    assert got.channel(f"{CAR}/imu/sledge").message_encoding == \
-        "application/octet-stream;multi.imu.v1"
+    assert got.channel(f"{CAR}/imu/sledge").message_encoding == "protobuf"
 
 
 def test_recorder_killed_loses_only_the_last_chunk(tmp_path):
     hub = hub_endpoint()
     out, sent_file = tmp_path / "run.mcap", tmp_path / "sent.pkl"
-    pub = Proc(["-c", PUBLISHER, hub, str(sent_file), "2.5", *streams_args("multi/")],
+    pub = Proc(["-c", PUBLISHER, hub, str(sent_file), "3.5", *streams_args("multi/")],
                "publisher")
     rec = twin("record", out, "--hub", hub, "--keys", "multi/**")
     try:
         rec.wait_line("recording")
         pub.wait_line("publishing")
-        time.sleep(1.2)
+        time.sleep(2.5)
         kill_ns = time.time_ns()
         rec.p.send_signal(signal.SIGKILL)
         rec.p.wait(timeout=10)
@@ -145,16 +144,16 @@ def test_recorder_killed_loses_only_the_last_chunk(tmp_path):
     sent = [(k, p) for k, p, ok in pickle.loads(sent_file.read_bytes())
             if ok and k.startswith("multi/")]
     got = mcap_io.read_recording(out)
-    assert got.recovered and got.chunks >= 5
+    assert got.recovered and got.chunks >= 2
     pairs = [(m.key, m.data) for m in got.messages]
     i0 = sent.index(pairs[0])
     assert pairs == sent[i0:i0 + len(pairs)], "recovered messages must be a gap-free run"
     last_ns = max(m.publish_time_ns for m in got.messages)
     lost_s = (kill_ns - last_ns) * 1e-9
-    # All but the last chunk: the 0.1 s chunk timer plus scheduling slack.
+    # All but the last chunk: the chunk timer plus scheduling slack.
     print(f"\ncrash: {len(pairs)} messages recovered in {got.chunks} chunks; lost the "
           f"last {lost_s * 1e3:.0f} ms, {got.lost_bytes} torn bytes")
-    assert 0 <= lost_s < 0.35
+    assert 0 <= lost_s < mcap_io.FLUSH_INTERVAL_S + 0.35
 
 
 def test_record_duration_without_traffic(tmp_path):
@@ -162,7 +161,8 @@ def test_record_duration_without_traffic(tmp_path):
     r = subprocess.run([sys.executable, "-m", "twin.cli", "record", str(out), "--hub",
                         hub_endpoint(), "--duration", "0.3", "--json"],
                        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=30)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr  # nothing received: said on stderr, exit status 1
+    assert "twin record: received nothing on multi/** twin/**" in r.stderr
     d = json.loads(r.stdout)
     assert d["stopped_by"] == "duration" and d["total_messages"] == 0
     assert mcap_io.read_recording(out).messages == []
@@ -173,7 +173,7 @@ def make_recording(path, seconds=2.0, seed=5):
     rng = np.random.default_rng(seed)
     w = mcap_io.RecordingWriter(path)
     keys = [k for k in STREAMS if k.startswith("multi/")]
-    t_pub0 = 1_700_000_000_000_000_000
+    t_pub0 = time.time_ns()
     n = int(seconds / 0.01)
     for seq in range(n):
         for j, key in enumerate(keys):
@@ -182,7 +182,7 @@ def make_recording(path, seconds=2.0, seed=5):
                 + int(rng.uniform(0, 1e6))
             b = wire.Batch(kind, seq, 5_000_000 + seq * 10_000_000, 1_000_000,
                            rng.normal(size=(10, len(kind.channels))), pub_ns)
-            w.add(key, wire.encode(b), b)
+            w.add(key, b)
     w.close()
     return mcap_io.read_recording(path).messages
 

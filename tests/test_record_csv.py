@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -38,14 +39,19 @@ def test_import_layout(tmp_path):
     assert s.zero_filled[CAR.actuator_state(2)] == ["i_q", "i_d", "u_q", "u_d"]
     assert s.zero_filled[CAR.travel] == ["a"]
     rec = mcap_io.read_recording(tmp_path / "r.mcap")
-    first = [wire.decode(m.data) for m in rec.messages if m.key == CAR.actuator_state(1)]
+    first = [m.batch for m in rec.messages if m.key == CAR.actuator_state(1)]
     assert [b.n for b in first] == [10] * 9 + [5]
     assert first[0].t0_ns == 2_500_000_000 and first[0].dt_ns == 1_000_000
-    assert rec.messages[0].publish_time_ns == 2_509_000_000
+    # Unix times: the file's first sample at the import, its batch published at its last
+    m0 = rec.messages[0]
+    assert abs(m0.log_time_ns - time.time_ns()) < 60e9
+    assert m0.publish_time_ns - m0.log_time_ns == 9_000_000
     np.testing.assert_array_equal(first[0].data[:, 0], cols["f1"][:10])
     np.testing.assert_array_equal(first[0].data[:, 1], cols["i1"][:10])
-    assert rec.channel(CAR.travel).message_encoding == \
-        "application/octet-stream;multi.travel.v1"
+    assert rec.channel(CAR.travel).message_encoding == "protobuf"
+    assert rec.chunks == 1  # chunks by size, not one per batch
+    offsets = {c.metadata["sensor_to_unix_offset_ns"] for c in rec.channels.values()}
+    assert len(offsets) == 1  # every stream on the same offset
 
 
 def test_csv_round_trip_values(tmp_path):
@@ -72,11 +78,11 @@ def test_export_aligns_offset_clocks(tmp_path):
     imu, trav = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["travel"]
     for seq in range(5):
         b = wire.Batch(imu, seq, seq * 10_000_000, 1_000_000, np.full((10, 6), seq), 1)
-        w.add(CAR.imu("cabin"), wire.encode(b), b)
+        w.add(CAR.imu("cabin"), b)
         if seq:  # the travel stream starts one batch late
             b = wire.Batch(trav, seq, seq * 10_000_000 + 300_000, 1_000_000,
                            np.full((10, 3), -seq), 1)
-            w.add(CAR.travel, wire.encode(b), b)
+            w.add(CAR.travel, b)
     w.close()
     s = csv_io.export_csv(tmp_path / "r.mcap", tmp_path / "o.csv")
     back = interchange.read_csv(tmp_path / "o.csv")
@@ -146,3 +152,57 @@ def test_short_gaps_filled_and_marked_longer_ones_refused():
         sampling_rate(short.columns["t"], "rec")
     odd = {"t": np.concatenate([t[:500], t[500:] + 0.0005]), "f1": ramp}
     assert fill_short_gaps(odd, "odd", max_gap_s=0.05).count == 0
+
+
+def twin_recording(path, batches=6):
+    """A car's cabin IMU, and the twin's outputs from the second batch on, and health."""
+    w = mcap_io.RecordingWriter(path)
+    imu, resid = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
+    for seq in range(batches):
+        t0 = 5_000_000_000 + seq * 10_000_000
+        b = wire.Batch(imu, seq, t0, 1_000_000, np.full((10, 6), float(seq)), 0)
+        w.add(CAR.imu("cabin"), b)
+        if seq:
+            w.add(CAR.predicted("cabin"), wire.Batch(imu, seq, t0, 1_000_000,
+                                                      np.full((10, 6), seq + 0.5), 0))
+            w.add(CAR.residual("cabin"), wire.Batch(resid, seq, t0, 1_000_000,
+                                                     np.full((10, 6), -0.5), 0))
+        w.add_json(CAR.health, {"car": CAR.base, "status": "running", "lag_s": seq * 0.01,
+                                "outputs": seq, "reason": None})
+    w.close()
+
+
+def test_export_twin_outputs_and_health(tmp_path):
+    twin_recording(tmp_path / "r.mcap")
+    s = csv_io.export_csv(tmp_path / "r.mcap", tmp_path / "o.csv", twin=True)
+    back = interchange.read_csv(tmp_path / "o.csv")
+    assert s.rows == 50 and back["t"][0] == pytest.approx(5.010)  # where the twin has rows
+    np.testing.assert_array_equal(back["predicted_ax"], back["cabin_ax"] + 0.5)
+    np.testing.assert_array_equal(back["residual_gz"], -0.5)
+    h = csv_io.export_health(tmp_path / "r.mcap", tmp_path / "h.csv")
+    rows = interchange.read_csv(tmp_path / "h.csv")
+    assert h.rows == 6 and h.car == "rottweil/car1"
+    np.testing.assert_allclose(rows["lag_s"], np.arange(6) * 0.01)
+    np.testing.assert_array_equal(rows["running"], 1.0)
+    assert abs(rows["t"][0] - time.time()) < 60
+
+
+@pytest.mark.parametrize("opts", [[], ["--twin"], ["--health"]])
+def test_export_refuses_a_missing_folder_exit_2(tmp_path, opts):
+    twin_recording(tmp_path / "r.mcap")
+    out = tmp_path / "no" / "such" / "o.csv"
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "recording", "export",
+                        str(tmp_path / "r.mcap"), str(out), *opts], capture_output=True,
+                       text=True, timeout=30)
+    assert r.returncode == 2 and r.stdout == "", r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "does not exist" in r.stderr, r.stderr
+    assert not out.parent.exists()
+
+
+def test_export_twin_needs_twin_outputs(tmp_path):
+    write_csv(tmp_path / "in.csv")
+    csv_io.import_csv(tmp_path / "in.csv", tmp_path / "r.mcap", CAR)
+    with pytest.raises(InputError, match="no twin output"):
+        csv_io.export_csv(tmp_path / "r.mcap", tmp_path / "o.csv", twin=True)
+    with pytest.raises(InputError, match="0 health channels"):
+        csv_io.export_health(tmp_path / "r.mcap", tmp_path / "h.csv")

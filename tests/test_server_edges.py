@@ -1,9 +1,9 @@
 """The edges of ``twin serve`` a hostile user tried (issue 14, item 5), against a real
-server: every error JSON of one shape (no plain-text 500, no server paths), names checked
-for length and characters, files checked for a physical sampling rate and duration
-before they are stored, 404 for a car that does not exist, ``Origin`` checked on the
-WebSocket, and the 3D view's controls locked to viewers that gave the token (a real
-viser client over its WebSocket)."""
+server: every error an RFC 9457 problem of one shape (no plain-text 500, no server
+paths), names checked for length and characters, files checked for a physical sampling
+rate and duration before they are stored, 404 for a car that does not exist, ``Origin``
+checked on the WebSocket, and the 3D view's controls locked to viewers that gave the
+token (a real viser client over its WebSocket)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import logging
 import threading
 import time
 import warnings
+from http import HTTPStatus
 from pathlib import Path
 
 import httpx
@@ -57,11 +58,16 @@ def stored(served) -> list:
 
 
 def assert_error_shape(r: httpx.Response, status: int) -> dict:
+    """An RFC 9457 problem: its media type, type, title, status, detail and instance."""
     assert r.status_code == status, (r.status_code, r.text)
-    assert r.headers["content-type"].startswith("application/json"), r.text
+    assert r.headers["content-type"] == "application/problem+json", r.text
     body = r.json()
     assert isinstance(body["detail"], str) and body["detail"], body
     assert body["status"] == status, body
+    assert body["type"] == "about:blank" and body["title"] == HTTPStatus(status).phrase, body
+    assert body["instance"] == r.request.url.path, body
+    assert set(body) <= {"type", "title", "status", "detail", "instance", "errors",
+                         "error_id"}, body
     return body
 
 
@@ -75,7 +81,7 @@ def multipart_with_raw_name(name: bytes, content: bytes) -> tuple[bytes, dict]:
 
 
 # ---- one shape for every error -------------------------------------------------------------
-def test_validation_errors_have_a_string_detail_and_the_list_in_errors(served):
+def test_validation_errors_are_a_problem_with_the_list_in_errors(served):
     r = served.client.post("/api/ident/runs", json={"car": CAR, "amplitude_N": -5})
     body = assert_error_shape(r, 422)
     assert "amplitude_N" in body["detail"]
@@ -85,7 +91,7 @@ def test_validation_errors_have_a_string_detail_and_the_list_in_errors(served):
 
 def test_http_errors_have_the_same_shape(served):
     body = assert_error_shape(served.anonymous.get("/api/no/such/route"), 404)
-    assert body["detail"] == "Not Found"
+    assert body["detail"] == "Not Found" and "errors" not in body
     r = served.anonymous.post("/api/recordings/start", json={})
     assert_error_shape(r, 401)
     assert r.headers["www-authenticate"] == "Bearer"
@@ -206,7 +212,7 @@ def test_an_mcap_with_1_ns_sample_intervals_is_refused(served, tmp_path):
     imu = wire.KIND_BY_NAME["imu"]
     for k in range(5):
         batch = wire.Batch(imu, k, 1_000_000 + 10 * k, 1, np.zeros((10, 6)), 0)
-        writer.add(f"multi/{CAR}/imu/cabin", wire.encode(batch), batch)
+        writer.add(f"multi/{CAR}/imu/cabin", batch)
     writer.close()
     files = {"file": ("fast.mcap", path.read_bytes(), "application/octet-stream")}
     before = stored(served)

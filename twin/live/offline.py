@@ -66,9 +66,11 @@ def run_recording(path: str | Path, params: Params, car: str | None = None,
         if stream is None:
             continue
         try:
-            batch = wire.decode(msg.data, wire.KIND_BY_NAME[EXPECTED_KIND[stream]])
+            batch = msg.batch
         except wire.WireError:
             continue  # the recorder wrote it, so the recorder's drop log had it
+        if batch is None or batch.kind.name != EXPECTED_KIND[stream]:
+            continue
         if twin is None:
             twin = CarTwin(params, batch.dt_ns, max_wait)
         if batch.dt_ns != twin.dt_ns:

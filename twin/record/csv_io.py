@@ -17,18 +17,24 @@ A stream is written when any of its columns is present; its missing channels are
 filled with 0 and listed in the summary (``zero_filled``): the interchange format has
 no i_d, u_q, u_d, and an IMU or travel stream may come with only some columns. The
 sample times must be regular (the bus carries t0 and one interval per batch). Batch k
-starts at sample 10 k; its publish time is its last sample's time (when a bridge could
-send it) and its log time its first sample's.
+starts at sample 10 k. The recording's Unix times (:mod:`twin.record.mcap_write`) put
+the file's first sample at the moment of the import, every stream on the same offset.
 
 Export writes the tower streams of one car back to interchange columns, aligned on
 sample times: the rows are the sample times of the first stream present (cabin IMU,
 sledge IMU, actuators, travel), and every other stream contributes the sample nearest
 in time, within half an interval; rows where a stream has no such sample are left out.
 All exported streams must run at the same rate.
+
+``twin=True`` adds the twin's outputs for the cabin IMU, ``predicted_ax .. _gz`` and
+``residual_ax .. _gz`` (columns outside the interchange list, kept by its readers), on
+the rows where the twin has them. :func:`export_health` writes the twin's health
+messages as a CSV of their numbers, one row per message, time ``t`` in Unix seconds.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,12 +44,13 @@ from twin import interchange
 from twin.bus import wire
 from twin.bus.keys import CarKeys, parse_sensor_key
 from twin.errors import InputError
-from twin.record import mcap_io
+from twin.record import health, mcap_io
 
 BATCH_SAMPLES = 10
 IMU = wire.KIND_BY_NAME["imu"]
 STATE = wire.KIND_BY_NAME["actuator_state"]
 TRAVEL = wire.KIND_BY_NAME["travel"]
+RESIDUAL = wire.KIND_BY_NAME["residual"]
 
 
 def _streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
@@ -54,6 +61,12 @@ def _streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
             for i in (1, 2)]
     out.append((car.travel, TRAVEL, {c: c for c in TRAVEL.channels}))
     return out
+
+
+def _twin_streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
+    """(key, kind, {channel: column}) of the twin's outputs for the cabin IMU."""
+    return [(car.predicted("cabin"), IMU, {c: f"predicted_{c}" for c in IMU.channels}),
+            (car.residual("cabin"), RESIDUAL, {c: f"residual_{c}" for c in RESIDUAL.channels})]
 
 
 @dataclass
@@ -97,16 +110,17 @@ def import_csv(csv_path: str | Path, out: str | Path, car: CarKeys) -> ImportSum
     writer = mcap_io.RecordingWriter(out, info={"recorder": "twin recording import",
                                                 "source": str(csv_path)})
     counts: dict[str, int] = {}
+    wall0_ns = time.time_ns() - int(t_ns[0])  # the file's first sample: now
     try:
-        # Interleave the streams batch by batch, as they would arrive from the tower.
+        # Interleave the streams batch by batch, as they would arrive from the tower;
+        # chunks close by size only (now_s fixed: an import has no bus to keep up with).
         for seq, k0 in enumerate(range(0, len(rec), BATCH_SAMPLES)):
             k1 = min(k0 + BATCH_SAMPLES, len(rec))
             for key, kind, data in plan:
                 batch = wire.Batch(kind, seq, int(t_ns[k0]), dt_ns, data[k0:k1],
                                    int(t_ns[k1 - 1]))
-                writer.add(key, wire.encode(batch), batch)
+                writer.add(key, batch, received_ns=wall0_ns + int(t_ns[k1 - 1]), now_s=0.0)
                 counts[key] = counts.get(key, 0) + 1
-            writer.flush()
     finally:
         writer.close()
     return ImportSummary(str(csv_path), str(out), len(rec), round(rate, 6), counts, zero,
@@ -126,7 +140,7 @@ def _collect(rec: mcap_io.Recording, key: str) -> _Stream | None:
     for m in rec.messages:
         if m.key == key:
             try:
-                batches.append(wire.decode(m.data))
+                batches.append(m.batch)
             except wire.WireError as exc:
                 raise InputError(f"{rec.path}: {key}: {exc}") from None
     if not batches:
@@ -165,10 +179,7 @@ class AlignedColumns:
     recovered: bool
 
 
-def aligned_columns(mcap_path: str | Path, car: str | None = None) -> AlignedColumns:
-    """The tower streams of one car of a recording as interchange columns (see the
-    module docstring for the alignment)."""
-    rec = mcap_io.read_recording(mcap_path)
+def _car_of(rec: mcap_io.Recording, mcap_path, car: str | None) -> CarKeys:
     cars = sorted({(p[0].tower, p[0].car) for c in rec.channels.values()
                    if (p := parse_sensor_key(c.key))})
     if car is None:
@@ -176,12 +187,20 @@ def aligned_columns(mcap_path: str | Path, car: str | None = None) -> AlignedCol
             names = ", ".join("/".join(c) for c in cars) or "none"
             raise InputError(f"{mcap_path}: {len(cars)} cars ({names}); "
                              "choose one with --car TOWER/CAR")
-        ck = CarKeys(*cars[0])
-    else:
-        tower, _, name = car.partition("/")
-        ck = CarKeys(tower, name)
-        if (ck.tower, ck.car) not in cars:
-            raise InputError(f"{mcap_path}: no streams of car {car!r}")
+        return CarKeys(*cars[0])
+    tower, _, name = car.partition("/")
+    ck = CarKeys(tower, name)
+    if (ck.tower, ck.car) not in cars:
+        raise InputError(f"{mcap_path}: no streams of car {car!r}")
+    return ck
+
+
+def aligned_columns(mcap_path: str | Path, car: str | None = None,
+                    twin: bool = False) -> AlignedColumns:
+    """The tower streams of one car of a recording as interchange columns, with the
+    twin's outputs if ``twin`` (see the module docstring for the alignment)."""
+    rec = mcap_io.read_recording(mcap_path)
+    ck = _car_of(rec, mcap_path, car)
     streams, columns = [], {}
     for key, kind, cols in _streams(ck):
         s = _collect(rec, key)
@@ -189,6 +208,13 @@ def aligned_columns(mcap_path: str | Path, car: str | None = None) -> AlignedCol
             streams.append((s, kind, cols))
     if not streams:
         raise InputError(f"{mcap_path}: car {ck.tower}/{ck.car} has no exportable stream")
+    if twin:
+        outputs = [(s, kind, cols) for key, kind, cols in _twin_streams(ck)
+                   if (s := _collect(rec, key)) is not None]
+        if not outputs:
+            raise InputError(f"{mcap_path}: no twin output of {ck.tower}/{ck.car} "
+                             f"({ck.predicted()}, {ck.residual()}) in the recording")
+        streams += outputs
     ref = streams[0][0]
     rows = np.ones(len(ref.t_ns), dtype=bool)
     picks = []
@@ -215,11 +241,44 @@ def aligned_columns(mcap_path: str | Path, car: str | None = None) -> AlignedCol
     return AlignedColumns(f"{ck.tower}/{ck.car}", columns, skipped, rec.recovered)
 
 
-def export_csv(mcap_path: str | Path, out: str | Path, car: str | None = None) \
-        -> ExportSummary:
-    """Write the tower streams of one car of a recording as an interchange CSV."""
-    aligned = aligned_columns(mcap_path, car)
+def export_csv(mcap_path: str | Path, out: str | Path, car: str | None = None,
+               twin: bool = False) -> ExportSummary:
+    """Write the tower streams of one car of a recording (and the twin's outputs if
+    ``twin``) as an interchange CSV."""
+    aligned = aligned_columns(mcap_path, car, twin)
     interchange.write_csv(out, aligned.columns, precision=17)
     return ExportSummary(str(mcap_path), str(out), aligned.car,
                          len(aligned.columns["t"]), list(aligned.columns),
                          aligned.skipped_keys, aligned.recovered)
+
+
+HEALTH_NUMBERS = tuple(k for k, v in health.SCHEMA["properties"].items()
+                       if v.get("type") in ("integer", "number"))
+
+
+def export_health(mcap_path: str | Path, out: str | Path, car: str | None = None) \
+        -> ExportSummary:
+    """Write one car's health messages as a CSV: ``t`` (receipt, Unix s), ``running``
+    (1 or 0) and the numbers of :data:`twin.record.health.SCHEMA`, one row each."""
+    rec = mcap_io.read_recording(mcap_path)
+    keys = sorted(c.key for c in rec.channels.values() if health.is_health_key(c.key))
+    if car is not None:
+        tower, _, name = car.partition("/")
+        keys = [k for k in keys if k == CarKeys(tower, name).health]
+    if len(keys) != 1:
+        raise InputError(f"{mcap_path}: {len(keys)} health channels "
+                         f"({', '.join(keys) or 'none'})"
+                         + ("; choose one with --car TOWER/CAR" if len(keys) > 1 else ""))
+    docs = [(m.log_time_ns, m.doc) for m in rec.messages if m.key == keys[0]]
+    if not docs:
+        raise InputError(f"{mcap_path}: {keys[0]} has no messages")
+    columns = {"t": np.array([t for t, _ in docs], dtype=np.int64) * 1e-9,
+               "running": np.array([d.get("status") == "running" for _, d in docs], float)}
+    for name in HEALTH_NUMBERS:
+        columns[name] = np.array([float(d.get(name) or 0.0) for _, d in docs])
+    interchange.write_csv(out, columns, precision=17)
+    used = {keys[0]}
+    return ExportSummary(str(mcap_path), str(out), keys[0].split("/", 1)[1].rsplit("/", 1)[0],
+                         len(docs), list(columns),
+                         sorted(c.key for c in rec.channels.values() if c.key not in used),
+                         rec.recovered)

@@ -1,16 +1,19 @@
 """``twin record``: write every message on chosen keys to an MCAP file.
 
-What is recorded: every payload that decodes as a valid wire batch (magic, version,
-kind, size, CRC, finite values), byte for byte as received, in arrival order, including
-duplicates and batches that go back in time (they are valid batches; a replay then
-shows the twin the same faults the live run had). A payload that does not decode, or
-whose kind differs from the first batch of its key, is not recorded: it is counted and
-logged once per key and reason through :class:`twin.bus.stream.DropLog` and shows in
-the summary. A sample matched by several ``--keys`` expressions is recorded once.
+What is recorded: every payload that :func:`twin.bus.wire.decode` reads as a valid
+batch (finite values, the kind of the key's first batch), as one message per sample
+(:mod:`twin.record.mcap_write`), in arrival order, including duplicates and batches
+that go back in time (they are valid batches; a replay then shows the twin the same
+faults the live run had); and every health object of the twin
+(``twin/<tower>/<car>/health``, JSON). A payload that does not decode, or whose kind
+differs from the first batch of its key, is not recorded: it is counted and logged once
+per key and reason through :class:`twin.bus.stream.DropLog` and shows in the summary. A
+sample matched by several ``--keys`` expressions is recorded once.
 
-The zenoh callback only queues the sample; one writer thread decodes and writes, and
-closes a chunk at least every :data:`twin.record.mcap_io.FLUSH_INTERVAL_S`, so a killed
-recorder loses at most about that much data.
+The zenoh callback only queues the sample with its arrival time (Unix clock, the base
+of the recording's times); one writer thread decodes and writes, and closes a chunk at
+least every :data:`twin.record.mcap_write.FLUSH_INTERVAL_S`, so a killed recorder loses
+at most about that much data.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from twin.bus import wire
 from twin.bus.cli_common import set_on_signals
 from twin.bus.stream import DropLog, seq_gap, source_of
 from twin.errors import InputError
-from twin.record import mcap_io
+from twin.record import health, mcap_io
 
 log = logging.getLogger("twin.record")
 
@@ -85,8 +88,8 @@ class Recorder:
             # Overlapping expressions deliver a sample to each subscriber: keep the first.
             if earlier and any(e.intersects(sample.key_expr) for e in earlier):
                 return
-            self._queue.put((key, str(sample.encoding), sample.payload.to_bytes(),
-                             source_of(sample)))
+            self._queue.put((key, sample.payload.to_bytes(), source_of(sample),
+                             time.time_ns()))
         return on_sample
 
     def _run(self) -> None:
@@ -103,15 +106,23 @@ class Recorder:
                 return
             self._write(*item)
 
-    def _write(self, key: str, encoding: str, payload: bytes,
-               source: bytes | None = None) -> None:
+    def _write(self, key: str, payload: bytes, source: bytes | None = None,
+               received_ns: int | None = None) -> None:
+        if health.is_health_key(key):
+            try:
+                doc = health.parse(payload)
+            except ValueError as exc:
+                self.drops.add(key, "not recorded: not a health object", str(exc))
+                return
+            self.writer.add_json(key, doc, received_ns)
+            return
         try:
             batch = wire.decode(payload, self.writer.kind_of(key))
         except wire.WireError as exc:
             self.drops.add(key, "not recorded: " + _reason(str(exc)), str(exc))
             return
         self._count_missing(key, batch.seq, source)
-        self.writer.add(key, payload, batch, encoding)
+        self.writer.add(key, batch, received_ns)
 
     def _count_missing(self, key: str, seq: int, source: bytes | None = None) -> None:
         """Batches lost before they reached the recorder: a gap in the sequence numbers
@@ -144,7 +155,8 @@ def record(out: str | Path, keys: list[str], cfg, duration_s: float | None = Non
            ready=None, stop_event: threading.Event | None = None) -> RecordSummary:
     """Record until ``duration_s`` has passed or ``stop_event`` is set.
 
-    ``ready`` (a callable) is called once the subscribers are declared.
+    ``ready`` (a callable) is called with the :class:`Recorder` once the subscribers are
+    declared.
     """
     from twin.bus.session import open_session
     if not keys:
@@ -163,7 +175,7 @@ def record(out: str | Path, keys: list[str], cfg, duration_s: float | None = Non
     try:
         rec = Recorder(session, keys, writer)
         if ready:
-            ready()
+            ready(rec)
         if not stop_event.wait(duration_s):
             stopped_by = "duration"
         rec.stop()
@@ -186,21 +198,28 @@ def _check_keyexpr(k: str) -> None:
 
 
 def run_cli(args) -> int:
+    """``twin record``: exit status 0, or 1 when it received nothing (twin.record.cli)."""
     from twin.bus.session import load_bus_config
+    from twin.progress import nothing_received, watch_bus
     cfg = load_bus_config(args.bus).with_hub(args.hub)
     stop = threading.Event()
     set_on_signals(stop)  # so the file is finished, not torn
     logging.basicConfig(level=logging.WARNING, format="twin record: %(message)s")
 
-    def ready():
+    def ready(rec):
         print(f"twin record: recording {' '.join(args.keys)} to {args.out} "
               f"(hub {cfg.hub})", file=sys.stderr, flush=True)
+        watch_bus("twin record", " ".join(args.keys), cfg,
+                  lambda: bool(rec.writer.counts or rec.drops.counts), stop)
 
     summary = record(args.out, args.keys, cfg, args.duration, ready, stop)
+    stop.set()  # ends the watch of a short run
+    status = 0 if sum(summary.messages.values()) or summary.dropped else \
+        nothing_received("twin record", " ".join(args.keys), cfg)
     if args.json:
         from twin.cli import print_json
         print_json(summary.as_dict())
-        return 0
+        return status
     print(f"{summary.file}: {sum(summary.messages.values())} messages in "
           f"{summary.duration_s:.1f} s ({summary.size_bytes} bytes, stopped by "
           f"{summary.stopped_by})")
@@ -209,4 +228,4 @@ def run_cli(args) -> int:
     for key, reasons in sorted(summary.dropped.items()):
         for reason, n in sorted(reasons.items()):
             print(f"  {key}: {n} {reason}")
-    return 0
+    return status

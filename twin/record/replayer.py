@@ -1,20 +1,22 @@
 """``twin replay``: publish a recording on its keys with the original relative timing.
 
-Timing basis: the batch header's **publish time** (the publisher's clock when it sent
-the batch, stored as MCAP ``publish_time``). It is one wall clock for every stream of a
-tower, so the streams keep their relative phase even when each sensor has its own
-clock, and the bridge's batching jitter is reproduced. If any selected message has no
-publish time (0), the sensor time of the first sample (``log_time``) is used instead.
+Timing basis: the MCAP **publish time** (v2: when the recorder received the batch, on
+its Unix clock; v1: the publisher's clock from the batch header). It is one wall clock
+for every stream, so the streams keep their relative phase even when each sensor has
+its own clock, and the bridge's batching jitter is reproduced. If any selected message
+has no publish time (0), its ``log_time`` is used instead.
 Messages go out in file (arrival) order; message i is due at
 ``start + (t_i - t_first) / speed`` on :func:`time.perf_counter`, computed from the
 start, so lateness never accumulates (a late message goes out at once, the next is
 still due at its own time).
 
-The first pass publishes the payload bytes unchanged. Only looping rewrites: pass p
-adds ``p * span`` to each batch's sensor time t0 (``span`` = the recording's sensor-time
-extent plus one sample interval, one value for all keys, so streams stay aligned) and
-``p * n_key`` to its sequence number (so sequences continue without a gap), and
-recomputes the CRC. Without that, a twin drops the second pass as "time backwards".
+Each batch goes out as the bus carries batches now (:func:`twin.bus.wire.encode`,
+whatever the recording's format): the first pass the recorded samples, times and
+sequence numbers unchanged. Only looping rewrites: pass p adds ``p * span`` to each
+batch's sensor time t0 (``span`` = the recording's sensor-time extent plus one sample
+interval, one value for all keys, so streams stay aligned) and ``p * n_key`` to its
+sequence number (so sequences continue without a gap). Without that, a twin drops the
+second pass as "time backwards". A health object goes out as the JSON it was.
 
 By default only the tower side (``multi/**``) is replayed: the twin's own output
 (``twin/**``) is what a replayed twin should produce again.
@@ -22,11 +24,10 @@ By default only the tower side (``multi/**``) is replayed: the twin's own output
 
 from __future__ import annotations
 
-import struct
+import dataclasses
 import sys
 import threading
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,19 +39,12 @@ from twin.errors import InputError
 from twin.record import mcap_io
 
 DEFAULT_KEYS = ("multi/**",)
-_T0 = struct.Struct("<q")
-_SEQ = struct.Struct("<I")
 
 
-def shift_batch(payload: bytes, dt0_ns: int, dseq: int) -> bytes:
-    """A copy of a batch with t0 moved by ``dt0_ns``, seq by ``dseq``, CRC recomputed."""
-    buf = bytearray(payload)
-    (t0,) = _T0.unpack_from(buf, 16)
-    (seq,) = _SEQ.unpack_from(buf, 12)
-    _T0.pack_into(buf, 16, t0 + dt0_ns)
-    _SEQ.pack_into(buf, 12, (seq + dseq) & 0xFFFFFFFF)
-    struct.pack_into("<I", buf, len(buf) - 4, zlib.crc32(bytes(buf[:-4])))
-    return bytes(buf)
+def shift_batch(batch: wire.Batch, dt0_ns: int, dseq: int) -> bytes:
+    """The payload of a batch with t0 moved by ``dt0_ns`` and seq by ``dseq``."""
+    return wire.encode(dataclasses.replace(batch, t0_ns=batch.t0_ns + dt0_ns,
+                                           seq=(batch.seq + dseq) & 0xFFFFFFFF))
 
 
 @dataclass
@@ -58,6 +52,7 @@ class ReplayPlan:
     """The selected messages and their schedule (seconds from the start, at speed 1)."""
 
     messages: list[mcap_io.Message]
+    payloads: list[bytes]  # of the first pass
     due_s: np.ndarray
     basis: str
     period_s: float
@@ -79,19 +74,24 @@ def plan(rec: mcap_io.Recording, keys: list[str]) -> ReplayPlan:
     t = np.array([m.publish_time_ns if use_pub else m.log_time_ns for m in msgs],
                  dtype=np.int64)
     due_s = (t - t.min()) * 1e-9
-    starts, ends, dts, per_key = [], [], [], {}
+    starts, ends, dts, per_key, payloads = [], [], [], {}, []
     for m in msgs:
-        b = wire.decode(m.data)
-        starts.append(b.t0_ns)
-        ends.append(b.t_end_ns)
-        dts.append(b.dt_ns)
+        try:
+            b = m.batch
+        except wire.WireError as exc:
+            raise InputError(f"{rec.path}: {m.key}: {exc}") from None
+        if b is not None:
+            starts.append(b.t0_ns)
+            ends.append(b.t_end_ns)
+            dts.append(b.dt_ns)
+        payloads.append(m.data if b is None else wire.encode(b))
         per_key[m.key] = per_key.get(m.key, 0) + 1
-    shift = int(max(ends) - min(starts) + max(dts))
+    shift = int(max(ends) - min(starts) + max(dts)) if starts else 0
     # One pass lasts the recording's span plus a typical gap between messages.
     steps = np.diff(np.sort(due_s))
     gap = float(np.median(steps[steps > 0])) if (steps > 0).any() else 0.01
     period = float(due_s.max()) + gap
-    return ReplayPlan(msgs, due_s, basis, period, shift, per_key)
+    return ReplayPlan(msgs, payloads, due_s, basis, period, shift, per_key)
 
 
 @dataclass
@@ -147,8 +147,10 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
     done = 0
     t_start = time.perf_counter()
     try:
+        kinds = {m.key: m.batch.kind for m in p.messages if m.batch is not None}
         for key in p.seq_shift:
-            enc = zenoh.Encoding(rec.channel(key).message_encoding)
+            enc = wire.encoding_for(kinds[key]) if key in kinds else \
+                zenoh.Encoding.APPLICATION_JSON
             pubs[key] = session.declare_publisher(
                 key, encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK,
                 express=True)
@@ -159,15 +161,15 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
         t_start = time.perf_counter()
         while passes is None or done < passes:
             base_s = done * p.period_s / speed
-            for m, due in zip(p.messages, p.due_s, strict=True):
+            for m, payload, due in zip(p.messages, p.payloads, p.due_s, strict=True):
                 target = t_start + base_s + due / speed
                 now = time.perf_counter()
                 if target > now and stop_event.wait(target - now):
                     break
                 if stop_event.is_set():
                     break
-                data = m.data if done == 0 else shift_batch(
-                    m.data, done * p.loop_t0_shift_ns, done * p.seq_shift[m.key])
+                data = payload if done == 0 or m.batch is None else shift_batch(
+                    m.batch, done * p.loop_t0_shift_ns, done * p.seq_shift[m.key])
                 pubs[m.key].put(data)
                 late.append(time.perf_counter() - target)
                 published[m.key] = published.get(m.key, 0) + 1

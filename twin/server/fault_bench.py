@@ -134,10 +134,10 @@ class Observer:
         from twin.bus.stream import source_of
         at = time.monotonic()
         raw = sample.payload.to_bytes()
-        if len(raw) < wire.HEADER_SIZE or raw[:4] != wire.MAGIC:
+        head = wire.peek(raw)
+        if head is None:
             return  # the twin's health (JSON), an abort
-        _, _, _, _, n, seq, t0, dt, _ = wire.HEADER.unpack_from(raw, 0)
-        item = Seen(at, seq, t0, n, dt, source_of(sample))
+        item = Seen(at, head.seq, head.t0_ns, head.n, head.dt_ns, source_of(sample))
         with self.lock:
             self.seen.setdefault(str(sample.key_expr), []).append(item)
 
@@ -280,7 +280,8 @@ def case_record(cl: Cluster) -> CaseResult:
     bound = s["record_tail_bound_s"]
     in_file: dict[str, set] = {}
     for m in recording.messages:
-        in_file.setdefault(m.key, set()).add((m.sequence, m.log_time_ns))
+        if m.batch is not None:  # (seq, sensor time of the first sample), as observed
+            in_file.setdefault(m.key, set()).add((m.batch.seq, m.batch.t0_ns))
     tail_batches, tail_age, holes, late_missing = 0, 0.0, 0, 0
     for key in SENSOR_KEYS:
         got = in_file.get(key, set())
@@ -349,7 +350,7 @@ def case_router(cl: Cluster) -> CaseResult:
         lost_rec += sum((b.sequence - a.sequence - 1) % (1 << 32) for a, b in
                         zip(msgs, msgs[1:], strict=False) if b.sequence != a.sequence + 1)
         # what the bench saw before the fault, from the recorder's start on, is recorded
-        recorded = {(m.sequence, m.log_time_ns) for m in msgs}
+        recorded = {(m.batch.seq, m.batch.t0_ns) for m in msgs}
         first = min(recorded, default=None)
         kept &= first is not None and all(
             (x.seq, x.t0_ns) in recorded for x in before[key]

@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import re
 import secrets
-import struct
 import threading
 import time
 import unicodedata
@@ -160,10 +159,13 @@ def check_mcap_batches(rec, limits: dict, name: str) -> None:
     from twin.bus import wire
     first: dict[str, int] = {}
     for m in rec.messages:
-        data = m.data
-        if len(data) < wire.HEADER_SIZE or not data.startswith(wire.MAGIC):
+        try:
+            batch = m.batch  # (the reader gives v2 batches decoded; v1 bytes decode here)
+        except wire.WireError:
             continue  # not a batch: its reader says what is wrong with it
-        t0_ns, dt_ns = struct.unpack_from("<qq", data, 16)
+        if batch is None:
+            continue  # the twin's health
+        t0_ns, dt_ns = batch.t0_ns, batch.dt_ns
         if dt_ns <= 0:
             raise InputError(f"{name}: {m.key}: sample interval {dt_ns} ns")
         check_rate(1e9 / dt_ns, limits, f"{name}: {m.key}")
@@ -231,6 +233,8 @@ class RecordingStore:
         self.limits = limits if limits is not None else default_limits()
         self.lock = threading.Lock()
         self.active = None  # (name, Recorder, writer, started monotonic)
+        # () -> (parameter set, scenario name or None) of a bus recording (build_state)
+        self.context = None
         self.info: dict[str, dict] = {}
 
     def path(self, name: str) -> Path:
@@ -297,10 +301,16 @@ class RecordingStore:
                 raise StoreConflictError(f"already recording {self.active[0]}: stop it first")
             if (self.dir / name).exists():
                 raise StoreConflictError(f"a recording named {name!r} exists")
-            writer = mcap_io.RecordingWriter(self.dir / name,
-                                             info={"recorder": "twin serve",
-                                                   "keys": " ".join(keys),
-                                                   "started_utc": utc_iso()})
+            info = {"recorder": "twin serve", "keys": " ".join(keys),
+                    "started_utc": utc_iso()}
+            attachments = []
+            if self.context is not None:
+                from twin.record.context import run_attachments
+                params, scenario = self.context()
+                attachments = run_attachments(params, scenario)
+                info.update(params_source=params.source, scenario=scenario or "")
+            writer = mcap_io.RecordingWriter(self.dir / name, info=info,
+                                             attachments=attachments)
             self.active = (name, Recorder(session, keys, writer), writer, time.monotonic())
         return self.status()
 

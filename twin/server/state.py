@@ -15,7 +15,8 @@ from twin.server.recordings import RecordingStore
 
 log = logging.getLogger("twin.server")
 
-DEFAULT_RECORD_KEYS = ["multi/**", "twin/*/*/predicted/**", "twin/*/*/residual/**"]
+DEFAULT_RECORD_KEYS = ["multi/**", "twin/*/*/predicted/**", "twin/*/*/residual/**",
+                       "twin/*/*/health"]
 
 
 @dataclass
@@ -115,11 +116,16 @@ def build_state(config: dict, token: str, data_dir: Path, initial: params_mod.Pa
     """``keep_active``: the parameter version in force before a restart stays in force
     (``initial`` only starts an empty data directory)."""
     data_dir.mkdir(parents=True, exist_ok=True)
-    return ServerState(config=config, token=token, data_dir=data_dir,
-                       params=ParamsStore(data_dir / "params", initial, keep_active),
-                       hub=LiveHub(config["live"]["buffer_s"]),
-                       recordings=RecordingStore(data_dir / "recordings",
-                                                 config["http"]["max_upload_bytes"]))
+    state = ServerState(config=config, token=token, data_dir=data_dir,
+                        params=ParamsStore(data_dir / "params", initial, keep_active),
+                        hub=LiveHub(config["live"]["buffer_s"]),
+                        recordings=RecordingStore(data_dir / "recordings",
+                                                  config["http"]["max_upload_bytes"]))
+    # a bus recording keeps the parameter set in force and the embedded emulator's scenario
+    embedded = config["embedded"]
+    state.recordings.context = lambda: (
+        state.params.params, embedded["scenario"] if embedded["emulator"] else None)
+    return state
 
 
 _LINEAR_CACHE: dict[tuple[int, str], object] = {}

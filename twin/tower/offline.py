@@ -60,7 +60,7 @@ def write_scenario_mcap(scenario: Scenario, duration_s: float, path: str | Path,
             for name, data in block_streams(block).items():
                 batch = wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
                                    publish_ns)
-                writer.add(keys[name], wire.encode(batch), batch, now_s=0.0)
+                writer.add(keys[name], batch, now_s=0.0)
             seq += 1
     finally:
         writer.close()
