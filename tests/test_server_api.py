@@ -54,6 +54,44 @@ def test_health_and_openapi(served):
         assert p in paths
 
 
+def test_docs_load_their_scripts_from_the_server(served):
+    """/docs and /redoc: every script and style sheet from this server (an offline tower
+    network has no CDN), and each of them there."""
+    import re
+    for page, needs in (("/docs", "swagger-ui-bundle.js"), ("/redoc", "redoc.standalone.js")):
+        html = served.anonymous.get(page).text
+        urls = re.findall(r'(?:src|href)="([^"]+)"', html)
+        assert any(u.endswith(needs) for u in urls), (page, urls)
+        assert not [u for u in urls if "//" in u], (page, urls)
+        assert "googleapis" not in html and "cdn." not in html, page
+        for u in urls:
+            r = served.anonymous.get(u)
+            assert r.status_code == 200 and len(r.content) > 100, (page, u, r.status_code)
+
+
+def test_schema_bounds_are_the_configured_ones(served):
+    """The request bounds the schema states are the config's, not numbers of the code."""
+    from twin.ident.config import load_config as load_ident_config
+    from twin.server.config import load_config
+    cfg, plan = load_config(), load_ident_config()["plan"]
+    schemas = served.anonymous.get("/openapi.json").json()["components"]["schemas"]
+    run = schemas["RunRequest"]["properties"]
+    assert run["amplitude_N"]["maximum"] == cfg["ident_runs"]["max_amplitude_N"]
+    steps = run["frequencies_hz"]["anyOf"][0]
+    assert steps["maxItems"] == cfg["ident_runs"]["max_steps"]
+    assert steps["items"]["exclusiveMaximum"] == plan["fs_hz"] / 4
+    assert run["recording"]["anyOf"][0]["maxLength"] == cfg["uploads"]["max_name_chars"]
+    window = schemas["LiveWindow"]["properties"]["window_s"]
+    assert window["maximum"] == cfg["live"]["buffer_s"]
+    scale = schemas["SceneChoice"]["properties"]["deflection_scale"]["anyOf"][0]
+    assert (scale["minimum"], scale["maximum"]) == (cfg["scene"]["deflection_scale_min"],
+                                                    cfg["scene"]["deflection_scale_max"])
+    over = {"car": CAR, "frequencies_hz": [5.5],
+            "amplitude_N": cfg["ident_runs"]["max_amplitude_N"] * 1.01}
+    r = served.client.post("/api/ident/runs", json=over)
+    assert r.status_code == 422 and "amplitude_N" in r.json()["detail"], r.text
+
+
 def test_dashboard_page_is_served(served):
     r = served.anonymous.get("/")
     assert r.status_code == 200 and "<html" in r.text.lower()
@@ -253,7 +291,10 @@ def test_recording_the_bus(served, tmp_path):
     listed = {e["name"]: e for e in served.anonymous.get("/api/recordings").json()}
     assert listed["bus.mcap"]["format"] == "mcap"
     local = tmp_path / "bus.mcap"
-    local.write_bytes(served.anonymous.get("/api/recordings/bus.mcap").content)
+    download = served.anonymous.get("/api/recordings/bus.mcap")
+    assert download.headers["content-type"] == "application/vnd.mcap"
+    assert 'filename="bus.mcap"' in download.headers["content-disposition"]
+    local.write_bytes(download.content)
     counts = mcap_io.read_recording(local).counts()
     assert counts[f"multi/{CAR}/imu/cabin"] > 0
     assert counts[f"twin/{CAR}/residual/imu/cabin"] > 0

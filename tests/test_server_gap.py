@@ -258,9 +258,18 @@ def test_a_live_window_too_short_is_refused(served):
 
 def test_an_mcap_recording_of_the_bus(served):
     """The server's own bus recorder, then the diagnosis of that MCAP (one car in it)."""
+    def twin_samples() -> tuple[int, float]:
+        entry = next(c for c in served.client.get("/api/cars").json() if c["car"] == CAR)
+        return entry["health"]["samples"], entry["fs_hz"]
+
+    start, fs_hz = twin_samples()
     r = served.client.post("/api/recordings/start", json={"name": "gap-bus.mcap"})
     assert r.status_code == 201, r.text
-    time.sleep(8.0)  # 16 s of sensor time at 2 x real time
+    # 16 s of sensor time on the bus (8 s at 2 x real time on an idle machine)
+    deadline = time.monotonic() + 120.0
+    while twin_samples()[0] - start < 16.0 * fs_hz:
+        assert time.monotonic() < deadline, "the car's data stopped"
+        time.sleep(0.2)
     assert served.client.post("/api/recordings/stop").status_code == 200
     r = served.client.post("/api/gap", json={"recording": "gap-bus.mcap"})
     assert r.status_code == 200, r.text

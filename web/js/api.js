@@ -1,5 +1,6 @@
 // REST access: JSON in and out, the bearer token on every mutating request, errors as
-// ApiError with FastAPI's detail made readable. A 401 raises the token banner.
+// ApiError with the problem's detail (RFC 9457 application/problem+json, the server's one
+// error shape). A 401 raises the token banner.
 
 const TOKEN_KEY = "twin-token";
 let memoryToken = null; // when localStorage is unavailable
@@ -62,7 +63,7 @@ function statusWord(status) {
   }[status] || `HTTP ${status}`;
 }
 
-/** FastAPI's detail: a string, or a list of {loc, msg} for validation errors. */
+/** A problem's detail: a string (an older server: a list of {loc, msg} for validation). */
 export function detailToText(detail) {
   if (detail === undefined || detail === null) return "";
   if (typeof detail === "string") return detail;
@@ -77,6 +78,15 @@ export function detailToText(detail) {
   }
   if (typeof detail === "object") return detail.message || JSON.stringify(detail);
   return String(detail);
+}
+
+/** What an error answer says: the problem's detail, else its title, else the body. */
+export function problemDetail(data) {
+  if (data && typeof data === "object") {
+    if (data.detail !== undefined && data.detail !== null && data.detail !== "") return data.detail;
+    if (data.title) return data.title;
+  }
+  return data;
 }
 
 function authHeaders(method) {
@@ -129,8 +139,8 @@ export async function api(method, path, { json, form, signal } = {}) {
   }
   const data = await readBody(resp);
   if (!resp.ok) {
-    const detail = data && typeof data === "object" && "detail" in data ? data.detail : data;
-    const err = new ApiError(resp.status, detail || resp.statusText, method, path);
+    const err = new ApiError(resp.status, problemDetail(data) || resp.statusText, method,
+                             path);
     if (resp.status === 401) emit("unauthorized", err);
     throw err;
   }
@@ -155,8 +165,8 @@ export function upload(path, file, { field = "file", onProgress } = {}) {
       let data = xhr.responseText;
       try { data = JSON.parse(xhr.responseText); } catch (e) { /* not JSON */ }
       if (xhr.status >= 200 && xhr.status < 300) return resolve(data);
-      const detail = data && typeof data === "object" && "detail" in data ? data.detail : data;
-      const err = new ApiError(xhr.status, detail || xhr.statusText, "POST", path);
+      const err = new ApiError(xhr.status, problemDetail(data) || xhr.statusText, "POST",
+                               path);
       if (xhr.status === 401) emit("unauthorized", err);
       reject(err);
     });

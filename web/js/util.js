@@ -85,7 +85,7 @@ export function fmtValue(v) {
   return String(v);
 }
 
-/** The text of an API error for a person: FastAPI's detail, validation lists flattened. */
+/** The text of an API error for a person: the problem's detail (RFC 9457). */
 export function errorText(err) {
   if (!err) return "unknown error";
   if (err.detailText) return err.detailText;

@@ -1,7 +1,5 @@
 """``/api/comfort``: ISO 18738-1 / VDI 2057 ride quality of a live car or a recording."""
 
-from __future__ import annotations
-
 import json
 import tempfile
 from pathlib import Path
@@ -14,6 +12,7 @@ from twin.comfort.report import analyse
 from twin.comfort.sources import CabinSignals, read_cabin
 from twin.errors import InputError
 from twin.server.live_hub import car_name
+from twin.server.models import ComfortReport
 from twin.server.recordings import (
     UploadTooLargeError,
     check_name,
@@ -22,23 +21,25 @@ from twin.server.recordings import (
     user_error,
     write_limited,
 )
+from twin.server.request_limits import RequestLimits
 from twin.server.routes.common import (
+    BAD_BODY,
     INVALID,
     NOT_FOUND,
+    SERVER_ERROR,
+    TOO_LARGE,
     UNAUTHORIZED,
+    UNSUPPORTED,
     Authorized,
-    ErrorBody,
-    State,
+    StateDep,
     not_found,
 )
 from twin.server.routes.uploads import check_declared_size, too_large
 
-router = APIRouter(prefix="/api/comfort", tags=["comfort"])
+PREFIX, TAGS = "/api/comfort", ["comfort"]
+router = APIRouter(prefix=PREFIX, tags=TAGS, responses=SERVER_ERROR)
 
 _CONFIG = load_config()
-
-TOO_LARGE = {413: {"description": "upload larger than [http] max_upload_bytes",
-                   "model": ErrorBody}}
 
 COMFORT_BODY = {"requestBody": {"required": True, "content": {
     "multipart/form-data": {"schema": {
@@ -75,17 +76,28 @@ def report(signals: CabinSignals) -> dict:
     return out
 
 
-@router.get("", responses=NOT_FOUND | INVALID, summary="comfort of a live car")
-def live_comfort(car: str = Query(..., examples=["rottweil/car1"]),
-                 window_s: float = Query(30.0, gt=0, le=3600), state=State) -> dict:
-    """The ``twin comfort --json`` object over the car's last ``window_s`` seconds."""
-    return report(live_signals(state, car, window_s))
+def configured_router(limits: RequestLimits) -> APIRouter:
+    """The routes whose request bounds come from the config in force."""
+    out = APIRouter(prefix=PREFIX, tags=TAGS, responses=SERVER_ERROR)
+
+    @out.get("", responses=NOT_FOUND | INVALID, summary="comfort of a live car")
+    def live_comfort(state: StateDep, car: str = Query(..., examples=["rottweil/car1"]),
+                     window_s: float = Query(min(30.0, limits.window_max_s), gt=0,
+                                             le=limits.window_max_s,
+                                             description="the last this many seconds "
+                                                         "(s), at most what the server "
+                                                         "buffers ([live] buffer_s)")
+                     ) -> ComfortReport:
+        """The ``twin comfort --json`` object over the car's last ``window_s`` seconds."""
+        return report(live_signals(state, car, window_s))
+
+    return out
 
 
 @router.post("", dependencies=[Authorized], openapi_extra=COMFORT_BODY,
-             responses=UNAUTHORIZED | NOT_FOUND | INVALID | TOO_LARGE,
-             summary="comfort of an uploaded file or a stored recording")
-async def file_comfort(request: Request, state=State) -> dict:
+             responses=BAD_BODY | UNAUTHORIZED | NOT_FOUND | INVALID | TOO_LARGE
+             | UNSUPPORTED, summary="comfort of an uploaded file or a stored recording")
+async def file_comfort(request: Request, state: StateDep) -> ComfortReport:
     kind = request.headers.get("content-type", "")
     if kind.startswith("application/json"):
         try:

@@ -1,37 +1,32 @@
-"""What every route module needs: the server state and the token check."""
+"""What every route module needs: the server state, the token check and the error
+responses routes declare."""
 
 from __future__ import annotations
 
 import secrets
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import BaseModel, Field
 
+from twin.server.problem import responses
 from twin.server.state import ServerState
 
 _bearer = HTTPBearer(auto_error=False, description="the token `twin serve` printed at start")
 
 
-
-class ErrorBody(BaseModel):
-    """Every error answer of the API (twin.server.app: one shape for all)."""
-
-    detail: str = Field(description="what went wrong and where, for a person")
-    status: int = Field(description="the HTTP status again")
-    errors: list[dict[str, Any]] | None = Field(
-        None, description="request validation only: each {loc, msg, type}")
-    error_id: str | None = Field(None, description="500 only: the traceback's id in the "
-                                                   "server log")
-
-
-UNAUTHORIZED = {401: {"description": "missing or wrong bearer token", "model": ErrorBody}}
-INVALID = {422: {"description": "invalid input; `detail` says what and where",
-                 "model": ErrorBody}}
-NOT_FOUND = {404: {"description": "no such item", "model": ErrorBody}}
-CONFLICT = {409: {"description": "the request does not fit the current state",
-                  "model": ErrorBody}}
+# every error answers a twin.server.problem.Problem (application/problem+json)
+UNAUTHORIZED = responses(401, "missing or wrong bearer token")
+INVALID = responses(422, "invalid input; `detail` says what and where (`errors`: each "
+                         "item, for request validation)")
+NOT_FOUND = responses(404, "no such item")
+CONFLICT = responses(409, "the request does not fit the current state")
+BUSY = responses(409, "a diagnosis is already running; `detail` says which")
+TOO_LARGE = responses(413, "upload larger than [http] max_upload_bytes")
+BAD_BODY = responses(400, "a body that cannot be parsed (broken JSON or multipart)")
+UNSUPPORTED = responses(415, "a body of another media type than the route takes")
+SERVER_ERROR = responses(500, "an error nobody expected: logged under `error_id`, "
+                              "nothing of it in the answer")
 
 
 def get_state(request: Request) -> ServerState:
@@ -50,7 +45,7 @@ def require_token(request: Request, credentials: Annotated[
 
 
 Authorized = Depends(require_token)
-State = Depends(get_state)
+StateDep = Annotated[ServerState, Depends(get_state)]  # a route's typed state parameter
 
 
 def not_found(what: str, name) -> HTTPException:

@@ -9,65 +9,41 @@ The last result is kept in a file (``<data_dir>/state/gap_last.json`` under ``tw
 serve``, written atomically), so ``GET /api/gap/last`` still answers after a restart.
 """
 
-from __future__ import annotations
-
 import logging
 import threading
 import time
 from typing import Annotated
 
 from fastapi import APIRouter, Body, HTTPException, Request
-from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 from starlette.concurrency import run_in_threadpool
 
 from twin.errors import InputError
 from twin.jsonsafe import json_safe
 from twin.server.live_hub import car_name
+from twin.server.models import GapResult, GapStatus
 from twin.server.persist import read_json, write_json
+from twin.server.request_limits import RequestLimits
 from twin.server.routes.common import (
+    BAD_BODY,
+    BUSY,
     INVALID,
     NOT_FOUND,
+    SERVER_ERROR,
     UNAUTHORIZED,
     Authorized,
-    State,
+    StateDep,
     not_found,
 )
 from twin.server.timestamps import utc_iso
 
-router = APIRouter(prefix="/api/gap", tags=["gap"])
+PREFIX, TAGS = "/api/gap", ["gap"]
+router = APIRouter(prefix=PREFIX, tags=TAGS, responses=SERVER_ERROR)
 log = logging.getLogger("twin.server")
 
-BUSY = {409: {"description": "a diagnosis is already running; `detail` says which"}}
-RESULT = {200: {"description": "the `multi-twin.gap.v1` object of `Diagnosis.to_dict()`, "
-                              "plus `server` (parameter version, request, times)"}}
 
-
-class RecordingSource(BaseModel):
-    """Diagnose a stored recording (MCAP of the bus, or a CSV interchange file with the
-    cabin and sledge IMUs, forces and travel)."""
-
-    model_config = ConfigDict(extra="forbid")
-    recording: str = Field(description="name of a stored recording (GET /api/recordings)",
-                           min_length=1, max_length=128, examples=["ride.mcap"])
-    car: str | None = Field(None, max_length=200, examples=["rottweil/car1"],
-                            description="tower/car, for an MCAP recording of several cars")
-
-
-class LiveWindow(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    car: str = Field(description="tower/car as GET /api/cars lists it", min_length=1,
-                     max_length=200, examples=["rottweil/car1"])
-    window_s: float = Field(120.0, gt=0, le=3600,
-                            description="the last this many seconds of sensor time (s), "
-                                        "at most what the server buffers ([live] buffer_s)")
-
-
-class LiveSource(BaseModel):
-    """Diagnose the last ``window_s`` seconds the live twin of a car has buffered."""
-
-    model_config = ConfigDict(extra="forbid")
-    live: LiveWindow
+SHAPES = "give either {\"recording\": name} or {\"live\": {\"car\": \"tower/car\", " \
+    "\"window_s\": s}}"
 
 
 def _shape(body) -> str | None:
@@ -76,20 +52,51 @@ def _shape(body) -> str | None:
         keys = {"recording", "live"} & set(body)
         return keys.pop() if len(keys) == 1 else None
     if isinstance(body, BaseModel):
-        return "live" if isinstance(body, LiveSource) else "recording"
+        return "live" if "live" in type(body).model_fields else "recording"
     return None
 
 
-SHAPES = "give either {\"recording\": name} or {\"live\": {\"car\": \"tower/car\", " \
-    "\"window_s\": s}}"
+def gap_request(limits: RequestLimits):
+    """The body of ``POST /api/gap``: a stored recording or a live car's window, bounded
+    by the config in force (a name's length, what the server buffers)."""
 
-GapRequest = Annotated[
-    Annotated[RecordingSource, Tag("recording")] | Annotated[LiveSource, Tag("live")],
-    Discriminator(_shape, custom_error_type="gap_body", custom_error_message=SHAPES),
-    Body(description=SHAPES, openapi_examples={
-        "recording": {"summary": "a stored recording", "value": {"recording": "ride.mcap"}},
-        "live": {"summary": "a live car's last two minutes",
-                 "value": {"live": {"car": "rottweil/car1", "window_s": 120}}}})]
+    class RecordingSource(BaseModel):
+        """Diagnose a stored recording (MCAP of the bus, or a CSV interchange file with
+        the cabin and sledge IMUs, forces and travel)."""
+
+        model_config = ConfigDict(extra="forbid")
+        recording: str = Field(description="name of a stored recording (GET "
+                                           "/api/recordings), at most [uploads] "
+                                           "max_name_chars", min_length=1,
+                               max_length=limits.name_chars, examples=["ride.mcap"])
+        car: str | None = Field(None, max_length=200, examples=["rottweil/car1"],
+                                description="tower/car, for an MCAP recording of several "
+                                            "cars")
+
+    class LiveWindow(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        car: str = Field(description="tower/car as GET /api/cars lists it", min_length=1,
+                         max_length=200, examples=["rottweil/car1"])
+        window_s: float = Field(min(120.0, limits.window_max_s), gt=0,
+                                le=limits.window_max_s,
+                                description="the last this many seconds of sensor time "
+                                            "(s), at most what the server buffers ([live] "
+                                            "buffer_s)")
+
+    class LiveSource(BaseModel):
+        """Diagnose the last ``window_s`` seconds the live twin of a car has buffered."""
+
+        model_config = ConfigDict(extra="forbid")
+        live: LiveWindow
+
+    return Annotated[
+        Annotated[RecordingSource, Tag("recording")] | Annotated[LiveSource, Tag("live")],
+        Discriminator(_shape, custom_error_type="gap_body", custom_error_message=SHAPES),
+        Body(description=SHAPES, openapi_examples={
+            "recording": {"summary": "a stored recording",
+                          "value": {"recording": "ride.mcap"}},
+            "live": {"summary": "a live car's last two minutes",
+                     "value": {"live": {"car": "rottweil/car1", "window_s": 120}}}})]
 
 
 class GapService:
@@ -155,21 +162,33 @@ def describe(what: dict) -> str:
     return "?"
 
 
-@router.post("", dependencies=[Authorized], responses=RESULT | UNAUTHORIZED | NOT_FOUND
-             | INVALID | BUSY, summary="diagnose the gap between twin and car")
-async def post_gap(body: GapRequest, request: Request, state=State) -> JSONResponse:
-    """Which unmodelled effect (parameter error, structural mode, delay, sensor
-    misalignment, force ripple, actuator lag, bearing nonlinearity, friction) best
-    explains where the measured cabin IMU departs from the twin, with the gap map (axis
-    x frequency band), the ranking of candidate effects, the gap before and after the
-    best one, and decimated signals. Runs with the parameter set in force; takes seconds
-    to about a minute. Data the diagnosis cannot use (too short, streams missing) is
-    refused with 422."""
+def configured_router(limits: RequestLimits) -> APIRouter:
+    """The routes whose request bounds come from the config in force."""
+    out = APIRouter(prefix=PREFIX, tags=TAGS, responses=SERVER_ERROR)
+    GapRequest = gap_request(limits)
+
+    @out.post("", dependencies=[Authorized],
+              responses=BAD_BODY | UNAUTHORIZED | NOT_FOUND | INVALID | BUSY,
+              summary="diagnose the gap between twin and car")
+    async def post_gap(body: GapRequest, request: Request, state: StateDep) -> GapResult:
+        """Which unmodelled effect (parameter error, structural mode, delay, sensor
+        misalignment, force ripple, actuator lag, bearing nonlinearity, friction) best
+        explains where the measured cabin IMU departs from the twin, with the gap map
+        (axis x frequency band), the ranking of candidate effects, the gap before and
+        after the best one, and decimated signals. Runs with the parameter set in force;
+        takes seconds to about a minute. Data the diagnosis cannot use (too short,
+        streams missing) is refused with 422."""
+        return await diagnose_request(body, request, state)
+
+    return out
+
+
+async def diagnose_request(body, request: Request, state) -> dict:
     svc = service(request)
     what = body.model_dump(exclude_none=True)
     version = state.params.current
     # resolve the source before claiming the slot: an unknown name is a quick 404
-    if isinstance(body, RecordingSource):
+    if _shape(body) == "recording":
         try:
             path = state.recordings.path(body.recording)  # InputError on a bad name
         except KeyError:
@@ -194,7 +213,7 @@ async def post_gap(body: GapRequest, request: Request, state=State) -> JSONRespo
     result["server"] = {"params_version": version.number, "request": what,
                         "finished_utc": utc_iso()}
     await run_in_threadpool(svc.remember, result)
-    return JSONResponse(result)
+    return result
 
 
 def _diagnose_and_end(svc: GapService, job: dict, source: tuple, version) -> dict:
@@ -227,17 +246,18 @@ def diagnose_source(source: tuple, params) -> dict:
     return out
 
 
-@router.get("/last", responses=RESULT | NOT_FOUND,
-            summary="the last diagnosis this server made")
-def last_gap(request: Request) -> JSONResponse:
+@router.get("/last", responses=NOT_FOUND, summary="the last diagnosis this server made")
+def last_gap(request: Request) -> GapResult:
+    """The object ``POST /api/gap`` answered last (kept over a restart)."""
     last = service(request).last
     if last is None:
         raise HTTPException(404, "no gap diagnosis yet: POST /api/gap")
-    return JSONResponse(last)
+    return last
 
 
-@router.get("/status", summary="whether a diagnosis is running")
-def gap_status(request: Request) -> dict:
+@router.get("/status", summary="whether a diagnosis is running",
+            response_model_exclude_unset=True)
+def gap_status(request: Request) -> GapStatus:
     """``running``; while one runs its ``request``, ``started_utc`` and ``elapsed_s`` (s);
     else the ``last`` result's source, verdict and time."""
     return service(request).status()

@@ -1,8 +1,6 @@
 """``/api/health``, ``/api/cars`` (and a car's restart), ``/api/scene`` and the WebSocket
 ``/api/stream``."""
 
-from __future__ import annotations
-
 import asyncio
 from typing import Literal
 
@@ -11,16 +9,20 @@ from fastapi import APIRouter, HTTPException, Query, WebSocket, WebSocketDisconn
 from pydantic import BaseModel, Field
 
 from twin.server.live_hub import block_means, car_name
+from twin.server.models import CarEntry, Health, Scene
+from twin.server.request_limits import RequestLimits
 from twin.server.routes.common import (
+    BAD_BODY,
     CONFLICT,
     INVALID,
     NOT_FOUND,
+    SERVER_ERROR,
     UNAUTHORIZED,
     Authorized,
-    State,
+    StateDep,
 )
 
-router = APIRouter(tags=["live"])
+router = APIRouter(tags=["live"], responses=SERVER_ERROR)
 
 AXES = ("ax", "ay", "az")
 STREAM_BACKLOG_S = 2.0  # a new browser stream starts with this much history
@@ -28,7 +30,7 @@ CAR_APPEAR_WAIT_S = 10.0  # a stream may be opened for a car just before its dat
 
 
 @router.get("/api/health", summary="is the server up, and is every part of it")
-def health(state=State) -> dict:
+def health(state: StateDep) -> Health:
     """``status`` is ``ok`` only when every part is up; ``degraded`` while any is down,
     each named in ``reasons``: a car whose twin failed (``cars_failed``), the embedded
     emulator dead or restarting (``emulator``, ``emulator_restarts``,
@@ -53,7 +55,7 @@ def car_entry(state, base: str, rt) -> dict:
 
 
 @router.get("/api/cars", summary="cars on the bus and the twin's health for each")
-def cars(state=State) -> list[dict]:
+def cars(state: StateDep) -> list[CarEntry]:
     """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops; and
     ``status``: ``running``, or ``failed`` with the ``reason`` (the twin of that car
     stopped; a new parameter set or ``POST /api/cars/{car}/restart`` starts it again)."""
@@ -64,7 +66,7 @@ def cars(state=State) -> list[dict]:
 
 @router.post("/api/cars/{tower}/{car}/restart", dependencies=[Authorized],
              responses=UNAUTHORIZED | NOT_FOUND, summary="start a car's twin again")
-def restart_car(tower: str, car: str, state=State) -> dict:
+def restart_car(tower: str, car: str, state: StateDep) -> CarEntry:
     """Builds the car's twin (``tower/car``, as ``/api/cars`` names it) again on the
     parameter set in force and answers with its ``/api/cars`` entry (``status`` failed
     again, with the reason, if it cannot be built), after at most ``[supervision]
@@ -77,13 +79,22 @@ def restart_car(tower: str, car: str, state=State) -> dict:
     return car_entry(state, base, state.live.cars[base])
 
 
-class SceneChoice(BaseModel):
-    car: str | None = Field(None, description="tower/car shown in the 3D view")
-    deflection_scale: float | None = Field(None, gt=0, le=1e5,
-                                           description="drawn deflection / true deflection")
-    recording: str | None = Field(None, description="an MCAP recording to play back: the "
-                                                    "twin runs over it first")
-    mode: Literal["live", "playback"] | None = Field(None, description="live or playback")
+def scene_choice(limits: RequestLimits) -> type[BaseModel]:
+    """The body of ``POST /api/scene``; the scale within the 3D view's slider."""
+
+    class SceneChoice(BaseModel):
+        car: str | None = Field(None, description="tower/car shown in the 3D view")
+        deflection_scale: float | None = Field(
+            None, ge=limits.deflection_scale_min, le=limits.deflection_scale_max,
+            description="drawn deflection / true deflection ([scene] "
+                        "deflection_scale_min to deflection_scale_max)")
+        recording: str | None = Field(None, max_length=limits.name_chars,
+                                      description="an MCAP recording to play back: the "
+                                                  "twin runs over it first")
+        mode: Literal["live", "playback"] | None = Field(None,
+                                                         description="live or playback")
+
+    return SceneChoice
 
 
 def scene_dict(state) -> dict:
@@ -95,14 +106,25 @@ def scene_dict(state) -> dict:
 
 
 @router.get("/api/scene", summary="where the 3D view is, and what it shows")
-def scene(state=State) -> dict:
+def scene(state: StateDep) -> Scene:
     return scene_dict(state)
 
 
-@router.post("/api/scene", dependencies=[Authorized],
-             responses=UNAUTHORIZED | NOT_FOUND | INVALID | CONFLICT,
-             summary="choose what the 3D view shows: a live car or a recording, the scale")
-def set_scene(choice: SceneChoice, state=State) -> dict:
+def configured_router(limits: RequestLimits) -> APIRouter:
+    """The routes whose request bounds come from the config in force."""
+    out = APIRouter(tags=["live"], responses=SERVER_ERROR)
+    SceneChoice = scene_choice(limits)
+
+    @out.post("/api/scene", dependencies=[Authorized],
+              responses=BAD_BODY | UNAUTHORIZED | NOT_FOUND | INVALID | CONFLICT,
+              summary="choose what the 3D view shows: a live car or a recording, the scale")
+    def set_scene(choice: SceneChoice, state: StateDep) -> Scene:
+        return choose_scene(state, choice)
+
+    return out
+
+
+def choose_scene(state, choice) -> dict:
     if choice.recording is not None:
         load_recording(state, choice.recording, choice.car)
     elif choice.car is not None:
