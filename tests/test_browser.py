@@ -211,9 +211,18 @@ def test_identification_run_from_the_page(page, server):
     assert {"fitted:ax", "fitted:ay", "fitted:az"} <= set(series), series
     assert int(bode.get_attribute("data-measured-points")) >= 3 * 2  # 3 channels x 2 steps
     assert int(bode.get_attribute("data-fitted-points")) >= 3 * 2
-    # both plots are drawn: magnitude (log-log) and phase
-    assert page.locator("#ident-bode-mag canvas").count() >= 1
-    assert page.locator("#ident-bode-phase canvas").count() >= 1
+    # three panels: magnitude (log-log), the core's unwrapped phase and the coherence
+    for box in ("#ident-bode-mag", "#ident-bode-phase", "#ident-bode-coh"):
+        assert page.locator(f"{box} canvas").count() >= 1, box
+    assert page.locator("#ident-bode-coh .u-title").text_content().startswith("coherence")
+    assert bode.get_attribute("data-coherence-points") == "6"  # 3 channels x 2 steps
+    assert bode.get_attribute("data-phase-source") == "core"
+    run_id = page.get_attribute("#ident-run-panel", "data-run-id")
+    run = page.request.get(f"{server.base}/api/ident/runs/{run_id}").json()
+    (resp,) = [r for r in run["result"]["responses"] if r["actuator"] == 1]
+    for ch in ("ax", "ay", "az"):  # the API's result: coherence 0..1, phase per step
+        assert len(resp["coherence"][ch]) == len(resp["f_hz"]) == len(resp["phase_rad"][ch]) == 2
+        assert all(0.0 <= c <= 1.0 for c in resp["coherence"][ch])
     assert page.locator("#ident-fit-params tbody tr").count() >= 3
     bode.screenshot(path=str(artifact("ident-bode.png")))
 

@@ -155,8 +155,8 @@ def test_subprocess_through_comfort_cli_module(tmp_path):
 
 
 def test_config_unknown_key_and_wrong_type(tmp_path):
-    from twin.comfort.config import DEFAULT_PATH, load_config
-    text = DEFAULT_PATH.read_text()
+    from twin.comfort.config import default_path, load_config
+    text = default_path().read_text()
     bad = tmp_path / "c.toml"
     bad.write_text(text.replace("lowpass_hz = 10.0", "lowpass_hz = 10.0\nlowpas_hz = 3"))
     with pytest.raises(InputError, match="unknown key 'motion.lowpas_hz'"):

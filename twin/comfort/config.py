@@ -12,9 +12,14 @@ from functools import lru_cache
 from pathlib import Path
 
 from twin.errors import InputError
+from twin.resources import config_dir
 from twin.tomlconfig import read_toml, validate_sections
 
-DEFAULT_PATH = Path(__file__).resolve().parents[2] / "config" / "comfort.toml"
+
+def default_path() -> Path:
+    """``comfort.toml`` of the configuration folder (:func:`twin.resources.config_dir`)."""
+    return config_dir() / "comfort.toml"
+
 
 WINDOWS = ("ride", "inner", "constant_velocity", "record")
 
@@ -22,10 +27,12 @@ WINDOWS = ("ride", "inner", "constant_velocity", "record")
 SCHEMA: dict[str, dict[str, type]] = {
     "input": {"standard_gravity_mps2": float, "min_samples": int, "time_step_rtol": float},
     "weighting": {"accuracy_band_hz": float, "max_deviation_db": float,
-                  "min_internal_rate_hz": float, "interpolation_attenuation_db": float},
+                  "min_internal_rate_hz": float, "interpolation_attenuation_db": float,
+                  "startup_decay_fraction": float},
     "vibration": {"peak_interpolation_half_taps": int, "peak_interpolation_kaiser_beta": float,
                   "window_x": str, "window_y": str, "window_z": str},
-    "motion": {"lowpass_hz": float, "lowpass_order": int, "detection_threshold_mps2": float,
+    "motion": {"lowpass_hz": float, "lowpass_order": int, "detection_lowpass_hz": float,
+               "detection_lowpass_order": int, "detection_threshold_mps2": float,
                "rest_band_mps2": float, "min_travel_m": float, "start_margin_s": float,
                "distance_margin_m": float,
                "constant_acceleration_fraction": float, "constant_velocity_fraction": float},
@@ -41,7 +48,7 @@ def load_config(path: str | Path | None = None) -> dict:
     Parameters
     ----------
     path : str or Path, optional
-        The TOML file; ``config/comfort.toml`` of the project when omitted.
+        The TOML file; :func:`default_path` when omitted.
 
     Returns
     -------
@@ -49,7 +56,7 @@ def load_config(path: str | Path | None = None) -> dict:
         ``{section: {key: value}}`` with every key of :data:`SCHEMA` present; a fresh
         copy, so callers may override values.
     """
-    path = Path(path) if path is not None else DEFAULT_PATH
+    path = Path(path) if path is not None else default_path()
     return copy.deepcopy(_load_cached(str(path)))
 
 

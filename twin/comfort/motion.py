@@ -2,8 +2,14 @@
 
 Acceleration and jerk come from the 10 Hz low-passed vertical acceleration (gravity
 removed); velocity and distance from integrating it. Travel start and stop are found in
-the data: where the low-passed acceleration leaves its rest level by more than the
-detection threshold, moved outwards to where it last (first) crossed the rest level.
+the data. ISO 18738-1 bounds the ride by the car's motion (its start and its stop), so
+vibration of a standing car must not read as travel: travel is where the acceleration
+low-passed at ``detection_lowpass_hz`` (2 Hz: the acceleration phases stay, car
+vibration goes) leaves its rest level by more than the detection threshold; start and
+stop are then moved outwards on the 10 Hz signal to where it last (first) crossed the
+rest level. On a vibrating car that crossing lies within the vibration's last
+half-cycle before the acceleration outgrows it, and never after the 2 Hz signal's
+threshold crossing.
 The rest level is the mean outside the travel; the velocity left at the stop by the
 remaining offset is removed as a linear ramp over the travel (a constant-offset
 correction), so the car is at rest after the stop.
@@ -92,27 +98,41 @@ def lowpass(a, fs_hz: float, cutoff_hz: float, order: int) -> np.ndarray:
     return signal.sosfiltfilt(sos, a)
 
 
-def detect_travel(a_lp: np.ndarray, threshold_mps2: float, rest_band_mps2: float
-                  ) -> tuple[int, int] | None:
+def detect_travel(a_lp: np.ndarray, threshold_mps2: float, rest_band_mps2: float,
+                  a_detect: np.ndarray | None = None) -> tuple[int, int] | None:
     """Sample indices (start, stop) of the travel in a low-passed acceleration.
 
-    Start (stop) is the last (first) sample before (after) the threshold crossing that is
-    back within ``rest_band_mps2`` of the rest level or on its other side.
+    The travel is where ``a_detect`` (the acceleration low-passed for detection; ``a_lp``
+    itself when None) leaves its rest level (the median) by more than
+    ``threshold_mps2``. Start (stop) is the last (first) sample of ``a_lp`` before (after)
+    that crossing that is back within ``rest_band_mps2`` of the rest level or on its
+    other side.
 
-    Returns None when the acceleration never leaves its rest level (the median) by more
-    than ``threshold_mps2``.
+    Returns None when the detection signal never leaves its rest level by more than
+    ``threshold_mps2``.
     """
-    rest = float(np.median(a_lp))
-    d = a_lp - rest
-    moving = np.abs(d) > threshold_mps2
+    a_detect = a_lp if a_detect is None else a_detect
+    rest = float(np.median(a_detect))
+    d_detect = a_detect - rest
+    moving = np.abs(d_detect) > threshold_mps2
     first = _first_true(moving)
     if first is None:
         return None
-    last = len(d) - 1 - _first_true(moving[::-1])
-    before = _last_true(d[:first] * np.sign(d[first]) <= rest_band_mps2)
+    last = len(moving) - 1 - _first_true(moving[::-1])
+    # each end's direction from the detection signal (a vibrating a_lp may be on either
+    # side of the rest level there); the search goes out from where a_lp itself crosses
+    # the threshold (at the detection crossing or, if the slower signal got there
+    # first, the next a_lp crossing), so a clean ride gets the a_lp boundaries
+    d = a_lp - rest
+    up, down = np.sign(d_detect[first]), np.sign(d_detect[last])
+    cross = _first_true(d[first:last + 1] * up > threshold_mps2)
+    i = first + (cross if cross is not None else 0)
+    cross = _first_true(d[first:last + 1][::-1] * down > threshold_mps2)
+    j = last - (cross if cross is not None else 0)
+    before = _last_true(d[:i] * up <= rest_band_mps2)
     start = before if before is not None else 0
-    after = _first_true(d[last + 1:] * np.sign(d[last]) <= rest_band_mps2)
-    stop = last + 1 + after if after is not None else len(d) - 1
+    after = _first_true(d[j + 1:] * down <= rest_band_mps2)
+    stop = j + 1 + after if after is not None else len(d) - 1
     return start, stop
 
 
@@ -177,7 +197,8 @@ def analyse_motion(az_mps2, fs_hz: float, config: dict, t0_s: float = 0.0
     a = np.asarray(az_mps2, dtype=float)
     n = a.size
     a_lp = lowpass(a, fs_hz, c["lowpass_hz"], c["lowpass_order"])
-    found = detect_travel(a_lp, c["detection_threshold_mps2"], c["rest_band_mps2"])
+    a_detect = lowpass(a_lp, fs_hz, c["detection_lowpass_hz"], c["detection_lowpass_order"])
+    found = detect_travel(a_lp, c["detection_threshold_mps2"], c["rest_band_mps2"], a_detect)
     if found is None:
         return None
     i0, i1 = found

@@ -106,7 +106,7 @@ def analyse(signals: CabinSignals, config: dict, motion: str = "auto") -> Comfor
     # The weightings (sosfilt releases the GIL) run in threads while this thread does the
     # motion analysis; then each axis's vibration is evaluated in its own thread.
     with ThreadPoolExecutor(max_workers=3) as pool:
-        pending = _weight_axes(signals, config["weighting"], pool)
+        pending = _weight_axes(signals, config, pool)
         found, note = _motion(signals, config, motion)
         weighted = {a: f.result() for a, f in pending.items()}
         futures = {a: pool.submit(_axis_report, a, weighted[a], found, signals, config)
@@ -147,6 +147,11 @@ def _axis_report(axis: str, w: np.ndarray, found: MotionAnalysis | None,
     fs = signals.fs_hz
     window = vib[f"window_{axis}"] if found else "record"
     (t_a, t_b), window = _window_s(window, found, signals)
+    if window != "record":
+        # the weighting's start-up stays out of a window found from the travel (a record
+        # window starts with the record: the filter starts steady for its first sample)
+        t_a = max(t_a, signals.t0_s + _filter(axis, signals, config).startup_s(
+            config["weighting"]["startup_decay_fraction"]))
     i0 = max(0, int(np.ceil((t_a - signals.t0_s) * fs - 1e-9)))
     i1 = min(signals.n, int(np.floor((t_b - signals.t0_s) * fs + 1e-9)) + 1)
     v = vibration(w, fs, i0, i1, signals.t0_s, True, vib["peak_interpolation_half_taps"],
@@ -159,8 +164,12 @@ def _weight_axes(signals: CabinSignals, config: dict, pool: ThreadPoolExecutor
                  ) -> dict[str, Future]:
     """Start weighting x, y, z in ``pool``; the futures give the weighted signals."""
     data = {"x": signals.ax, "y": signals.ay, "z": signals.az}
-    return {a: pool.submit(design_filter(AXIS_WEIGHTING[a], signals.fs_hz, config).apply,
-                           data[a]) for a in AXES}
+    return {a: pool.submit(_filter(a, signals, config).apply_steady, data[a]) for a in AXES}
+
+
+def _filter(axis: str, signals: CabinSignals, config: dict):
+    """The weighting filter of ``axis`` at the signals' rate (designs are cached)."""
+    return design_filter(AXIS_WEIGHTING[axis], signals.fs_hz, config["weighting"])
 
 
 def _window_s(name: str, found: MotionAnalysis | None, signals: CabinSignals):

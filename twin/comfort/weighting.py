@@ -162,6 +162,33 @@ class WeightingFilter:
         tail, _ = signal.sosfilt(self.sos, np.zeros(self.advance), zi=state)
         return np.concatenate([y[self.advance:], tail])[: len(x)]
 
+    def apply_steady(self, x) -> np.ndarray:
+        """Weight ``x`` with the filter started in its steady state for ``x[0]``.
+
+        As if the first sample had been applied forever: a constant offset at the start
+        (gravity residue, a tilted sensor) gives no start-up step, since the weighting's
+        high-pass answers a constant with zero. What the record's first samples carry
+        besides a constant still starts the filter; :meth:`startup_s` says for how long.
+        """
+        x = np.asarray(x, dtype=float)
+        if x.size == 0:
+            return x.copy()
+        zi = signal.sosfilt_zi(self.sos) * x[0]
+        y, state = signal.sosfilt(self.sos, x, zi=zi)
+        if self.advance == 0:
+            return y
+        # y[n] = w[n + advance]: the last outputs need the response to x held after its end
+        tail, _ = signal.sosfilt(self.sos, np.full(self.advance, x[-1]), zi=state)
+        return np.concatenate([y[self.advance:], tail])[: len(x)]
+
+    def startup_s(self, decay_fraction: float) -> float:
+        """Time (s) for the slowest pole's start-up transient to decay to ``decay_fraction``
+        of its initial size (the 0.4 Hz band-limiting high-pass: 2.6 s for 1 %)."""
+        radius = max(float(np.max(np.abs(np.roots(sec[3:])))) for sec in self.sos)
+        if radius <= 0.0:
+            return self.advance / self.fs_hz
+        return (math.log(decay_fraction) / math.log(radius) + self.advance) / self.fs_hz
+
     def frequency_response(self, f_hz) -> np.ndarray:
         """Complex response input-to-output at ``f_hz`` (below fs/2), advance included.
 

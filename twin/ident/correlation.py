@@ -48,6 +48,10 @@ class Response:
     ((m/s^2)/N, (rad/s)/N) the sledge IMU's readings over the active force, None when
     the recording has no sledge IMU; ``cov`` the covariance of the means of
     [G (3), idle, sledge_imu (6)] from the per-period spread, (step, q, q), Hermitian.
+    ``coherence`` (step, channel) is the magnitude-squared coherence of each output with
+    the measured force at the step frequency over the step's periods (:func:`coherence`,
+    dimensionless 0..1, NaN for a one-period step); ``phase_rad`` the phase of ``G``
+    unwrapped along frequency per channel.
     """
 
     actuator: int
@@ -67,10 +71,18 @@ class Response:
     sledge_imu: np.ndarray | None = None
     cov: np.ndarray | None = None
     warnings: list[str] = field(default_factory=list)
+    coherence: np.ndarray | None = None
+    fs_hz: float = float("nan")  # sampling rate of the recording the response came from
 
     @property
     def idle_actuator(self) -> int:
         return 3 - self.actuator
+
+    @property
+    def phase_rad(self) -> np.ndarray:
+        """Phase of ``G`` (rad), unwrapped along frequency (the steps are in frequency
+        order) per channel, so a resonance's 180 degrees show as one sweep."""
+        return np.unwrap(np.angle(self.G), axis=0)
 
     @property
     def thd(self) -> np.ndarray:
@@ -86,6 +98,12 @@ class Response:
         out["thd"]["force"] = self.input_thd.tolist()
         out["snr_db"] = {c: self.snr_db[:, k].tolist() for k, c in enumerate(self.channels)}
         out["n_periods"] = self.n_periods.tolist()
+        out["phase_rad"] = {c: self.phase_rad[:, k].tolist()
+                            for k, c in enumerate(self.channels)}
+        if self.coherence is not None:
+            out["coherence"] = {c: [float(v) if np.isfinite(v) else None  # strict JSON
+                                    for v in self.coherence[:, k]]
+                                for k, c in enumerate(self.channels)}
         out["experiment"] = self.experiment
         out["amplitude_N"] = self.amplitude_N
         if self.idle is not None:
@@ -143,19 +161,69 @@ def correlate(u: np.ndarray, Y: np.ndarray, fs_hz: float, f_hz: float, n_periods
         h3 = np.abs(phasor[2, 1:]) / np.abs(Y1)
         snr = 10 * np.log10(np.abs(Y1) ** 2 / 2 / noise_var[1:])
     input_thd = float(np.hypot(abs(phasor[1, 0]), abs(phasor[2, 0])) / abs(U1))
-    cov = _period_spread(D, fs_hz, f_hz, n_periods, X[:, 2], X[:, 3])
+    ph = _period_phasors(D, fs_hz, f_hz, n_periods, X[:, 2], X[:, 3])
+    cov = _period_spread(ph)
     return {"G": Y1 / U1, "stderr": np.sqrt(np.diag(cov).real), "cov": cov,
-            "snr_db": snr, "h2": h2, "h3": h3, "input_thd": input_thd,
+            "coherence": coherence(ph), "snr_db": snr, "h2": h2, "h3": h3,
+            "input_thd": input_thd,
             "U": U1, "resid_rms": np.sqrt(noise_var * max(n - X.shape[1], 1) / n)}
 
 
-def _period_spread(D: np.ndarray, fs_hz: float, f_hz: float, n_periods: int,
-                   c: np.ndarray | None = None, s: np.ndarray | None = None) -> np.ndarray:
+def coherence(ph: np.ndarray) -> np.ndarray:
+    """Magnitude-squared coherence of each output with the input at the step frequency.
+
+    The segments are the window's whole periods (rectangular window, no overlap), so
+    the step frequency is exactly one bin of every segment; with ``U_k``, ``Y_k`` the
+    fundamental phasors of period k (:func:`_period_phasors`) and N periods::
+
+        gamma^2 = |sum_k conj(U_k) Y_k|^2 / (sum_k |U_k|^2 * sum_k |Y_k|^2)
+
+    the cross- and auto-spectra averaged over the periods (Bendat and Piersol, Random
+    Data). Dimensionless, 0..1: 1 when every period gives the same ratio Y/U, lower
+    when noise, a nonlinearity or a drift makes the periods disagree (the share of the
+    output's power at f that the input explains linearly). With the same input in
+    every period and white output noise the estimate's expectation is
+    gamma^2 + (1 - gamma^2) / N: few periods read high. One period alone is always
+    coherent: NaN then (nothing measured).
+
+    Parameters
+    ----------
+    ph : ndarray (N, 1 + m)
+        Per-period phasors, the input first.
+
+    Returns
+    -------
+    ndarray (m,)
+    """
+    if ph.shape[0] < 2:
+        return np.full(ph.shape[1] - 1, np.nan)
+    U, Y = ph[:, :1], ph[:, 1:]
+    cross = np.abs((U.conj() * Y).sum(axis=0)) ** 2
+    power = (np.abs(U) ** 2).sum() * (np.abs(Y) ** 2).sum(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(power > 0, cross / power, np.nan)
+
+
+def _period_spread(ph: np.ndarray) -> np.ndarray:
     """Covariance of the mean of the per-period estimates G_k (all channels).
 
-    Each period gets its own fit on [1, cos, sin]; cov = sum (dG_k dG_k^H) / (N - 1) / N,
-    so its diagonal is se^2 with se = std(G_k) / sqrt(N) (complex modulus, N - 1
-    degrees of freedom).
+    G_k = Y_k / U_k from the per-period phasors ``ph`` (N, 1 + m);
+    cov = sum (dG_k dG_k^H) / (N - 1) / N, so its diagonal is se^2 with
+    se = std(G_k) / sqrt(N) (complex modulus, N - 1 degrees of freedom).
+    """
+    n_periods = ph.shape[0]
+    Gk = ph[:, 1:] / ph[:, :1]
+    if n_periods < 2:
+        return np.diag(np.full(Gk.shape[1], np.inf)).astype(complex)
+    dev = Gk - Gk.mean(axis=0)
+    return (dev.T @ dev.conj()) / ((n_periods - 1) * n_periods)
+
+
+def _period_phasors(D: np.ndarray, fs_hz: float, f_hz: float, n_periods: int,
+                    c: np.ndarray | None = None, s: np.ndarray | None = None) -> np.ndarray:
+    """Fundamental phasor of every column of ``D`` in every whole period, (N, columns).
+
+    Each period gets its own fit on [1, cos, sin] (its own mean taken out).
     """
     n = len(D)
     edges = np.round(np.arange(n_periods + 1) * fs_hz / f_hz).astype(int)
@@ -171,12 +239,7 @@ def _period_spread(D: np.ndarray, fs_hz: float, f_hz: float, n_periods: int,
             G3[:, i, j] = G3[:, j, i] = np.add.reduceat(basis[i] * basis[j], edges[:-1])
     rhs = np.stack([np.add.reduceat(b[:, None] * D, edges[:-1], axis=0) for b in basis], axis=1)
     coef = np.linalg.solve(G3, rhs)              # (period, 3, channel)
-    ph = coef[:, 1] - 1j * coef[:, 2]
-    Gk = ph[:, 1:] / ph[:, :1]
-    if n_periods < 2:
-        return np.diag(np.full(Gk.shape[1], np.inf)).astype(complex)
-    dev = Gk - Gk.mean(axis=0)
-    return (dev.T @ dev.conj()) / ((n_periods - 1) * n_periods)
+    return coef[:, 1] - 1j * coef[:, 2]
 
 
 # ---- whole recordings --------------------------------------------------------------------
@@ -279,7 +342,8 @@ def estimate(f1, f2, Y: np.ndarray, fs_hz: float, cfg: dict, where: str = "recor
             np.array([w.n_periods for w in ws]), ws, experiment=int(e),
             amplitude_N=float(np.median([w.amplitude_N for w in ws])),
             idle=idle, sledge_imu=None if sledge is None else allG[:, m + 1:],
-            cov=covs, warnings=mine + general))
+            cov=covs, warnings=mine + general, coherence=stack("coherence"),
+            fs_hz=float(fs_hz)))
     return out
 
 

@@ -1,6 +1,8 @@
 // Identification runs: start (POST /api/ident/runs), follow (GET .../{id}, step k of n),
-// abort (DELETE), Bode plot of measured vs fitted response, adopt the fit as a new
-// parameter version (POST adopt_url).
+// abort (DELETE), Bode plot of measured vs fitted response (log frequency axis; the
+// measured phase unwrapped by the core, result.responses[].phase_rad; the coherence
+// gamma^2 of every step, result.responses[].coherence, in its own panel), adopt the fit
+// as a new parameter version (POST adopt_url).
 
 import { api, get, on, emit } from "./api.js";
 import { selectedCar } from "./cars.js";
@@ -12,6 +14,7 @@ let current = null;      // the run object shown
 let pollTimer = null;
 let magPlot = null;
 let phasePlot = null;
+let cohPlot = null;
 let currentTab = null;
 let runsTimer = null;
 
@@ -56,15 +59,28 @@ function interp(xs, ys, x) {
   return lo >= 0 ? ys[lo] : null;
 }
 
-/** Measured phase moved by whole turns onto the fitted curve (or unwrapped on its own). */
-function alignPhase(fMeas, phMeas, fFit, phFit) {
-  if (!fFit || !fFit.length) return unwrap(phMeas);
-  return phMeas.map((v, i) => {
-    if (v === null) return null;
-    const ref = interp(fFit, phFit, fMeas[i]);
-    if (ref === null) return v;
-    return v + 360 * Math.round((ref - v) / 360);
-  });
+/** The measured phase in degrees: the core's unwrapped phase_rad (one way to unwrap);
+ * a result without it (an older run) is unwrapped here. */
+function measuredPhase(resp, ch, ph) {
+  const rad = resp?.phase_rad?.[ch];
+  if (!Array.isArray(rad)) return unwrap(ph);
+  return rad.map((v) => (isNum(v) ? (v * 180) / Math.PI : null));
+}
+
+/** The fitted curve moved by whole turns onto the measured phase at its first step (an
+ * unwrapped phase is defined up to multiples of 360 degrees). */
+function alignFitted(fFit, phFit, fMeas, phMeas) {
+  const i = (phMeas || []).findIndex((v) => v !== null);
+  if (i < 0) return phFit;
+  const ref = interp(fFit, phFit, fMeas[i]);
+  if (ref === null) return phFit;
+  const k = 360 * Math.round((phMeas[i] - ref) / 360);
+  return phFit.map((v) => (v === null ? null : v + k));
+}
+
+function coherenceOf(resp, ch) {
+  const c = resp?.coherence?.[ch];
+  return Array.isArray(c) ? c.map((v) => (isNum(v) ? v : null)) : null;
 }
 
 /** Series with their own x onto one x (the union), missing points null. */
@@ -127,7 +143,9 @@ function fRange(min, max) {
 function destroyBode() {
   if (magPlot) { magPlot.destroy(); magPlot = null; }
   if (phasePlot) { phasePlot.destroy(); phasePlot = null; }
+  if (cohPlot) { cohPlot.destroy(); cohPlot = null; }
 }
+
 
 function bodeWidth() {
   const box = $("#ident-bode-mag");
@@ -140,32 +158,42 @@ function renderBode(result, act) {
   const meas = byActuator(result.responses, act);
   const fit = byActuator(result.fitted, act);
   const colors = { ax: cssVar("--c-ax"), ay: cssVar("--c-ay"), az: cssVar("--c-az") };
-  const magSeries = [], phSeries = [], specs = [];
-  let measuredSeries = 0, fittedSeries = 0, measuredPoints = 0, fittedPoints = 0;
-  const fitPh = {};
+  const magSeries = [], phSeries = [], specs = [], cohSeries = [], cohSpecs = [];
+  let measuredSeries = 0, fittedSeries = 0, measuredPoints = 0, fittedPoints = 0, coherencePoints = 0;
+  const measPh = {};
+  for (const ch of CHANNELS) {
+    if (meas && Array.isArray(meas[ch])) measPh[ch] = measuredPhase(meas, ch, magPhase(meas[ch]).ph);
+  }
   for (const ch of CHANNELS) {
     if (fit && Array.isArray(fit[ch])) {
       const { mag, ph } = magPhase(fit[ch]);
-      fitPh[ch] = unwrap(ph);
       magSeries.push({ x: fit.f_hz, y: mag });
-      phSeries.push({ x: fit.f_hz, y: fitPh[ch] });
+      phSeries.push({ x: fit.f_hz, y: alignFitted(fit.f_hz, unwrap(ph), meas?.f_hz, measPh[ch]) });
       specs.push({ kind: "fitted", ch });
       fittedSeries++; fittedPoints += mag.filter((v) => v !== null).length;
     }
   }
   for (const ch of CHANNELS) {
     if (meas && Array.isArray(meas[ch])) {
-      const { mag, ph } = magPhase(meas[ch]);
+      const { mag } = magPhase(meas[ch]);
       magSeries.push({ x: meas.f_hz, y: mag });
-      phSeries.push({ x: meas.f_hz, y: alignPhase(meas.f_hz, ph, fit?.f_hz, fitPh[ch]) });
+      phSeries.push({ x: meas.f_hz, y: measPh[ch] });
       specs.push({ kind: "measured", ch, se: stderrFor(meas, ch), f: meas.f_hz });
       measuredSeries++; measuredPoints += mag.filter((v) => v !== null).length;
+      const coh = coherenceOf(meas, ch);
+      if (coh) {
+        cohSeries.push({ x: meas.f_hz, y: coh });
+        cohSpecs.push({ kind: "coherence", ch });
+        coherencePoints += coh.filter((v) => v !== null).length;
+      }
     }
   }
   box.dataset.measuredSeries = String(measuredSeries);
   box.dataset.fittedSeries = String(fittedSeries);
   box.dataset.measuredPoints = String(measuredPoints);
   box.dataset.fittedPoints = String(fittedPoints);
+  box.dataset.coherencePoints = String(coherencePoints);
+  box.dataset.phaseSource = meas && meas.phase_rad ? "core" : "browser";
   box.dataset.series = specs.map((s) => `${s.kind}:${s.ch}`).join(",");
   box.dataset.actuator = String(act ?? "");
   if (!specs.length) return;
@@ -210,6 +238,18 @@ function renderBode(result, act) {
   }, phData, $("#ident-bode-phase"));
   magPlot.root.dataset.plot = "bode-magnitude";
   phasePlot.root.dataset.plot = "bode-phase";
+  if (!cohSpecs.length) return;
+  // gamma^2 of each step (0..1): points joined, so a dip between steps reads as one
+  const cohData = join(cohSeries);
+  cohPlot = new uPlot({
+    ...common(`coherence γ² (–), actuator ${act}`, 160),
+    scales: { x: { time: false, distr: 3, log: 10, range: xRange, auto: false }, y: { auto: false, range: [0, 1.02] } },
+    axes: [xAxis, { ...axesStyle, size: axisSize, values: (u, v) => v.map((x) => (x == null ? "" : x.toFixed(1))) }],
+    series: [{ label: "f (Hz)", value: (u, v) => (v == null ? "–" : fmtNum(v, 4)) },
+      ...cohSpecs.map((s) => ({ label: `γ² ${s.ch}`, stroke: colors[s.ch], scale: "y", width: 1, spanGaps: true,
+        points: { show: true, size: 6, stroke: colors[s.ch], fill: colors[s.ch] }, value: (u, v) => (v == null ? "–" : v.toFixed(3)) }))],
+  }, cohData, $("#ident-bode-coh"));
+  cohPlot.root.dataset.plot = "bode-coherence";
 }
 
 // ---------------------------------------------------------------- fit tables
@@ -343,7 +383,7 @@ function renderRun(run) {
   } else {
     destroyBode();
     const b = $("#ident-bode");
-    Object.assign(b.dataset, { measuredSeries: "0", fittedSeries: "0", measuredPoints: "0", fittedPoints: "0", series: "", renderedFor: "" });
+    Object.assign(b.dataset, { measuredSeries: "0", fittedSeries: "0", measuredPoints: "0", fittedPoints: "0", coherencePoints: "0", series: "", renderedFor: "" });
     $(".bode-controls").hidden = true;
     fitTables(null);
   }
@@ -510,7 +550,7 @@ export function initIdent() {
   });
   const ro = new ResizeObserver(() => {
     const w = bodeWidth();
-    for (const p of [magPlot, phasePlot]) if (p && $("#ident-bode-mag").clientWidth && Math.abs(p.width - w) > 2) p.setSize({ width: w, height: 300 });
+    for (const p of [magPlot, phasePlot, cohPlot]) if (p && $("#ident-bode-mag").clientWidth && Math.abs(p.width - w) > 2) p.setSize({ width: w, height: p.height });
   });
   ro.observe($("#ident-bode"));
   on("tab", (tab) => {
