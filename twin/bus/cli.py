@@ -11,11 +11,16 @@ import argparse
 import sys
 
 from twin.bus.cli_common import stop_event
+from twin.commands.common import help_text
 from twin.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("router", help="a zenoh router (clients connect to it)")
+    p = sub.add_parser("router", help="a zenoh router (clients connect to it)", **help_text(
+        "A zenoh router in Python, for clients on several machines (the docker compose "
+        "file's eclipse/zenoh without docker); clients reach it with mode = \"client\" and "
+        "hub set to its endpoint in the bus settings.",
+        "twin router --listen tcp/127.0.0.1:7447 --duration 60"))
     p.add_argument("--listen", default="tcp/127.0.0.1:7447",
                    help="endpoint to listen on (default tcp/127.0.0.1:7447)")
     p.add_argument("--duration", type=float, default=None, metavar="S")

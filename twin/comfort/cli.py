@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from twin.commands.common import help_text
 from twin.errors import InputError
 
 _OVERRIDES = (
@@ -29,9 +30,12 @@ def register(subparsers) -> None:
     """Add the ``comfort`` command."""
     p = subparsers.add_parser(
         "comfort", help="ride comfort (ISO 2631-1, ISO 18738-1, VDI 2057) of a recording",
-        description="Ride comfort of a recording: ISO 2631-1 weighted vibration "
+        **help_text("Ride comfort of a recording: ISO 2631-1 weighted vibration "
                     "(ISO 18738-1 max and A95 peak-to-peak per axis), motion values, "
-                    "VDI 2057 weighted RMS.")
+                    "VDI 2057 weighted RMS.",
+                    "twin comfort tests/data/eva625/2024F1447R01.txt",
+                    "twin comfort tests/data/eva625/2024F1447R01.txt --json "
+                    "--plot /tmp/comfort.png"))
     p.add_argument("file", help="recording: interchange CSV, plain t,ax,ay,az CSV or EVIMP1")
     p.add_argument("--format", choices=("csv", "evimp1", "plain"),
                    help="input format (default: from the first line)")
@@ -47,6 +51,9 @@ def register(subparsers) -> None:
         p.add_argument(opt, type=kind, dest=key, help=text)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE.png", help="write a PNG of the weighted signals")
+    p.add_argument("--report", metavar="OUT.html",
+                   help="write a printable ride report (one self-contained HTML file: the "
+                        "ISO 18738-1 table, motion curves, weighted vibration)")
     p.set_defaults(func=run)
 
 
@@ -70,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from twin.comfort.plot import plot_report
         plot_report(report, args.plot)
+    if args.report:
+        from twin.comfort.html_report import write_report
+        write_report(report, args.report)
     if args.json:
         from twin.cli import print_json
         print_json(report.to_dict())

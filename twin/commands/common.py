@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 
 from twin import params as params_mod
 
@@ -27,3 +28,17 @@ def table(rows: list[list[str]], header: list[str]) -> str:
     lines = [fmt.format(*header), fmt.format(*("-" * w for w in widths))]
     lines += [fmt.format(*map(str, r)) for r in rows]
     return "\n".join(lines)
+
+
+def help_text(description: str, *examples: str) -> dict:
+    """``add_parser`` keywords of a command's help: its description (paragraphs split by
+    a blank line, wrapped) and its examples, one command a line, kept as written.
+
+    Every subcommand takes these; ``tests/test_cli_help.py`` checks that each has a
+    description and at least one example that the real parser accepts.
+    """
+    paragraphs = (textwrap.fill(" ".join(par.split()), 88, break_on_hyphens=False)
+                  for par in description.split("\n\n"))
+    lines = "\n".join(f"  {line}" for ex in examples for line in ex.splitlines())
+    return {"description": "\n\n".join(paragraphs), "epilog": f"examples:\n{lines}",
+            "formatter_class": argparse.RawDescriptionHelpFormatter}

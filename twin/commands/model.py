@@ -7,18 +7,34 @@ import warnings
 
 import numpy as np
 
-from twin.commands.common import add_json_option, add_params_option, load_params, table
+from twin.commands.common import add_json_option, add_params_option, help_text, load_params, table
 from twin.errors import InputError
 from twin.model.car import CarModel
 from twin.model.linear import INPUTS, OUTPUT_POINTS, linearize
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("model", help="the linearized car model")
+    p = sub.add_parser("model", help="the linearized car model", **help_text(
+        "The car model of a parameter set, linearized about its static equilibrium "
+        "(eq. 5, 6): modes, frequency responses and matrices.",
+        "twin model modes"))
     msub = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
-    modes = msub.add_parser("modes", help="natural frequencies, damping ratios, mode shapes")
-    frf = msub.add_parser("frf", help="linear frequency response from f1 or f2 to a point")
-    lin = msub.add_parser("linear", help="M_lin, K_lin, D_lin, B_lin and the gravity terms")
+    modes = msub.add_parser("modes", help="natural frequencies, damping ratios, mode shapes",
+                            **help_text(
+        "Natural frequencies, damping ratios and mode shapes of the linearized model: the "
+        "twin's 3 DOF (sledge at rest) or the free 9-DOF car.",
+        "twin model modes", "twin model modes --variant free --json"))
+    frf = msub.add_parser("frf", help="linear frequency response from f1 or f2 to a point",
+                          **help_text(
+        "Frequency response of the linearized model from one actuator force (f1 or f2) to "
+        "the acceleration of a point, in m/s^2 per N, on a grid from --f-min-hz to "
+        "--f-max-hz.",
+        "twin model frf", "twin model frf --input f2 --point P0 --f-min-hz 5 --f-max-hz 25"))
+    lin = msub.add_parser("linear", help="M_lin, K_lin, D_lin, B_lin and the gravity terms",
+                          **help_text(
+        "The linearized matrices M_lin, K_lin, D_lin and B_lin, and the gravity terms that "
+        "the paper's eq. (6) drops.",
+        "twin model linear", "twin model linear --variant free --json"))
     for q in (modes, frf, lin):
         add_params_option(q)
         add_json_option(q)

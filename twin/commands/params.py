@@ -5,13 +5,20 @@ from __future__ import annotations
 import argparse
 import warnings
 
-from twin.commands.common import add_json_option, add_params_option, load_params, table
+from twin.commands.common import add_json_option, add_params_option, help_text, load_params, table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("params", help="parameter sets")
+    p = sub.add_parser("params", help="parameter sets", **help_text(
+        "Parameter sets of the car (config/multi_rottweil.toml: Table 1 of the paper and "
+        "the values chosen where it gives none).",
+        "twin params show"))
     psub = p.add_subparsers(dest="params_command", metavar="ACTION", required=True)
-    show = psub.add_parser("show", help="show (and validate) a parameter set")
+    show = psub.add_parser("show", help="show (and validate) a parameter set", **help_text(
+        "Load and validate a parameter set and list every parameter with its value, unit "
+        "and source; the set's notes (Table 1's rounded inertia) are listed as warnings.",
+        "twin params show",
+        "twin params show --params config/multi_rottweil.toml --json"))
     add_params_option(show)
     add_json_option(show)
     show.set_defaults(func=run_show)

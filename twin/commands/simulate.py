@@ -8,21 +8,33 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.commands.common import add_json_option, add_params_option, load_params
+from twin.commands.common import add_json_option, add_params_option, help_text, load_params
 from twin.interchange import write_csv
 from twin.sim.experiments import load_experiment, run_experiment
 
+DEFAULT_OUT = "out/fig6_twin.csv"
+DEFAULT_PLANT_OUT = "out/fig6_plant.csv"
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("simulate", help="simulate an experiment (default: Fig. 6)")
+    p = sub.add_parser("simulate", help="simulate an experiment (default: Fig. 6)", **help_text(
+        "Run an experiment (its force inputs and sledge motion) through the nonlinear twin "
+        "and, when the experiment asks for it, the free-sledge plant, and write each as a "
+        "CSV interchange file. A folder named in --out or --plant-out must exist; the "
+        "default out/ is made.",
+        "twin simulate",
+        "twin simulate config/experiments/fig6.toml --out /tmp/fig6_twin.csv "
+        "--plant-out /tmp/fig6_plant.csv --json"))
     p.add_argument("experiment", nargs="?", default=None,
                    help="experiment TOML (default: config/experiments/fig6.toml)")
     add_params_option(p)
     add_json_option(p)
-    p.add_argument("--out", default="out/fig6_twin.csv",
-                   help="CSV of the twin's prediction (interchange format)")
-    p.add_argument("--plant-out", default="out/fig6_plant.csv",
-                   help="CSV of the free-sledge plant, when the experiment runs it")
+    p.add_argument("--out", default=None,
+                   help=f"CSV of the twin's prediction (interchange format; default "
+                        f"{DEFAULT_OUT})")
+    p.add_argument("--plant-out", default=None,
+                   help=f"CSV of the free-sledge plant, when the experiment runs it "
+                        f"(default {DEFAULT_PLANT_OUT})")
     p.set_defaults(func=run)
 
 
@@ -32,9 +44,10 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("ignore")
         params = load_params(args)
     result = run_experiment(exp, params)
-    written = {"twin_csv": str(write_csv(args.out, result.columns))}
+    written = {"twin_csv": str(write_csv(args.out or DEFAULT_OUT, result.columns))}
     if result.plant_columns is not None:
-        written["plant_csv"] = str(write_csv(args.plant_out, result.plant_columns))
+        written["plant_csv"] = str(write_csv(args.plant_out or DEFAULT_PLANT_OUT,
+                                                 result.plant_columns))
     duration = result.samples / exp.fs_hz
     summary = {
         "experiment": exp.name, "source": exp.source, **written,

@@ -336,6 +336,7 @@ def _generate(cases: list[Case], cfg: dict, plant: str, rec_dir: Path, jobs: int
     done); the truths as completed at labelling time, by case name."""
     t0 = time.perf_counter()
     truths = {}
+    log(f"[{0:6.0f} s] recording 0/{len(cases)}: {jobs} at a time")  # N before the first
     with ProcessPoolExecutor(jobs) as pool:
         futures = [pool.submit(_make, (c, cfg, plant, str(rec_dir / f"{c.name}.mcap"),
                                        c.name not in kept)) for c in cases]
@@ -349,6 +350,7 @@ def _generate(cases: list[Case], cfg: dict, plant: str, rec_dir: Path, jobs: int
 
 def _diagnose_all(paths: list[str], diag_dir: Path, jobs: int, log) -> None:
     t0 = time.perf_counter()
+    log(f"[{0:6.0f} s] diagnosis 0/{len(paths)}: {jobs} at a time")
     with ProcessPoolExecutor(jobs) as pool:
         futures = {pool.submit(_diagnose, p): p for p in paths}
         for done, fut in enumerate(as_completed(futures), 1):

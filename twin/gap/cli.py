@@ -4,10 +4,10 @@ its blind check on emulator recordings with hidden effects."""
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
+from twin.commands.common import help_text
 from twin.errors import InputError
 from twin.jsonsafe import json_safe
 
@@ -18,10 +18,16 @@ def register(subparsers) -> None:
     """Add the ``gap`` command."""
     p = subparsers.add_parser(
         "gap", help="diagnose the gap between twin and tower in a recording",
-        description="Run the twin on a recording's measured inputs, locate the residual "
+        **help_text("Run the twin on a recording's measured inputs, locate the residual "
                     "(axis, band, experiment, step, operating condition), rank the "
                     "candidate unmodelled effects on held-out experiments and report how "
-                    "far the gap shrinks. 'twin gap benchmark' runs the blind check.")
+                    "far the gap shrinks. 'twin gap benchmark' runs the blind check on "
+                    "emulator recordings with hidden effects (progress: k of N, elapsed, "
+                    "left, on stderr).",
+                    "twin emulate --scenario fig6_cabin_mode --to-file /tmp/cabin.csv "
+                    "--duration 20",
+                    "twin gap /tmp/cabin.csv",
+                    "twin gap benchmark --size ci --jobs 2 --out /tmp/gap-bench"))
     p.add_argument("file", metavar="FILE|benchmark",
                    help="recording (this project's MCAP or CSV interchange), or "
                         "'benchmark' for the blind check")
@@ -53,9 +59,11 @@ def run(args: argparse.Namespace) -> int:
     from twin import params as params_mod
     from twin.gap import diagnose, read_gap_data
     from twin.gap.settings import load_settings
+    from twin.progress import Progress
     settings = load_settings(args.settings)
     data = read_gap_data(args.file, args.car)
-    result = json_safe(diagnose(data, params_mod.load(args.params), settings).to_dict())
+    with Progress(f"twin gap {args.file}"):  # a status line while a long one runs
+        result = json_safe(diagnose(data, params_mod.load(args.params), settings).to_dict())
     if args.out:
         import json
         Path(args.out).write_text(json.dumps(result, indent=1))
@@ -69,9 +77,7 @@ def run(args: argparse.Namespace) -> int:
 def run_benchmark(args: argparse.Namespace) -> int:
     from twin.cli import print_json
     from twin.gap.benchmark import run_benchmark as bench
-
-    def log(msg):
-        print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
+    from twin.progress import Progress
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs {args.jobs}: must be >= 1")
@@ -79,8 +85,9 @@ def run_benchmark(args: argparse.Namespace) -> int:
         raise InputError("--reuse needs --out, the folder of the earlier run")
 
     def go(out):
-        return bench(args.size, out, args.jobs, args.seed, args.config, log=log,
-                     plant=args.plant, reuse=args.reuse)
+        with Progress("twin gap benchmark") as progress:
+            return bench(args.size, out, args.jobs, args.seed, args.config,
+                         log=progress.log, plant=args.plant, reuse=args.reuse)
 
     if args.out:
         summary = go(args.out)

@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
+
+from twin.commands.common import help_text
 
 
 def register(sub) -> None:
     """Add ``benchmark`` to the ``twin ident`` group."""
     b = sub.add_parser(
         "benchmark", help="blind check: fits of MuJoCo-plant recordings with hidden c and d",
-        description="Write stepped-sine recordings of the MuJoCo plant (free sledge, sensor "
+        **help_text("Write stepped-sine recordings of the MuJoCo plant (free sledge, sensor "
                     "noise and bias, one actuator's sweep at two amplitudes) with the "
-                    "bearing's six parameters drawn within +-40 %% of Table 1, fit each "
+                    "bearing's six parameters drawn within +-40 % of Table 1, fit each "
                     "from its path alone, and only then read the drawn values and score "
-                    "errors and 95 %% interval coverage.",
-        epilog="example: twin ident benchmark --size ci --jobs 2")
+                    "errors and 95 % interval coverage. Progress (k of N, elapsed, left) "
+                    "goes to stderr.",
+                    "twin ident benchmark --size ci --jobs 2",
+                    "twin ident benchmark --size ci --out /tmp/ident-bench --json"))
     b.add_argument("--size", default="ci", help="ci or full (config/ident_benchmark.toml)")
     b.add_argument("--out", help="folder for recordings, labels, fits (default: a temp dir)")
     b.add_argument("--jobs", type=int, help="worker processes (default: the cores)")
@@ -37,9 +40,10 @@ def run(args: argparse.Namespace) -> int:
     if args.reuse and not args.out:
         raise InputError("--reuse needs --out, the folder of the earlier run")
     out = args.out or tempfile.mkdtemp(prefix="ident-benchmark-")
-    summary = run_benchmark(args.size, out, args.jobs, args.seed, args.config,
-                            log=lambda m: print(m, file=sys.stderr, flush=True),
-                            reuse=args.reuse)
+    from twin.progress import Progress
+    with Progress("twin ident benchmark") as progress:
+        summary = run_benchmark(args.size, out, args.jobs, args.seed, args.config,
+                                log=progress.log, reuse=args.reuse)
     if args.json:
         from twin.cli import print_json
         print_json(summary)

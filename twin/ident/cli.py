@@ -5,24 +5,46 @@ from __future__ import annotations
 import argparse
 import warnings
 
+from twin.commands.common import help_text
 from twin.errors import InputError
 
 
 def register(subparsers) -> None:
     """Add the ``ident`` command group."""
     p = subparsers.add_parser("ident", help="identify the bearing stiffness and damping "
-                                            "from a stepped-sine recording")
+                                            "from a stepped-sine recording", **help_text(
+        "Stepped-sine identification of the bearing's stiffness c and damping d: frequency "
+        "responses of a recording (frf), their gray-box fit (fit), a model-made recording "
+        "(synth) and the blind check on the MuJoCo plant (benchmark).",
+        "twin ident synth /tmp/sine.csv", "twin ident fit /tmp/sine.csv"))
     sub = p.add_subparsers(dest="ident_command", metavar="WHAT", required=True)
-    frf = sub.add_parser("frf", help="frequency responses by orthogonal correlation")
+    frf = sub.add_parser("frf", help="frequency responses by orthogonal correlation",
+                         **help_text(
+        "Frequency responses from each actuator force to the cabin IMU, by orthogonal "
+        "correlation on the settled part of every step, with standard errors and "
+        "harmonic distortion; a linearity check between amplitudes.",
+        "twin ident synth /tmp/sine.csv", "twin ident frf /tmp/sine.csv --json"))
     _common(frf)
+    frf.add_argument("--mat", metavar="FILE.mat",
+                     help="write the responses for MATLAB's idfrd (R ny x nu x nf, w rad/s, "
+                          "Ts; see twin.ident.matfile)")
     frf.set_defaults(func=run_frf)
-    ft = sub.add_parser("fit", help="gray-box fit of c and d (eq. 5) to the responses")
+    ft = sub.add_parser("fit", help="gray-box fit of c and d (eq. 5) to the responses",
+                        **help_text(
+        "Gray-box fit of the bearing's c and d (eq. 5) to the frequency responses of a "
+        "recording, with 95 % intervals, the fitted modes and a usable/unusable verdict.",
+        "twin ident synth /tmp/sine.csv", "twin ident fit /tmp/sine.csv --tied"))
     _common(ft)
     ft.add_argument("--tied", action="store_true",
                     help="one damping law for all axes (config fit.tied_form)")
     ft.add_argument("--params", metavar="TOML", help="parameter set: geometry, masses, start")
     ft.set_defaults(func=run_fit)
-    sy = sub.add_parser("synth", help="write a stepped-sine recording made by the model")
+    sy = sub.add_parser("synth", help="write a stepped-sine recording made by the model",
+                        **help_text(
+        "Write a stepped-sine recording (CSV interchange) simulated by the model of a "
+        "parameter set, with the plan of config/ident.toml and IMU and force noise.",
+        "twin ident synth /tmp/sine.csv", "twin ident synth /tmp/sine1.csv --actuator 1 "
+        "--seed 3 --json"))
     sy.add_argument("out", help="output CSV (interchange format)")
     sy.add_argument("--actuator", choices=("1", "2", "both"), default="both")
     sy.add_argument("--noise", type=float, metavar="M/S2",
@@ -73,7 +95,7 @@ def _warn(notes) -> None:
     """Warnings of the text output go to stderr, one a line."""
     import sys
     for n in notes:
-        print(f"warning: {n}", file=sys.stderr)
+        print(f"twin: warning: {n}", file=sys.stderr)  # as twin.cli prints warnings
 
 
 def run_frf(args: argparse.Namespace) -> int:
@@ -85,6 +107,9 @@ def run_frf(args: argparse.Namespace) -> int:
     if args.plot:
         from twin.ident.plot import bode
         bode(responses, args.plot)
+    if args.mat:
+        from twin.ident.matfile import write_mat
+        write_mat(responses, args.mat)
     if args.json:
         from twin.cli import print_json
         print_json({"responses": [r.to_dict() for r in responses], "linearity": lin,

@@ -30,6 +30,7 @@ import warnings
 from pathlib import Path
 
 from twin.bus.session import load_bus_config, open_session
+from twin.commands.common import help_text
 from twin.errors import InputError
 from twin.server.shutdown import Shutdown, uvicorn_server
 
@@ -37,7 +38,14 @@ log = logging.getLogger("twin.server")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("serve", help="the twin server: REST API, dashboard, 3D view, live twin")
+    p = sub.add_parser("serve", help="the twin server: REST API, dashboard, 3D view, live twin",
+                       **help_text(
+        "The twin server in one process: the tower emulator (unless --no-emulator), the "
+        "live twin of every car on the bus, identification runs, the 3D view and the REST "
+        "API with the dashboard. The line 'dashboard: http://HOST:PORT/?token=TOKEN' on "
+        "stderr says it is ready; SIGINT or SIGTERM stops every part.",
+        "twin serve",
+        "twin serve --no-viser --port 8001 --data-dir /tmp/twin-data"))
     p.add_argument("--config", metavar="TOML", help="server settings (config/server.toml)")
     p.add_argument("--host", help="HTTP bind address (default 127.0.0.1: loopback only)")
     p.add_argument("--port", type=int, help="HTTP port (default 8000)")

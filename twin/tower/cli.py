@@ -11,11 +11,18 @@ import warnings
 from twin.bus.cli_common import add_bus_options, bus_config, stop_event
 from twin.bus.keys import CarKeys
 from twin.bus.session import open_session
+from twin.commands.common import help_text
 from twin.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    e = sub.add_parser("emulate", help="the tower emulator: plays the car's hardware")
+    e = sub.add_parser("emulate", help="the tower emulator: plays the car's hardware",
+                       **help_text(
+        "The tower emulator: a plant of the car (native or MuJoCo) driven by a scenario, "
+        "publishing the sensor streams on the bus (it is the hub unless --join), or with "
+        "--to-file writing them to a CSV without a bus.",
+        "twin emulate --duration 30",
+        "twin emulate --scenario fig6_cabin_mode --to-file /tmp/cabin.csv --duration 20"))
     e.add_argument("--scenario", default=None, help="scenario TOML (default: demo)")
     e.add_argument("--params", default=None, help="parameter set of the emulated plant")
     e.add_argument("--plant", choices=("native", "mujoco"), default=None,
@@ -23,8 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "built in MuJoCo (default: the scenario's [plant] model)")
     e.add_argument("--speed", type=float, default=1.0,
                    help="times real time (0: as fast as possible)")
-    e.add_argument("--udp", type=int, default=None, metavar="PORT",
-                   help="send sensor frames to a bridge on 127.0.0.1:PORT")
+    e.add_argument("--udp", default=None, metavar="[HOST:]PORT",
+                   help="send the sensor batches as UDP datagrams to a twin bridge on "
+                        "HOST:PORT (HOST default 127.0.0.1)")
     e.add_argument("--join", action="store_true",
                    help="connect to the hub instead of being it")
     e.add_argument("--to-file", default=None, metavar="CSV",
@@ -42,8 +50,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "more cost less per sample, but commands act once per K batches")
     add_bus_options(e)
     e.set_defaults(func=run_emulate)
-    b = sub.add_parser("bridge", help="UDP sensor frames to zenoh, as the tower's bridge")
-    b.add_argument("--udp-port", type=int, default=0, help="UDP port on 127.0.0.1 (0: any)")
+    b = sub.add_parser("bridge", help="UDP sensor batches to zenoh, as the tower's bridge",
+                       **help_text(
+        "Receive the tower's UDP datagrams (one multi_twin.v2.SampleBatch each) on the bind "
+        "address ([bridge] bind of the bus settings, or --bind; 127.0.0.1 by default) and "
+        "publish them on the bus as the tower's bridge does.",
+        "twin bridge --udp-port 9870 --duration 30 &",
+        "twin emulate --udp 9870 --duration 20"))
+    b.add_argument("--bind", default=None, metavar="HOST:PORT",
+                   help="where to take the UDP datagrams (default: [bridge] bind of the bus "
+                        "settings, 127.0.0.1:0; port 0: any free one). Another host than "
+                        "loopback lets other machines feed the twin")
+    b.add_argument("--udp-port", type=int, default=None, metavar="PORT",
+                   help="the port of the bind address only (0: any free one)")
     b.add_argument("--car", default=None, metavar="TOWER/CAR")
     b.add_argument("--join", action="store_true",
                    help="connect to the hub instead of being it")
@@ -77,10 +96,16 @@ def run_emulate(args: argparse.Namespace) -> int:
     cfg = bus_config(args)
     join = args.join or args.udp is not None
     session = open_session(cfg, is_hub=not join)
-    target = ("127.0.0.1", args.udp) if args.udp is not None else None
+    target = _udp_target(args.udp) if args.udp is not None else None
     em = Emulator(scenario, session, target, params, cfg.tower, cfg.car)
     summary = _run_until_stopped(args, session, em, em.keys.base, cfg.hub, scenario.name)
     return _report(args, summary)
+
+
+def _udp_target(text: str) -> tuple[str, int]:
+    """``--udp``: PORT (on 127.0.0.1) or HOST:PORT."""
+    from twin.tower.udp import parse_address
+    return parse_address(f"127.0.0.1:{text}" if text.isdigit() else text, "--udp")
 
 
 def _run_until_stopped(args, session, runner, what: str, hub: str, scenario_name: str):
@@ -139,13 +164,22 @@ def _wait_for_subscribers(session, em, wait_s: float, peers: int, stop) -> None:
 
 def run_bridge(args: argparse.Namespace) -> int:
     from twin.tower.bridge import Bridge
+    from twin.tower.udp import check_datagram_limit, parse_address
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     cfg = bus_config(args)
     tower, car = (args.car.split("/", 1) if args.car else (cfg.tower, cfg.car))
+    settings = args.bus or "config/bus.toml"
+    where = "--bind" if args.bind is not None else f"{settings}: [bridge] bind"
+    bind = parse_address(args.bind if args.bind is not None else cfg.bridge_bind, where)
+    if args.udp_port is not None:
+        bind, where = (bind[0], args.udp_port), f"{where} with --udp-port"
+    check_datagram_limit(cfg.bridge_max_datagram_bytes,
+                         f"{settings}: [bridge] max_datagram_bytes")
     session = open_session(cfg, is_hub=not args.join)
-    bridge = Bridge(session, CarKeys(tower, car), ("127.0.0.1", args.udp_port))
-    print(f"twin bridge: udp 127.0.0.1:{bridge.address[1]} -> {bridge.keys.base}",
-          file=sys.stderr, flush=True)
+    bridge = Bridge(session, CarKeys(tower, car), bind, cfg.bridge_max_datagram_bytes, where)
+    host, port = bridge.address[:2]
+    print(f"twin bridge: udp {host}:{port} -> {bridge.keys.base}", file=sys.stderr,
+          flush=True)
     stop = stop_event(args.duration)
     thread = threading.Thread(target=bridge.run, args=(stop,), daemon=True)
     thread.start()
