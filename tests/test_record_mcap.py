@@ -22,12 +22,12 @@ KEYS = {"multi/rottweil/car1/imu/cabin": "imu", "multi/rottweil/car1/imu/sledge"
         "multi/rottweil/car1/actuator/1/state": "actuator_state",
         "multi/rottweil/car1/travel": "travel"}
 V1_FILE = Path(__file__).parent / "data" / "recording_v1.mcap"
-T0_PUB = time.time_ns()
 
 
 def synthetic(path, batches=50, flush_interval_s=0.1, seed=1, **writer_opts):
     """Write a recording of 4 streams at 1 kHz in batches of 10; return the payloads."""
     rng = np.random.default_rng(seed)
+    t0_pub = time.time_ns()  # published now: the test reading it checks the Unix clock
     w = mcap_io.RecordingWriter(path, flush_interval_s=flush_interval_s, **writer_opts)
     sent = []
     for seq in range(batches):
@@ -35,7 +35,7 @@ def synthetic(path, batches=50, flush_interval_s=0.1, seed=1, **writer_opts):
             kind = wire.KIND_BY_NAME[kind_name]
             b = wire.Batch(kind, seq, 1_000_000_000 + seq * 10_000_000, 1_000_000,
                            rng.normal(size=(10, len(kind.channels))),
-                           T0_PUB + seq * 10_000_000)
+                           t0_pub + seq * 10_000_000)
             w.add(key, b, received_ns=b.publish_ns + 500_000, now_s=seq * 0.01)
             sent.append((key, wire.encode(b)))
     w.close()
