@@ -40,9 +40,82 @@ def test_payload_is_the_schema_message():
             msg.first_sample_time_ns, msg.sample_interval_ns, msg.publish_time_ns) == \
         (batch_pb2.STREAM_KIND_IMU, 6, 10, 3, 42, 1_000_000, 123)
     assert np.array_equal(np.frombuffer(msg.samples_f64le, "<f8"), np.full(60, 0.5))
-    head = struct.pack("<IIIIqqq", 1, 6, 10, 3, 42, 1_000_000, 123)
-    assert msg.crc32 == zlib.crc32(head + msg.samples_f64le)
+    payload = batch(seq=3, t0=42)
+    assert payload[-5:] == struct.pack("<BI", (11 << 3) | 5, msg.crc32)  # the trailer
+    assert msg.crc32 == zlib.crc32(payload[:-5])
     assert str(wire.encoding_for(IMU)) == "application/protobuf;multi_twin.v2.SampleBatch"
+
+
+def _protobuf_message(b: wire.Batch):
+    """The batch as protobuf's own message, every field but the CRC set."""
+    from twin.schemas.multi_twin.v2 import batch_pb2
+    return batch_pb2.SampleBatch(
+        kind=b.kind.code, channel_count=b.data.shape[1], sample_count=b.n,
+        sequence_number=b.seq, first_sample_time_ns=b.t0_ns, sample_interval_ns=b.dt_ns,
+        publish_time_ns=b.publish_ns,
+        samples_f64le=np.ascontiguousarray(b.data, "<f8").tobytes(), stream=b.stream)
+
+
+def _with_crc(body: bytes) -> bytes:
+    return body + struct.pack("<BI", (11 << 3) | 5, zlib.crc32(body))
+
+
+def _random_batches(count=60):
+    rng = np.random.default_rng(7)
+    for i in range(count):
+        kind = list(wire.KINDS.values())[i % len(wire.KINDS)]
+        n = int(rng.choice([1, 2, 10, 17, 300, wire.MAX_SAMPLES]))
+        data = rng.standard_normal((n, len(kind.channels))) * 10.0 ** rng.integers(-300, 300)
+        yield wire.Batch(kind, int(rng.integers(0, 2**32)) if i % 3 else 0,
+                         int(rng.integers(-2**63, 2**63 - 10**12)), int(rng.integers(1, 10**9)),
+                         data, int(rng.integers(-2**63, 2**63)) if i % 4 else 0,
+                         ["", "cabin", "actuator1", "é" * 16][i % 4])
+
+
+def test_our_bytes_are_protobufs_own_serialization():
+    """The fixed layout encode writes by hand is byte for byte what protobuf writes for
+    the same message, with the CRC trailer appended: zeros, large counts and a non-ASCII
+    stream name included; protobuf reads the whole back, the CRC as field 11."""
+    from twin.schemas.multi_twin.v2 import batch_pb2
+    for b in _random_batches():
+        body = _protobuf_message(b).SerializeToString()
+        assert wire.encode(b) == _with_crc(body)
+        assert batch_pb2.SampleBatch.FromString(wire.encode(b)).crc32 == zlib.crc32(body)
+
+
+def test_any_field_order_and_unknown_fields_decode_the_same():
+    """A writer that orders fields otherwise or adds a later field is read through
+    protobuf's parser, to the same batch as the fixed layout."""
+    for b in _random_batches(20):
+        msg = _protobuf_message(b)
+        fields = [msg.__class__(**{f.name: getattr(msg, f.name)}).SerializeToString()
+                  for f, _ in msg.ListFields()]
+        unknown = struct.pack("<Bd", (12 << 3) | 1, 296.15)  # a v2.1 double, field 12
+        body = wire.encode(b)[:-5]
+        for payload in (_with_crc(b"".join(reversed(fields))), _with_crc(body + unknown),
+                        _with_crc(unknown + body)):
+            got = wire.decode(payload)
+            assert (got.kind, got.seq, got.t0_ns, got.dt_ns, got.publish_ns, got.stream) \
+                == (b.kind, b.seq, b.t0_ns, b.dt_ns, b.publish_ns, b.stream)
+            assert np.array_equal(got.data, b.data)
+            assert wire.peek(payload) == wire.peek(wire.encode(b))
+
+
+def test_a_crc_not_at_the_end_is_refused():
+    with pytest.raises(wire.WireError, match="not the last 5 bytes"):
+        wire.decode(batch() + struct.pack("<Bd", (12 << 3) | 1, 296.15))
+
+
+def test_finite_check_holds_for_huge_values_and_catches_each_non_finite():
+    """Values whose squares overflow are still finite; an infinity or a NaN anywhere is
+    refused, named by sample and channel."""
+    data = np.full((10, 6), 1e300)
+    assert np.array_equal(wire.decode(wire.encode(wire.Batch(IMU, 1, 0, 1, data))).data, data)
+    for bad in (np.inf, -np.inf, np.nan):
+        data = np.ones((10, 6))
+        data[7, 4] = bad
+        with pytest.raises(wire.WireError, match="sample 7, channel gy"):
+            wire.decode(wire.encode(wire.Batch(IMU, 1, 0, 1, data)))
 
 
 def test_kinds_are_the_schema_enum():

@@ -61,10 +61,7 @@ out = {}
 for path in sys.argv[1:]:
     raw = bytes.fromhex(Path(path).read_text())
     m = batch_pb2.SampleBatch.FromString(raw)
-    head = struct.pack("<IIIIqqq", m.kind, m.channel_count, m.sample_count,
-                       m.sequence_number, m.first_sample_time_ns, m.sample_interval_ns,
-                       m.publish_time_ns)
-    crc = zlib.crc32(head + m.samples_f64le + m.stream.encode())
+    crc = zlib.crc32(raw[:-5]) if raw[-5] == (11 << 3) | 5 else None
     vals = struct.unpack(f"<{m.sample_count * m.channel_count}d", m.samples_f64le)
     c = m.channel_count
     out[Path(path).stem] = {
@@ -146,12 +143,12 @@ read = {"seq": ours.sequence_number, "t0": ours.first_sample_time_ns,
         "samples": list(struct.unpack(f"<{ours.sample_count * ours.channel_count}d",
                                       ours.samples_f64le))}
 samples = struct.pack("<6d", 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
-head = struct.pack("<IIIIqqq", batch_pb2.STREAM_KIND_IMU, 6, 1, 99, 5_000, 1_000_000, 7)
-theirs = batch_pb2.SampleBatch(
+body = batch_pb2.SampleBatch(
     kind=batch_pb2.STREAM_KIND_IMU, channel_count=6, sample_count=1, sequence_number=99,
     first_sample_time_ns=5_000, sample_interval_ns=1_000_000, publish_time_ns=7,
-    samples_f64le=samples, crc32=zlib.crc32(head + samples), cabin_temperature_K=296.15)
-Path(sys.argv[2]).write_text(theirs.SerializeToString().hex())
+    samples_f64le=samples, cabin_temperature_K=296.15).SerializeToString()
+trailer = batch_pb2.SampleBatch(crc32=zlib.crc32(body)).SerializeToString()
+Path(sys.argv[2]).write_text((body + trailer).hex())
 print(json.dumps(read))
 """
 

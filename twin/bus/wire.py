@@ -17,6 +17,7 @@ tag is that byte, is reserved), so the first bytes tell the two apart.
 
 from __future__ import annotations
 
+import functools
 import struct
 import zlib
 from dataclasses import dataclass
@@ -37,8 +38,20 @@ MAX_STREAM_CHARS = 32  # the UDP stream name ("actuator1")
 # the samples of a 10000 x 8 batch and the other fields at their largest (tags, lengths,
 # 10-byte varints, the stream name, the CRC)
 MAX_PAYLOAD_BYTES = 8 * MAX_SAMPLES * 8 + 128 + MAX_STREAM_CHARS
-# the fields the CRC covers before the samples (see batch.proto)
-_CRC_HEAD = struct.Struct("<IIIIqqq")
+def _tag(number: int, wire_type: int) -> int:
+    return number << 3 | wire_type
+
+
+# The layout batch.proto fixes for fields 1..7 and the samples' tag: tag, value, ... in
+# field order (a one-byte kind, fixed32, sfixed64). What encode writes, and what decode
+# reads with one unpack when every tag is in its place; anything else goes to protobuf.
+_FIXED = struct.Struct("<BBBIBIBIBqBqBqB")
+_FIXED_TAGS = (_tag(1, 0), _tag(2, 5), _tag(3, 5), _tag(4, 5), _tag(5, 1), _tag(6, 1),
+               _tag(7, 1), _tag(8, 2))
+_STREAM_TAG = _tag(10, 2)
+# the CRC trailer, the batch's last bytes: field 11's tag and its fixed32 value
+_CRC_TRAILER = struct.Struct("<BI")
+_CRC_TAG = _tag(11, 5)
 
 # the version-1 layout, read only (module docstring)
 MAGIC = b"MTWB"
@@ -117,15 +130,9 @@ class Header(NamedTuple):
     publish_ns: int
 
 
-def _crc(kind: int, nch: int, n: int, seq: int, t0: int, dt: int, pub: int,
-         samples: bytes, stream: str) -> int:
-    crc = zlib.crc32(_CRC_HEAD.pack(kind, nch, n, seq, t0, dt, pub))
-    crc = zlib.crc32(samples, crc)
-    return zlib.crc32(stream.encode(), crc) if stream else crc
-
-
 def encode(batch: Batch) -> bytes:
-    """The serialized ``SampleBatch`` of ``batch``; :class:`WireError` if it is not one."""
+    """The serialized ``SampleBatch`` of ``batch``, its CRC trailer last; :class:`WireError`
+    if it is not one."""
     data = np.ascontiguousarray(batch.data, dtype="<f8")
     kind = batch.kind
     if data.ndim != 2 or data.shape[1] != len(kind.channels):
@@ -138,18 +145,20 @@ def encode(batch: Batch) -> bytes:
     if len(batch.stream) > MAX_STREAM_CHARS:
         raise WireError(f"{kind.name}: stream name of {len(batch.stream)} characters "
                         f"(at most {MAX_STREAM_CHARS})")
-    seq = batch.seq & 0xFFFFFFFF
     samples = data.tobytes()
+    t1, t2, t3, t4, t5, t6, t7, t8 = _FIXED_TAGS
     try:
-        crc = _crc(kind.code, nch, n, seq, batch.t0_ns, batch.dt_ns, batch.publish_ns,
-                   samples, batch.stream)
+        head = _FIXED.pack(t1, kind.code, t2, nch, t3, n, t4, batch.seq & 0xFFFFFFFF,
+                           t5, batch.t0_ns, t6, batch.dt_ns, t7, batch.publish_ns, t8)
     except struct.error:
         raise WireError(f"{kind.name}: a time past int64 ns (t0 {batch.t0_ns}, dt "
                         f"{batch.dt_ns}, publish {batch.publish_ns})") from None
-    return _Message(kind=kind.code, channel_count=nch, sample_count=n, sequence_number=seq,
-                    first_sample_time_ns=batch.t0_ns, sample_interval_ns=batch.dt_ns,
-                    publish_time_ns=batch.publish_ns, samples_f64le=samples,
-                    stream=batch.stream, crc32=crc).SerializeToString()
+    parts = [head, _varint_bytes(len(samples)), samples]
+    if batch.stream:
+        stream = batch.stream.encode()
+        parts += [bytes((_STREAM_TAG,)), _varint_bytes(len(stream)), stream]
+    body = b"".join(parts)
+    return body + _CRC_TRAILER.pack(_CRC_TAG, zlib.crc32(body))
 
 
 def decode(payload: bytes | memoryview, expect_kind: Kind | None = None) -> Batch:
@@ -158,28 +167,27 @@ def decode(payload: bytes | memoryview, expect_kind: Kind | None = None) -> Batc
     payload = bytes(payload)
     if payload[:1] == MAGIC[:1]:
         return _decode_v1(payload, expect_kind)
-    msg = _parse(payload)
-    kind = _kind_of(msg.kind, expect_kind)
-    nch, n, seq = msg.channel_count, msg.sample_count, msg.sequence_number
-    t0, dt, pub = msg.first_sample_time_ns, msg.sample_interval_ns, msg.publish_time_ns
+    code, nch, n, seq, t0, dt, pub, buf, offset, size, stream, crc_ok = (
+        _read_fixed(payload) or _read_general(payload))
+    kind = _kind_of(code, expect_kind)
     if nch != len(kind.channels):
         raise WireError(f"{kind.name}: {nch} channels, the schema has {len(kind.channels)}")
     if not 0 < n <= MAX_SAMPLES:
         raise WireError(f"{kind.name}: {n} samples (1..{MAX_SAMPLES}), seq {seq}")
-    samples = msg.samples_f64le
-    if len(samples) != 8 * n * nch:
-        raise WireError(f"{kind.name}: {len(samples)} bytes of samples for {n} samples x "
+    if size != 8 * n * nch:
+        raise WireError(f"{kind.name}: {size} bytes of samples for {n} samples x "
                         f"{nch} channels (need {8 * n * nch}: "
-                        f"{'truncated' if len(samples) < 8 * n * nch else 'oversized'})")
-    if not msg.HasField("crc32"):
+                        f"{'truncated' if size < 8 * n * nch else 'oversized'})")
+    if crc_ok is None:
         raise WireError(f"{kind.name}: no CRC (field crc32), seq {seq}")
-    if msg.crc32 != _crc(msg.kind, nch, n, seq, t0, dt, pub, samples, msg.stream):
+    if not crc_ok:
         raise WireError(f"{kind.name}: CRC mismatch (corrupted payload), seq {seq}")
     if dt <= 0:
         raise WireError(f"{kind.name}: sample interval {dt} ns must be > 0, seq {seq}")
-    data = np.frombuffer(samples, dtype="<f8").reshape(n, nch).astype(np.float64)
+    data = np.frombuffer(buf, dtype="<f8", count=n * nch, offset=offset)
+    data = data.reshape(n, nch).astype(np.float64)
     _check_finite(data, kind, seq)
-    return Batch(kind, seq, t0, dt, data, pub, msg.stream)
+    return Batch(kind, seq, t0, dt, data, pub, stream)
 
 
 def peek(payload: bytes | memoryview) -> Header | None:
@@ -191,6 +199,11 @@ def peek(payload: bytes | memoryview) -> Header | None:
             return None
         _, _, code, _, n, seq, t0, dt, pub = V1_HEADER.unpack_from(payload, 0)
         return Header(code, n, seq, t0, dt, pub)
+    if len(payload) >= _FIXED.size:
+        head = _FIXED.unpack_from(payload)
+        if head[::2] == _FIXED_TAGS:
+            kind, _, n, seq, t0, dt, pub = head[1::2]
+            return Header(kind, n, seq, t0, dt, pub) if kind in KINDS else None
     msg = _Message()
     try:
         msg.ParseFromString(payload)
@@ -209,7 +222,61 @@ def encoding_for(kind: Kind):
     return zenoh.Encoding.APPLICATION_PROTOBUF.with_schema(SCHEMA)
 
 
-def _parse(payload: bytes):
+# what _read_fixed and _read_general return: kind, channel_count, sample_count, seq, t0,
+# dt, publish time, the samples as (buffer, offset, size in bytes), the stream, and
+# whether the CRC holds (None: no CRC)
+_Fields = tuple[int, int, int, int, int, int, int, bytes, int, int, str, "bool | None"]
+
+
+def _crc_ok(payload: bytes) -> bool | None:
+    """Whether the CRC trailer holds; None when the payload does not end with one."""
+    size = len(payload) - _CRC_TRAILER.size
+    if size < 0 or payload[size] != _CRC_TAG:
+        return None
+    return _CRC_TRAILER.unpack_from(payload, size)[1] == zlib.crc32(payload[:size])
+
+
+def _read_fixed(payload: bytes) -> _Fields | None:
+    """The fields of a batch in the layout :func:`encode` writes (batch.proto), or None
+    when it is not in that layout (then :func:`_read_general` decides)."""
+    size = len(payload) - _CRC_TRAILER.size  # the body's
+    if size < _FIXED.size + 1 or size > MAX_PAYLOAD_BYTES or payload[size] != _CRC_TAG:
+        return None
+    head = _FIXED.unpack_from(payload)
+    if head[::2] != _FIXED_TAGS:
+        return None
+    pos = _FIXED.size  # the samples' length, a varint of at most 3 bytes (< 2**21)
+    length = payload[pos]
+    if length < 0x80:
+        pos += 1
+    elif payload[pos + 1] < 0x80:
+        length = (length & 0x7F) | payload[pos + 1] << 7
+        pos += 2
+    elif payload[pos + 2] < 0x80:
+        length = (length & 0x7F) | (payload[pos + 1] & 0x7F) << 7 | payload[pos + 2] << 14
+        pos += 3
+    else:
+        return None
+    end = pos + length
+    stream = ""
+    if end < size:  # the stream name, under 128 bytes: a one-byte length
+        chars = payload[end + 1]
+        if payload[end] != _STREAM_TAG or chars >= 0x80:
+            return None
+        try:
+            stream = payload[end + 2:end + 2 + chars].decode()
+        except UnicodeDecodeError:
+            return None
+        end += 2 + chars
+    if end != size:
+        return None
+    crc_ok = _CRC_TRAILER.unpack_from(payload, size)[1] == zlib.crc32(payload[:size])
+    return (*head[1::2], payload, pos, length, stream, crc_ok)
+
+
+def _read_general(payload: bytes) -> _Fields:
+    """The fields of any serialized batch, parsed by protobuf; :class:`WireError` when
+    it is none."""
     if not payload:
         raise WireError("truncated: an empty payload")
     if len(payload) > MAX_PAYLOAD_BYTES:
@@ -219,7 +286,14 @@ def _parse(payload: bytes):
         msg.ParseFromString(payload)
     except DecodeError:
         raise WireError(_why_unparsable(payload)) from None
-    return msg
+    crc_ok = _crc_ok(payload) if msg.HasField("crc32") else None
+    if crc_ok is None and msg.HasField("crc32"):
+        raise WireError(f"the CRC (field crc32) is not the last {_CRC_TRAILER.size} bytes "
+                        f"of the batch, where {SCHEMA} puts it")
+    samples = msg.samples_f64le
+    return (msg.kind, msg.channel_count, msg.sample_count, msg.sequence_number,
+            msg.first_sample_time_ns, msg.sample_interval_ns, msg.publish_time_ns,
+            samples, 0, len(samples), msg.stream, crc_ok)
 
 
 def _why_unparsable(payload: bytes) -> str:
@@ -249,6 +323,16 @@ def _why_unparsable(payload: bytes) -> str:
                     f"({size} bytes)")
         pos = end
     return f"not a {SCHEMA}: a field of the wrong type or a string not UTF-8 ({size} bytes)"
+
+
+@functools.lru_cache(maxsize=256)  # a stream's batches repeat one sample length
+def _varint_bytes(value: int) -> bytes:
+    out = bytearray()
+    while value >= 0x80:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
 
 
 def _varint(buf: bytes, pos: int) -> tuple[int | None, int]:
@@ -283,7 +367,8 @@ def _kind_of(code: int, expect_kind: Kind | None) -> Kind:
 
 
 def _check_finite(data: np.ndarray, kind: Kind, seq: int) -> None:
-    if not np.isfinite(data).all():
+    # count_nonzero is half the time of .all() on a batch of tens of samples
+    if np.count_nonzero(np.isfinite(data)) != data.size:
         r, c = np.argwhere(~np.isfinite(data))[0]
         raise WireError(f"{kind.name}: non-finite value in sample {r}, channel "
                         f"{kind.channels[c]} (seq {seq})")

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import sys
 import time
 import warnings
@@ -220,7 +221,38 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     return {"sensor_s": sim_seconds, "core_wall_s": round(t_core, 4),
             "cars_per_core": round(sim_seconds / t_core, 1),
             "with_wire_wall_s": round(t_wire, 4),
-            "cars_per_core_with_wire": round(sim_seconds / t_wire, 1)}
+            "cars_per_core_with_wire": round(sim_seconds / t_wire, 1),
+            **wire_cost_us(blocks[0].dt_ns)}
+
+
+def wire_cost_us(dt_ns: int, batches: int = 10_000, runs: int = 7) -> dict:
+    """The wire's own cost per 10 x 6 IMU batch, the live twin's block (median of
+    ``runs``): a stream guard's check (decode and every check) and an encode."""
+    from twin.bus import wire
+    from twin.bus.stream import DropLog, StreamGuard
+    imu = wire.KIND_BY_NAME["imu"]
+    data = np.random.default_rng(0).normal(size=(10, len(imu.channels)))
+    made = [wire.Batch(imu, seq, 10**9 + seq * 10 * dt_ns, dt_ns, data, 1)
+            for seq in range(batches)]
+    payloads = [wire.encode(b) for b in made]
+
+    def check() -> float:
+        guard = StreamGuard("bench", DropLog(), imu)
+        t = time.perf_counter()
+        for payload in payloads:
+            guard.check(payload)
+        return time.perf_counter() - t
+
+    def encode() -> float:
+        t = time.perf_counter()
+        for batch in made:
+            wire.encode(batch)
+        return time.perf_counter() - t
+
+    return {"wire_check_us": round(statistics.median(check() for _ in range(runs))
+                                   / batches * 1e6, 2),
+            "wire_encode_us": round(statistics.median(encode() for _ in range(runs))
+                                    / batches * 1e6, 2)}
 
 
 def run(bus_seconds: float = 5.0, sim_seconds: float = 20.0) -> dict:
@@ -250,6 +282,8 @@ def format_report(r: dict) -> str:
         f" -> {cap['cars_per_core']:.0f} cars per core",
         f"  with wire decode/check/encode:                         "
         f"{cap['with_wire_wall_s']:.3f} s -> {cap['cars_per_core_with_wire']:.0f} cars per core",
+        f"  wire per 10 x 6 batch: check {cap['wire_check_us']:.2f} us, encode "
+        f"{cap['wire_encode_us']:.2f} us",
         f"  (aim: at least {r['aim']['cars_per_core']} cars per core)",
     ]
     return "\n".join(lines)
