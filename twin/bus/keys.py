@@ -14,6 +14,10 @@ from twin.errors import InputError
 
 TOWER_ROOT = "multi"
 TWIN_ROOT = "twin"
+# a twin worker's liveliness token and health: twin/@workers/<id>[/health]. A chunk that
+# starts with "@" is verbatim in zenoh: no wildcard matches it, so neither twin/*/*/health
+# nor twin/** (a car's consumers, a recorder) sees the workers' keys
+WORKERS_ROOT = f"{TWIN_ROOT}/@workers"
 _NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 
@@ -70,6 +74,15 @@ class CarKeys:
     @property
     def health(self) -> str:
         return f"{self.twin_base}/health"
+
+
+def worker_token(worker_id: str) -> str:
+    """The liveliness token of twin worker ``worker_id``."""
+    return f"{WORKERS_ROOT}/{_check(worker_id, 'worker id')}"
+
+
+def worker_health(worker_id: str) -> str:
+    return f"{worker_token(worker_id)}/health"
 
 
 def _actuator(i: int) -> int:

@@ -84,8 +84,14 @@ class LiveTwin:
 
     def __init__(self, session, selector: str = "multi/*/*", params=None,
                  max_wait_samples: int = 40, health_period_s: float = 1.0,
-                 on_output=None):
+                 on_output=None, follows=None, worker_id: str | None = None):
+        """``follows``: None to follow every car of ``selector`` (one subscriber on it);
+        else a predicate on a car's key base, and the caller feeds :meth:`on_sample` from
+        its own subscribers (a sharded worker, :mod:`twin.live.worker`, whose id
+        ``worker_id`` each car's health names)."""
         self.session = session
+        self.follows = follows
+        self.worker_id = worker_id
         self.on_output = on_output  # called as on_output(car_base, TwinOutput, travel rows)
         self.selector = selector.rstrip("/")
         self.params = params if params is not None else params_mod.load()
@@ -96,11 +102,12 @@ class LiveTwin:
         self.queue: queue.Queue = queue.Queue(maxsize=100_000)
         self.stop_event = threading.Event()
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
-        self._sub = session.declare_subscriber(f"{self.selector}/**", self._on_sample)
+        self._sub = (session.declare_subscriber(f"{self.selector}/**", self.on_sample)
+                     if follows is None else None)
         self.worker.start()
 
     # ---- network thread ---------------------------------------------------------------
-    def _on_sample(self, sample) -> None:
+    def on_sample(self, sample) -> None:
         arrival = time.perf_counter()
         key = str(sample.key_expr)
         parsed = parse_sensor_key(key)
@@ -179,6 +186,8 @@ class LiveTwin:
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
                arrival_s: float, source: bytes | None = None) -> None:
         base = car_keys.base
+        if self.follows is not None and not self.follows(base):
+            return  # queued before the car went to another worker
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
         if guard is not None and guard.restarted(payload, source):
@@ -251,6 +260,19 @@ class LiveTwin:
             if self.on_output is not None:
                 self.on_output(base, out)
 
+    def drop(self, base: str) -> None:
+        """Stop following car ``base`` (another worker took it): its twin and publishers
+        go, on the worker thread, between two batches."""
+        def forget():
+            rt = self.cars.pop(base, None)
+            if rt is None:
+                return
+            for pub in (rt.pub_pred, rt.pub_resid, rt.pub_health):
+                with contextlib.suppress(Exception):  # the session may be closing
+                    pub.undeclare()
+            log.info("%s: no longer followed here", base)
+        self.queue.put(forget)
+
     def set_params(self, params) -> None:
         """Put another parameter set in force: every car's twin restarts from it (on the
         worker thread, between two batches, so no step sees a half-changed model)."""
@@ -289,7 +311,8 @@ class LiveTwin:
         twin = rt.twin
         al = twin.aligner if twin is not None else None
         return {
-            "car": rt.keys.base, "status": rt.status, "reason": rt.reason,
+            "car": rt.keys.base, "worker": self.worker_id,
+            "status": rt.status, "reason": rt.reason,
             "failures": rt.failures, "restarts": rt.restarts,
             "samples": twin.health.samples if twin is not None else 0, "outputs": rt.outputs,
             "latency_median_s": float(np.median(lat)),
@@ -311,8 +334,9 @@ class LiveTwin:
     def close(self, drain_s: float = 60.0) -> None:
         """Stop listening, work off what is queued (up to ``drain_s``), then stop: the
         summary of a run covers every message that arrived."""
-        with contextlib.suppress(Exception):  # the session may already be closed
-            self._sub.undeclare()
+        if self._sub is not None:
+            with contextlib.suppress(Exception):  # the session may already be closed
+                self._sub.undeclare()
         deadline = time.perf_counter() + drain_s
         while self.queue.unfinished_tasks and time.perf_counter() < deadline:
             time.sleep(0.01)

@@ -25,6 +25,9 @@ SCHEMA = {
     "type": "object",
     "properties": {
         "car": {"type": "string", "description": "key base multi/<tower>/<car>"},
+        "worker": {"type": ["string", "null"],
+                   "description": "the twin worker that follows the car (twin live "
+                                  "--worker), null for a twin that follows every car"},
         "status": {"type": "string", "enum": ["running", "failed"]},
         "reason": {"type": ["string", "null"]},
         "failures": {"type": "integer"},

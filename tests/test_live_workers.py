@@ -1,0 +1,128 @@
+"""Sharded twin workers behind a router: every car has one worker, a killed worker's cars
+move within 2 s, a late worker takes its share.
+
+All separate processes on loopback: a ``twin router``, three ``twin live --worker``
+clients, a ``twin emulate --cars 12`` client (slower than real time, so that two cores
+carry the emulator's twelve plants and the workers). This test's own zenoh session, a
+client of the router too, watches with :class:`twin.live.fleet.FleetWatch`.
+"""
+
+import time
+
+import pytest
+from test_path_helpers import cleanup, free_port, twin
+
+from twin.bus.session import load_bus_config, open_session
+from twin.live.fleet import FleetWatch
+from twin.live.sharding import owner_of
+
+CARS = 12
+SPEED = 0.5  # of real time: the emulator's 12 plants and 3 workers on 2 cores
+HANDOVER_LIMIT_S = 2.0
+
+
+def wait_for(what, predicate, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"not within {timeout_s} s: {what}")
+
+
+def car_names():
+    return {f"twin/rottweil/car{i}" for i in range(1, CARS + 1)}
+
+
+def followed_by_one(watch, workers):
+    """Every car's outputs come from one publisher now, and its health names the worker
+    the rule gives it over ``workers``."""
+    snap = watch.snapshot()
+    cars = snap["cars"]
+    if set(cars) != car_names():
+        return None
+    for car, view in cars.items():
+        expected = owner_of(car.replace("twin/", "multi/", 1), workers)
+        if view["followers_now"] != 1 or view["worker"] != expected:
+            return None
+    return snap
+
+
+@pytest.fixture
+def fleet(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = tmp_path / "bus.toml"
+    bus.write_text('schema = "multi-twin.bus.v1"\n[session]\nmode = "client"\n'
+                   f'hub = "{endpoint}"\nmulticast_scouting = false\n')
+    procs = {}
+    session = watch = None
+    try:
+        procs["router"] = twin("router", "--listen", endpoint)
+        procs["router"].wait_line("twin router:")
+        session = open_session(load_bus_config(bus))
+        watch = FleetWatch(session)
+
+        def start_worker(name):
+            procs[name] = twin("live", "--worker", "--worker-id", name, "--bus", bus,
+                               "--json", name=name)
+            procs[name].wait_line(f"worker {name} following", timeout_s=60)
+
+        for name in ("w1", "w2", "w3"):
+            start_worker(name)
+        procs["emulator"] = twin("emulate", "--cars", CARS, "--bus", bus, "--join",
+                                 "--speed", SPEED, "--step-batches", 2, "--duration", 60,
+                                 "--json")
+        yield watch, procs, start_worker
+    finally:
+        if watch is not None:
+            watch.close()
+        if session is not None:
+            session.close()
+        cleanup(*procs.values())
+
+
+def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_share(fleet):
+    watch, procs, start_worker = fleet
+    workers = ["w1", "w2", "w3"]
+    before = wait_for("12 cars, each followed by the worker the rule names",
+                      lambda: followed_by_one(watch, workers), timeout_s=90)
+    shares = {w: sorted(c for c, v in before["cars"].items() if v["worker"] == w)
+              for w in workers}
+    victim = max(workers, key=lambda w: len(shares[w]))
+    assert shares[victim], shares
+
+    procs[victim].p.kill()  # kill -9: no goodbye, the router sees the link close
+    t_kill = time.time()
+    workers.remove(victim)
+    after = wait_for(f"{victim}'s cars followed by the others",
+                     lambda: followed_by_one(watch, workers), timeout_s=10)
+    for car in shares[victim]:
+        moves = [h for h in after["cars"][car]["handovers"] if h["t_s"] > t_kill]
+        assert len(moves) == 1, (car, after["cars"][car])
+        move = moves[0]
+        print(f"{car}: {move['from_worker']} -> {move['to_worker']} "
+              f"{move['t_s'] - t_kill:.3f} s after the kill, outputs missing "
+              f"{move['gap_s']:.3f} s of sensor time ({move['wall_gap_s']:.3f} s wall)")
+        assert move["t_s"] - t_kill < HANDOVER_LIMIT_S, (car, move)
+        assert move["from_worker"] == victim and move["to_worker"] in workers, move
+        # the gap is counted: sensor time no twin covered (negative: the two overlap)
+        assert abs(move["gap_s"]) < HANDOVER_LIMIT_S * SPEED + 0.5, move
+    untouched = [c for w in workers for c in shares[w]]
+    assert all(not [h for h in after["cars"][c]["handovers"] if h["t_s"] > t_kill]
+               for c in untouched), "a car of a live worker moved"
+
+    start_worker("w4")
+    workers.append("w4")
+    joined = wait_for("w4 takes its share",
+                      lambda: followed_by_one(watch, workers), timeout_s=15)
+    w4_cars = [c for c, v in joined["cars"].items() if v["worker"] == "w4"]
+    assert w4_cars, "the rule gives w4 no car of 12: the test's names need changing"
+
+    # the workers' own account agrees: stop one politely and read its summary
+    procs["w4"].interrupt()
+    summary = procs["w4"].json()
+    assert sorted(summary["worker"]["cars"]) == sorted(
+        c.replace("twin/", "multi/", 1) for c in w4_cars)
+    assert {e["car"] for e in summary["worker"]["events"] if e["change"] == "taken"} >= \
+        {c.replace("twin/", "multi/", 1) for c in w4_cars}
