@@ -1,4 +1,5 @@
-# The whole system in three containers, from the repository root:
+# The whole system in three containers (more with --scale worker=N), from the
+# repository root:
 #
 #     docker compose -f docker/compose.yaml up
 #
@@ -9,8 +10,12 @@
 #             and for a tower bridge or another twin on 7447
 #   emulator  the tower emulator: plays the car's hardware (`twin emulate`); add
 #             "--cars", "N" to its command for N cars
-#   twin      the twin server (`twin serve`): REST API, dashboard, 3D view, following
-#             every car on the bus
+#   twin      the twin server (`twin serve`): REST API, dashboard, 3D view; one of the
+#             twin workers, so alone it follows every car on the bus
+#   worker    more twin workers (`twin live --worker`), none by default: with
+#             `--scale worker=N` the server and the N workers share the cars by
+#             rendezvous hashing and take over a stopped one's (`twin fleet` shows who
+#             follows what); the dashboard shows the server's own share
 #
 # The emulator and the twin are zenoh clients of the router (docker/bus.toml). A client
 # that starts before the router listens exits at once; `restart: on-failure` retries.
@@ -45,7 +50,7 @@ services:
     <<: *twin-image
     command: ["serve", "--host", "0.0.0.0", "--viser-host", "0.0.0.0",
               "--hub", "tcp/router:7447", "--bus", "docker/bus.toml", "--no-emulator",
-              "--cars", "multi/*/*", "--data-dir", "/data"]
+              "--cars", "multi/*/*", "--worker", "--data-dir", "/data"]
     environment:
       - TWIN_TOKEN
     ports:
@@ -56,6 +61,17 @@ services:
     init: true
     depends_on: [router]
     restart: on-failure
+
+  worker:
+    <<: *twin-image
+    # the worker's id is <host>-<pid>: a container's host name is its own
+    command: ["live", "--worker", "--hub", "tcp/router:7447", "--bus", "docker/bus.toml",
+              "--cars", "multi/*/*"]
+    init: true
+    depends_on: [router]
+    restart: on-failure
+    deploy:
+      replicas: 0
 
 volumes:
   twin-data:

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCKER = ROOT / "docker"
 COMPOSE = DOCKER / "compose.yaml"
 DOCKERFILE = DOCKER / "Dockerfile"
-TWIN_SERVICES = ("emulator", "twin")
+TWIN_SERVICES = ("emulator", "twin", "worker")
 ZENOH_IMAGE = "eclipse/zenoh"
 
 
@@ -162,7 +162,7 @@ def zenoh_python_requirement() -> SpecifierSet:
 
 # ---- compose ----------------------------------------------------------------------------
 
-def test_compose_has_the_three_services():
+def test_compose_has_the_four_services():
     assert set(compose()["services"]) == {"router", *TWIN_SERVICES}
 
 
@@ -197,7 +197,7 @@ def test_twin_service_commands_parse_with_the_twin_parser(name):
     argv = command_argv(service(name))
     args = parse_twin_command(argv)
     assert callable(args.func)
-    assert args.command == {"emulator": "emulate", "twin": "serve"}[name]
+    assert args.command == {"emulator": "emulate", "twin": "serve", "worker": "live"}[name]
 
 
 @pytest.mark.parametrize("name", TWIN_SERVICES)
@@ -218,6 +218,16 @@ def test_twin_server_listens_on_all_interfaces_and_follows_the_emulator():
     args = parse_twin_command(command_argv(service("twin")))
     assert (args.host, args.viser_host) == ("0.0.0.0", "0.0.0.0")
     assert args.no_emulator
+
+
+def test_the_server_and_the_scaled_workers_share_the_cars():
+    """The server is a worker, so alone it follows every car; the worker service
+    (``--scale worker=N``) starts with none and follows the same cars' key expression."""
+    server = parse_twin_command(command_argv(service("twin")))
+    worker = parse_twin_command(command_argv(service("worker")))
+    assert server.worker and worker.worker
+    assert server.cars == worker.cars
+    assert service("worker")["deploy"]["replicas"] == 0
 
 
 def test_dockerfile_default_command_serves_on_all_interfaces():

@@ -126,3 +126,41 @@ def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_s
         c.replace("twin/", "multi/", 1) for c in w4_cars)
     assert {e["car"] for e in summary["worker"]["events"] if e["change"] == "taken"} >= \
         {c.replace("twin/", "multi/", 1) for c in w4_cars}
+
+
+def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_the_rest(
+        tmp_path):
+    """``twin serve --worker`` alone follows every car of its embedded emulator; once a
+    ``twin live --worker`` joins, each follows the cars the rule gives it, none twice."""
+    from server_helpers import ServedTwin
+    cars = {f"multi/rottweil/car{i}" for i in range(1, 7)}
+
+    def followed(served):
+        return {f"multi/{e['car']}": e["health"]["worker"]
+                for e in served.client.get("/api/cars").json()}
+
+    with ServedTwin(tmp_path, speed=0.5, viser=False,
+                    extra=("--worker", "--emulator-cars", 6)) as served:
+        def all_cars():
+            now = followed(served)
+            return now if set(now) == cars else None
+
+        alone = wait_for("the server's twin on all 6 cars", all_cars, 90)
+        server_id = set(alone.values())
+        assert len(server_id) == 1, alone
+        (server_id,) = server_id
+        other = twin("live", "--worker", "--worker-id", "other", "--hub", served.hub,
+                     "--json", name="other")
+        try:
+            other.wait_line("worker other following", timeout_s=60)
+            mine = {c for c in cars if owner_of(c, [server_id, "other"]) == server_id}
+            wait_for("the server keeps its share only",
+                     lambda: set(followed(served)) == mine, 30)
+            time.sleep(2.0)  # the other worker's twins produce outputs
+            other.interrupt()
+            summary = other.json()
+        finally:
+            cleanup(other)
+    assert set(summary["cars"]) == cars - mine
+    assert all(h["worker"] == "other" and h["outputs"] > 0
+               for h in summary["cars"].values()), summary["cars"]

@@ -12,7 +12,7 @@ SCHEMA: dict[str, dict[str, type]] = {
              "allowed_origins": list},
     "uploads": {},
     "viser": {"host": str, "port": int},
-    "live": {"cars": str, "buffer_s": float, "stream_rate_hz": float,
+    "live": {"cars": str, "worker": bool, "buffer_s": float, "stream_rate_hz": float,
              "stream_period_s": float},
     "storage": {"data_dir": str},
     "embedded": {"emulator": bool, "scenario": str, "emulator_speed": float},

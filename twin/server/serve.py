@@ -68,6 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="do not start the emulator: follow a tower (or emulator) on the bus")
     p.add_argument("--no-bus", action="store_true", help="no zenoh session at all")
     p.add_argument("--cars", metavar="KEYEXPR", help="cars to follow (default multi/*/*)")
+    p.add_argument("--worker", action="store_true",
+                   help="be one of the twin workers on the bus (twin live --worker): follow "
+                        "only the server's share of the cars (default: [live] worker)")
     p.add_argument("--bus", metavar="TOML", help="bus settings (default config/bus.toml)")
     p.add_argument("--hub", metavar="ENDPOINT", help="hub endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--log-level", default="warning",
@@ -92,6 +95,8 @@ def settings(args: argparse.Namespace) -> dict:
     cfg["embedded"]["plant"] = getattr(args, "plant", None)  # passed on as --plant
     if args.no_emulator or args.no_bus:
         cfg["embedded"]["emulator"] = False
+    if getattr(args, "worker", False):
+        cfg["live"]["worker"] = True
     for section, key in (("http", "port"), ("viser", "port")):
         if not 0 <= cfg[section][key] <= 65535:
             raise InputError(f"--{key if section == 'http' else 'viser-port'} "
@@ -203,7 +208,8 @@ def stop_parts(stop: Shutdown, state, emulator) -> None:
         stop.part("identification runs", lambda: state.ident.close(timeout_s=stop.remaining()))
     if state.live is not None:
         drain_s = stop.settings["live_drain_s"]
-        stop.part("live twin", lambda: state.live.close(drain_s=min(drain_s, stop.remaining())))
+        twin = state.worker or state.live  # a worker leaves the set first
+        stop.part("live twin", lambda: twin.close(drain_s=min(drain_s, stop.remaining())))
     if state.recordings.active is not None:
         stop.part("recorder", state.recordings.stop)
     if state.scene is not None:
@@ -340,8 +346,14 @@ def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
     from twin.server.ident_runs import IdentRunManager
     from twin.server.run_store import RunStore
     state.session = open_session(bus, is_hub=False)
-    state.live = LiveTwin(state.session, cfg["live"]["cars"], state.params.params,
-                          on_output=state.hub.on_output)
+    if cfg["live"]["worker"]:
+        from twin.live.worker import Worker
+        state.worker = Worker(state.session, cfg["live"]["cars"], state.params.params,
+                              on_output=state.hub.on_output)
+        state.live = state.worker.twin
+    else:
+        state.live = LiveTwin(state.session, cfg["live"]["cars"], state.params.params,
+                              on_output=state.hub.on_output)
     state.params.on_change(state.live.set_params)
     state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
                                   state.recordings.dir, cfg["ident_runs"],

@@ -31,6 +31,7 @@ class ServerState:
     recordings: RecordingStore
     session: object = None
     live: object = None  # twin.live.runner.LiveTwin
+    worker: object = None  # twin.live.worker.Worker whose twin ``live`` is (or None)
     ident: object = None  # twin.server.ident_runs.IdentRunManager
     scene: object = None  # twin.server.scene.CarScene
     viser_url: str | None = None
