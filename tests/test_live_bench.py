@@ -26,3 +26,25 @@ def test_bench_live_run_figures():
     assert cap["cars_per_core"] > 0 and math.isfinite(cap["cars_per_core_with_wire"])
     raw = bench.raw_zenoh_latency(0.5)
     assert raw["received"] == raw["sent"] == 500 and 0 < raw["median_ms"] < 1000
+
+
+def test_bench_fleet_tiny_measures_the_router_and_a_worker():
+    """``twin bench fleet`` at a tiny size: every message through the router arrives,
+    the worker follows every car, and the estimate follows from the measured figures."""
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "bench", "fleet", "--seconds", "2",
+                        "--keys", "5", "--cars", "2", "--json"], cwd=ROOT, env=ENV,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    import json
+    out = json.loads(r.stdout)
+    routed, worker, fleet = out["through_router"], out["worker"], out["fleet"]
+    assert 0.99 * routed["sent"] <= routed["received"] <= routed["sent"]  # blocking puts
+    assert routed["router_cpu_us_per_msg"] > 0
+    assert worker["cars_followed"] == 2 and worker["cars_per_core_end_to_end"] > 0
+    assert fleet["worker_cores"] == math.ceil(1000 / worker["cars_per_core_end_to_end"])
+
+
+def test_bench_fleet_refuses_bad_sizes():
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "bench", "fleet", "--cars", "0"],
+                       cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--cars must be at least 1" in r.stderr, r.stderr

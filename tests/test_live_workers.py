@@ -10,7 +10,7 @@ client of the router too, watches with :class:`twin.live.fleet.FleetWatch`.
 import time
 
 import pytest
-from test_path_helpers import cleanup, free_port, twin
+from test_path_helpers import ROOT, cleanup, free_port, free_udp_port, hub_endpoint, twin
 
 from twin.bus.session import load_bus_config, open_session
 from twin.live.fleet import FleetWatch
@@ -164,3 +164,34 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
     assert set(summary["cars"]) == cars - mine
     assert all(h["worker"] == "other" and h["outputs"] > 0
                for h in summary["cars"].values()), summary["cars"]
+
+
+@pytest.mark.parametrize("source", ["bridge", "replay"])
+def test_the_bridge_and_the_replayer_announce_their_cars_for_the_workers(source):
+    """Workers learn of cars from liveliness tokens on the car's key base: a tower's
+    bridge and a replayed recording hold one while they publish."""
+    hub = hub_endpoint()
+    if source == "bridge":
+        proc = twin("bridge", "--bind", f"127.0.0.1:{free_udp_port()}", "--hub", hub)
+        proc.wait_line("twin bridge: udp")
+        expected = "multi/rottweil/car1"
+    else:
+        proc = twin("replay", ROOT / "tests" / "data" / "recording_v1.mcap", "--hub", hub,
+                    "--loop", "--wait", "0")
+        expected = None  # the recording's car, whatever it is
+    session = None
+    try:
+        session = open_session(load_bus_config().with_hub(hub))
+
+        def cars():
+            replies = session.liveliness().get("multi/*/*", timeout=2.0)
+            return {str(r.ok.key_expr) for r in replies if r.ok is not None}
+
+        found = wait_for(f"a car token from {source}", cars, timeout_s=30)
+    finally:
+        if session is not None:
+            session.close()
+        cleanup(proc)
+    assert len(found) == 1, found
+    if expected is not None:
+        assert found == {expected}

@@ -167,6 +167,13 @@ def _reason_class(msg: str) -> str:
     return "not a batch" if f"not a {wire.SCHEMA}" in msg else "invalid"
 
 
+def announce_car(session, base: str):
+    """A liveliness token on the car's key base (``multi/<tower>/<car>``) for as long as
+    its sensor streams are published: how twin workers learn of the car
+    (:mod:`twin.live.worker`). Undeclare it with the publishers."""
+    return session.liveliness().declare_token(base)
+
+
 class BatchPublisher:
     """Publishes batches of one kind on one key with running sequence numbers from 0,
     each with this publisher's random source id as its attachment (:func:`seq_gap`)."""

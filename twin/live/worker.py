@@ -1,8 +1,9 @@
 """``twin live --worker``: one of several twin processes that share the cars.
 
 Each worker holds a zenoh liveliness token ``twin/@workers/<id>`` and watches the
-others'. It learns of the cars from their travel streams (``multi/<tower>/<car>/travel``,
-a hundred small batches a second) and follows those that the rendezvous rule
+others'. It learns of the cars from the tokens their publishers hold on each car's key
+base (``multi/<tower>/<car>``: the emulator, the bridge and the replayer declare one,
+:func:`twin.bus.stream.announce_car`), and follows those that the rendezvous rule
 (:mod:`twin.live.sharding`) gives it over the live set: it subscribes to those cars'
 streams only, so a car's sensor data reach one worker, and steps them in its own
 :class:`~twin.live.runner.LiveTwin`, which publishes on ``twin/<tower>/<car>/`` with the
@@ -75,8 +76,10 @@ class Worker:
         for reply in liveliness.get(f"{WORKERS_ROOT}/*", timeout=MEMBERS_QUERY_TIMEOUT_S):
             with contextlib.suppress(Exception):  # an error reply names no worker
                 self._add_member(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-        self._discovery = session.declare_subscriber(f"{self.selector}/travel",
-                                                     self._on_travel)
+        # the cars: a token each, not a data stream, so that learning of a car costs
+        # the router nothing per batch however many workers there are
+        self._discovery = liveliness.declare_subscriber(self.selector, self._on_car,
+                                                        history=True)
         self._token = liveliness.declare_token(worker_token(self.id))
         self._health_pub = session.declare_publisher(worker_health(self.id))
         self._thread = threading.Thread(target=self._run, name="twin-worker", daemon=True)
@@ -104,14 +107,16 @@ class Worker:
             log.info("worker %s: %s joined", self.id, worker)
             self._changed.set()
 
-    def _on_travel(self, sample) -> None:
-        key = str(sample.key_expr)
-        base = key.removesuffix("/travel")
-        if base in self._cars:
+    def _on_car(self, sample) -> None:
+        """A car's token appeared (a car once seen stays known: a tower that restarts
+        declares its token again, and the car's twin restarts on its new streams)."""
+        import zenoh
+        base = str(sample.key_expr)
+        if base in self._cars or sample.kind == zenoh.SampleKind.DELETE:
             return
-        parsed = parse_sensor_key(key)
+        parsed = parse_sensor_key(f"{base}/travel")
         if parsed is None or parsed[0].base != base:
-            return  # not a car's travel key: nothing to follow
+            return  # not a car's key base: nothing to follow
         with self._lock:
             self._cars.add(base)
         self._changed.set()

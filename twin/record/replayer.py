@@ -35,6 +35,8 @@ import numpy as np
 
 from twin.bus import wire
 from twin.bus.cli_common import set_on_signals
+from twin.bus.keys import parse_sensor_key
+from twin.bus.stream import announce_car
 from twin.errors import InputError
 from twin.record import mcap_io
 
@@ -142,6 +144,7 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
     stop_event = stop_event or threading.Event()
     session = open_session(cfg, is_hub=is_hub)
     pubs = {}
+    tokens = []  # one per car, as a tower announces it
     published: dict[str, int] = {}
     late: list[float] = []
     done = 0
@@ -154,6 +157,9 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
             pubs[key] = session.declare_publisher(
                 key, encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK,
                 express=True)
+        cars = {parsed[0].base for key in p.seq_shift
+                if (parsed := parse_sensor_key(key)) is not None}
+        tokens = [announce_car(session, base) for base in sorted(cars)]
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline and not stop_event.is_set() and \
                 not all(pub.matching_status.matching for pub in pubs.values()):
@@ -179,8 +185,8 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
         # Express puts are on the wire already; a short linger lets the last ones land.
         time.sleep(0.2)
     finally:
-        for pub in pubs.values():
-            pub.undeclare()
+        for entity in (*tokens, *pubs.values()):
+            entity.undeclare()
         session.close()
     lat = np.array(late) * 1e3 if late else np.zeros(1)
     return ReplaySummary(str(path), keys, p.basis, speed, done, published,

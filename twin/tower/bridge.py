@@ -18,7 +18,7 @@ from collections import Counter
 from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config
-from twin.bus.stream import BatchPublisher
+from twin.bus.stream import BatchPublisher, announce_car
 from twin.tower import udp
 from twin.tower.emulator import stream_keys, stream_kind
 
@@ -51,6 +51,7 @@ class Bridge:
         self.sock.settimeout(0.2)
         self.publishers = {name: BatchPublisher(session, key, stream_kind(name))
                            for name, key in stream_keys(keys).items()}
+        self.token = announce_car(session, keys.base)
         self.expected: dict[str, int] = {}
         self.counts = Counter()
 
@@ -123,5 +124,6 @@ class Bridge:
 
     def close(self) -> None:
         self.sock.close()
+        self.token.undeclare()
         for pub in self.publishers.values():
             pub.undeclare()

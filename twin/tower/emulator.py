@@ -17,7 +17,7 @@ import numpy as np
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys
-from twin.bus.stream import BatchPublisher, DropLog, StreamGuard
+from twin.bus.stream import BatchPublisher, DropLog, StreamGuard, announce_car
 from twin.tower import udp
 from twin.tower.excitation import ScenarioExcitation
 from twin.tower.plant import SensorBlock, TowerPlant, make_plant
@@ -79,6 +79,7 @@ class Emulator:
             if udp_target is None:
                 for name, key in stream_keys(self.keys).items():
                     self.publishers[name] = BatchPublisher(session, key, stream_kind(name))
+                self._subs.append(announce_car(session, self.keys.base))
             self._subscribe_commands()
 
     def _subscribe_commands(self) -> None:

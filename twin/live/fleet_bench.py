@@ -1,0 +1,248 @@
+"""``twin bench fleet``: what the router and a twin worker cost, and what 1000 cars need.
+
+Two measurements, separate processes on loopback:
+
+1. The router. A publisher puts 10 x 6 IMU batches (the live twin's block, 0.5 kB) on
+   ``--keys`` keys as fast as blocking congestion control lets it, for ``--seconds``; a
+   subscriber takes them all. Once through a ``twin router`` (both clients of it), and
+   once peer to peer in the same run, as the baseline. The figures are the messages a
+   second that arrive and the router's CPU time per message: the router's ceiling, with
+   zenoh batching many messages into one write.
+2. A worker, end to end. A ``twin router``, ``twin emulate --cars C`` and one ``twin live
+   --worker``, all clients of the router. The figures are the worker's CPU time per car
+   and sensor second (bus in, decode, twin, encode, bus out), taken between two readings
+   after the start-up (cars per core is its inverse), and the router's CPU time per
+   message it forwarded meanwhile: batches sent one by one as they are made (express),
+   many times the ceiling's cost, and the one a fleet pays.
+
+:func:`fleet_estimate` turns the two into workers and routers for a fleet. The cost of
+a car to the router counts its sensor batches in and out to its worker, its twin
+outputs in and out to one consumer, and the health; the workers learn of the cars from
+liveliness tokens, which cost nothing per batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from twin.procs import Child, free_port
+
+SENSOR_STREAMS = 5  # cabin and sledge IMU, two actuator states, travel
+OUTPUT_STREAMS = 2  # predicted and residual cabin IMU
+BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
+
+PUBLISHER = r"""
+import json, sys, time
+import numpy as np, zenoh
+from dataclasses import replace
+from twin.bus import wire
+from twin.bus.session import load_bus_config, open_session
+hub, mode, keys, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+cfg = replace(load_bus_config(), mode=mode, hub=hub)
+s = open_session(cfg, is_hub=mode == "peer")
+imu = wire.KIND_BY_NAME["imu"]
+payload = wire.encode(wire.Batch(imu, 0, 0, 1_000_000, np.zeros((10, 6)), 0))
+pubs = [s.declare_publisher(f"bench/fleet/{k}", express=False,
+                            congestion_control=zenoh.CongestionControl.BLOCK)
+        for k in range(keys)]
+deadline = time.monotonic() + 30
+while not all(p.matching_status.matching for p in pubs) and time.monotonic() < deadline:
+    time.sleep(0.01)
+time.sleep(0.3)
+sent, end = 0, time.monotonic() + seconds
+while time.monotonic() < end:
+    for p in pubs:
+        p.put(payload)
+    sent += keys
+time.sleep(0.5)
+print(json.dumps({"sent": sent}))
+s.close()
+"""
+
+SUBSCRIBER = r"""
+import json, sys, threading, time
+from dataclasses import replace
+from twin.bus.session import load_bus_config, open_session
+hub, mode, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+cfg = replace(load_bus_config(), mode=mode, hub=hub)
+s = open_session(cfg, is_hub=False)
+lock = threading.Lock()
+got = {"n": 0, "first": None, "last": None}
+def on(sample):
+    now = time.monotonic()
+    with lock:
+        got["n"] += 1
+        got["first"] = got["first"] or now
+        got["last"] = now
+sub = s.declare_subscriber("bench/fleet/*", on)
+print("subscribed", file=sys.stderr, flush=True)
+time.sleep(seconds)
+with lock:
+    span = (got["last"] - got["first"]) if got["n"] > 1 else float("nan")
+    print(json.dumps({"received": got["n"], "span_s": span}))
+s.close()
+"""
+
+
+def _client_bus(directory: Path, endpoint: str) -> Path:
+    bus = directory / "bus.toml"
+    bus.write_text('schema = "multi-twin.bus.v1"\n[session]\nmode = "client"\n'
+                   f'hub = "{endpoint}"\nmulticast_scouting = false\n')
+    return bus
+
+
+def _stop(*children: Child | None) -> None:
+    for child in children:
+        if child is not None:
+            child.stop()
+
+
+def throughput(seconds: float, keys: int, through_router: bool) -> dict:
+    """Messages a second from one publisher to one subscriber, through a router or peer
+    to peer; with a router, its CPU time per message."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = sub = pub = None
+    try:
+        if through_router:
+            router = Child.twin("twin router", ["router", "--listen", endpoint])
+            router.wait_line("twin router:", 30)
+        mode = "client" if through_router else "peer"
+        pub = Child("publisher", ["-c", PUBLISHER, endpoint, mode, keys, seconds])
+        if not through_router:
+            time.sleep(1.0)  # the publisher is the hub: it listens first
+        sub = Child("subscriber", ["-c", SUBSCRIBER, endpoint, mode, seconds + 8])
+        sub.wait_line("subscribed", 30)
+        cpu0 = router.cpu_s() if router else 0.0
+        pub.wait(seconds + 60)
+        cpu1 = router.cpu_s() if router else 0.0
+        sub.wait(30)
+        sent = json.loads(pub.stdout)["sent"]
+        got = json.loads(sub.stdout)
+    finally:
+        _stop(pub, sub, router)
+    rate = got["received"] / got["span_s"] if got["span_s"] > 0 else float("nan")
+    out = {"sent": sent, "received": got["received"], "msgs_per_s": round(rate)}
+    if through_router:
+        out["router_cpu_us_per_msg"] = round((cpu1 - cpu0) / max(got["received"], 1) * 1e6, 2)
+    return out
+
+
+def worker_cost(cars: int, seconds: float, speed: float) -> dict:
+    """One ``twin live --worker`` following ``cars`` emulated cars through a router: its
+    CPU per car and sensor second, and the router's."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = em = worker = None
+    warmup_s = 6.0
+    with tempfile.TemporaryDirectory() as tmp:
+        bus = _client_bus(Path(tmp), endpoint)
+        try:
+            router = Child.twin("twin router", ["router", "--listen", endpoint])
+            router.wait_line("twin router:", 30)
+            worker = Child.twin("twin live --worker", ["live", "--worker", "--worker-id",
+                                                       "bench", "--bus", bus, "--json"])
+            worker.wait_line("worker bench following", 60)
+            em = Child.twin("twin emulate", ["emulate", "--cars", cars, "--bus", bus,
+                                             "--join", "--speed", speed, "--step-batches",
+                                             2, "--duration", warmup_s + seconds + 5])
+            time.sleep(warmup_s)
+            w0, r0, t0 = worker.cpu_s(), router.cpu_s(), time.monotonic()
+            time.sleep(seconds)
+            w1, r1, t1 = worker.cpu_s(), router.cpu_s(), time.monotonic()
+            worker.interrupt_and_wait(60)
+            summary = json.loads(worker.stdout)
+        finally:
+            _stop(em, worker, router)
+    car_s = cars * (t1 - t0) * speed  # sensor seconds of all cars in the window
+    followed = sum(h["outputs"] > 0 for h in summary["cars"].values())
+    return {"cars": cars, "cars_followed": followed, "speed": speed,
+            "window_s": round(t1 - t0, 2),
+            "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
+            "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
+            "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
+            "router_cpu_us_per_msg": round((r1 - r0) / (car_s * MSGS_PER_CAR_S_MEASURED)
+                                           * 1e6, 2)}
+
+
+# what one car's traffic is in the worker measurement: sensors in and out to the worker,
+# outputs and health in (nobody subscribes to them there)
+MSGS_PER_CAR_S_MEASURED = 2 * SENSOR_STREAMS * BATCHES_PER_S + OUTPUT_STREAMS * BATCHES_PER_S + 1
+
+
+def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
+                   router_cpu_us_per_msg: float) -> dict:
+    """Worker cores and router cores for ``cars`` cars at 1 kHz from the measured costs.
+    A car's traffic through the router: its sensor and output streams and its health,
+    in and out once each (one consumer of the outputs). A router core forwards the
+    smaller of its measured ceiling and one second of CPU at ``router_cpu_us_per_msg``."""
+    worker_cores = math.ceil(cars / cars_per_core)
+    per_car = 2 * ((SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S + 1)  # in and out
+    total = cars * per_car
+    router_capacity = min(router_msgs_per_s, 1e6 / router_cpu_us_per_msg)
+    routers = math.ceil(total / router_capacity)
+    return {"cars": cars, "worker_cores": worker_cores, "router_msgs_per_s": round(total),
+            "router_capacity_msgs_per_s": round(router_capacity), "routers": routers,
+            "cars_per_router": math.floor(router_capacity / per_car),
+            "first_bottleneck": "the workers' CPU per car" if worker_cores >= routers
+            else "the router's forwarding"}
+
+
+def run(seconds: float, keys: int, cars: int, speed: float, fleet: int) -> dict:
+    peer = throughput(seconds, keys, through_router=False)
+    routed = throughput(seconds, keys, through_router=True)
+    worker = worker_cost(cars, seconds, speed)
+    return {"peer_to_peer": peer, "through_router": routed, "worker": worker,
+            "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
+                                    routed["msgs_per_s"], worker["router_cpu_us_per_msg"]),
+            "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
+
+
+def format_report(r: dict) -> str:
+    p, q, w, f = r["peer_to_peer"], r["through_router"], r["worker"], r["fleet"]
+    return "\n".join([
+        f"0.5 kB batches, one publisher to one subscriber ({r['machine']['cpus']} cpus):",
+        f"  peer to peer     {p['msgs_per_s']:>9d} msgs/s",
+        f"  through a router {q['msgs_per_s']:>9d} msgs/s, router "
+        f"{q['router_cpu_us_per_msg']:.2f} us CPU per message",
+        f"one twin worker, {w['cars']} cars at {w['speed']:g}x real time through a router "
+        f"({w['cars_followed']} followed, {w['window_s']:g} s):",
+        f"  worker {w['worker_cpu_ms_per_car_s']:.1f} ms CPU per car-second -> "
+        f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
+        f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
+        f"{w['router_cpu_us_per_msg']:.1f} us per message",
+        f"a fleet of {f['cars']} cars at 1 kHz: {f['worker_cores']} worker cores, "
+        f"{f['routers']} router cores for {f['router_msgs_per_s']} msgs/s (one forwards "
+        f"{f['router_capacity_msgs_per_s']}, {f['cars_per_router']} cars); first "
+        f"bottleneck: {f['first_bottleneck']}",
+    ])
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seconds", type=float, default=10.0,
+                   help="seconds of each measurement (default 10)")
+    p.add_argument("--keys", type=int, default=50, help="keys of the router test (default 50)")
+    p.add_argument("--cars", type=int, default=8, help="cars of the worker test (default 8)")
+    p.add_argument("--speed", type=float, default=0.5,
+                   help="the emulator's speed in the worker test (default 0.5: two cores "
+                        "carry it and the worker)")
+    p.add_argument("--fleet", type=int, default=1000, help="cars of the estimate (default 1000)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def report(args: argparse.Namespace) -> int:
+    from twin.errors import InputError
+    for name in ("seconds", "speed"):
+        if getattr(args, name) <= 0:
+            raise InputError(f"--{name} must be > 0")
+    for name in ("keys", "cars", "fleet"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name} must be at least 1")
+    r = run(args.seconds, args.keys, args.cars, args.speed, args.fleet)
+    print(json.dumps(r, indent=2) if args.json else format_report(r))
+    return 0
