@@ -136,6 +136,20 @@ class FakeSession:
 
     def __init__(self):
         self.put: list[tuple[str, bytes]] = []
+        self.tokens: list[str] = []  # liveliness tokens declared (a car's announcement)
+
+    def liveliness(self):
+        session = self
+
+        class Liveliness:
+            def declare_token(self, key):
+                session.tokens.append(str(key))
+
+                class Token:
+                    def undeclare(self):
+                        session.tokens.remove(str(key))
+                return Token()
+        return Liveliness()
 
     def declare_publisher(self, key, **_):
         session = self
@@ -158,6 +172,7 @@ def test_bridge_counts_lost_and_reordered_datagrams(monkeypatch):
     session = FakeSession()
     from twin.tower.bridge import Bridge
     bridge = Bridge(session, CarKeys("rottweil", "car1"))
+    assert session.tokens == [CAR]  # the car announced for the twin workers
     stop = threading.Event()
     th = threading.Thread(target=bridge.run, args=(stop,), daemon=True)
     th.start()
