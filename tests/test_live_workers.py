@@ -131,18 +131,20 @@ def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_s
 def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_the_rest(
         tmp_path):
     """``twin serve --worker`` alone follows every car of its embedded emulator; once a
-    ``twin live --worker`` joins, each follows the cars the rule gives it, none twice."""
+    ``twin live --worker`` joins, each follows the cars the rule gives it, none twice,
+    and the server's /api/cars shows the other's cars too, from their health."""
     from server_helpers import ServedTwin
     cars = {f"multi/rottweil/car{i}" for i in range(1, 7)}
 
     def followed(served):
-        return {f"multi/{e['car']}": e["health"]["worker"]
+        return {f"multi/{e['car']}": e["worker"]
                 for e in served.client.get("/api/cars").json()}
 
     with ServedTwin(tmp_path, speed=0.5, viser=False,
                     extra=("--worker", "--emulator-cars", 6)) as served:
         def all_cars():
-            now = followed(served)
+            entries = served.client.get("/api/cars").json()
+            now = {f"multi/{e['car']}": e["worker"] for e in entries if e["followed_here"]}
             return now if set(now) == cars else None
 
         alone = wait_for("the server's twin on all 6 cars", all_cars, 90)
@@ -154,8 +156,18 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
         try:
             other.wait_line("worker other following", timeout_s=60)
             mine = {c for c in cars if owner_of(c, [server_id, "other"]) == server_id}
-            wait_for("the server keeps its share only",
-                     lambda: set(followed(served)) == mine, 30)
+            def split():
+                entries = served.client.get("/api/cars").json()
+                here = {f"multi/{e['car']}" for e in entries if e["followed_here"]}
+                there = {f"multi/{e['car']}": e["worker"] for e in entries
+                         if not e["followed_here"]}
+                return (here, there) if here == mine and set(there) == cars - mine \
+                    else None
+
+            # the server follows its share and shows the other's cars from their health
+            here, there = wait_for("the server keeps its share, shows the rest", split, 30)
+            assert set(there.values()) == {"other"}
+            assert set(followed(served)) == cars
             time.sleep(2.0)  # the other worker's twins produce outputs
             other.interrupt()
             summary = other.json()

@@ -30,6 +30,8 @@ class CarView:
     """One car's outputs as they arrive."""
 
     worker: str | None = None  # the worker its newest health names
+    health: dict | None = None  # that health, as the worker published it
+    health_arrival_s: float = 0.0
     outputs: int = 0
     missing_batches: int = 0  # sequence gaps within one publisher
     last_source: bytes | None = None
@@ -47,7 +49,9 @@ class CarView:
 class FleetWatch:
     """Watches the workers and the cars' outputs on ``session`` (reads only)."""
 
-    def __init__(self, session, cars: str = f"{TWIN_ROOT}/*/*"):
+    def __init__(self, session, cars: str = f"{TWIN_ROOT}/*/*", outputs: bool = True):
+        """``outputs``: also follow the residual streams, for the handovers' gaps (a view
+        that needs only who follows what and the health leaves them out)."""
         import zenoh
         self._delete = zenoh.SampleKind.DELETE
         self.cars: dict[str, CarView] = {}
@@ -61,8 +65,10 @@ class FleetWatch:
                                                     history=True),
             session.declare_subscriber(f"{WORKERS_ROOT}/*/health", self._on_worker_health),
             session.declare_subscriber(f"{cars}/health", self._on_car_health),
-            session.declare_subscriber(f"{cars}/residual/imu/cabin", self._on_residual),
         ]
+        if outputs:
+            self._subs.append(session.declare_subscriber(f"{cars}/residual/imu/cabin",
+                                                         self._on_residual))
 
     def _on_token(self, sample) -> None:
         worker = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -86,11 +92,13 @@ class FleetWatch:
             health = json.loads(sample.payload.to_bytes())
         except ValueError:
             return
-        worker = health.get("worker") if isinstance(health, dict) else None
+        if not isinstance(health, dict):
+            return
+        worker = health.get("worker")
         car = str(sample.key_expr).removesuffix("/health")
         with self._lock:
             view = self.cars.setdefault(car, CarView())
-            view.worker = worker
+            view.worker, view.health, view.health_arrival_s = worker, health, time.time()
             for handover in view.handovers:
                 if handover["to_worker"] is None and worker != handover["from_worker"]:
                     handover["to_worker"] = worker
@@ -118,6 +126,13 @@ class FleetWatch:
             view.last_source, view.last_seq = source, head.seq
             view.last_end_ns = head.t0_ns + head.dt_ns * (head.n - 1)
             view.last_dt_ns, view.last_arrival_s = head.dt_ns, now
+
+    def healths(self) -> dict[str, tuple[dict, float]]:
+        """Per car (``twin/<tower>/<car>``): its newest health and that message's age (s)."""
+        now = time.time()
+        with self._lock:
+            return {car: (dict(v.health), now - v.health_arrival_s)
+                    for car, v in self.cars.items() if v.health is not None}
 
     def snapshot(self) -> dict:
         """Workers, cars and handovers as plain data (the ``twin fleet --json`` summary)."""

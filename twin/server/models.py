@@ -51,6 +51,11 @@ class CarEntry(Closed):
     stale_s: float = Field(description="since the car's newest data arrived (s)")
     samples_buffered: int = Field(description="samples the server keeps of the car")
     fs_hz: float | None = Field(description="the car's sampling rate (Hz)")
+    worker: str | None = Field(None, description="the twin worker that follows the car "
+                                                "(null: the server's twin, not a worker)")
+    followed_here: bool = Field(True, description="true: this server's twin follows the car "
+                                                  "and keeps its samples; false: another "
+                                                  "worker does, and only its health is here")
 
 
 class Scene(Closed):

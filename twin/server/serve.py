@@ -346,6 +346,8 @@ def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
     from twin.server.ident_runs import IdentRunManager
     from twin.server.run_store import RunStore
     state.session = open_session(bus, is_hub=False)
+    from twin.live.fleet import FleetWatch
+    state.fleet = FleetWatch(state.session, outputs=False)
     if cfg["live"]["worker"]:
         from twin.live.worker import Worker
         state.worker = Worker(state.session, cfg["live"]["cars"], state.params.params,

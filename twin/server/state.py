@@ -32,6 +32,7 @@ class ServerState:
     session: object = None
     live: object = None  # twin.live.runner.LiveTwin
     worker: object = None  # twin.live.worker.Worker whose twin ``live`` is (or None)
+    fleet: object = None  # twin.live.fleet.FleetWatch: the cars other workers follow
     ident: object = None  # twin.server.ident_runs.IdentRunManager
     scene: object = None  # twin.server.scene.CarScene
     viser_url: str | None = None

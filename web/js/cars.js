@@ -76,7 +76,9 @@ function carItem(entry) {
   },
   el("div", { class: "car-name" }, el("span", { class: "dot", dataset: { health: state } }), entry.car),
   el("dl", { class: "car-stats" }, stats.flatMap(([k, v]) => [el("dt", {}, k), el("dd", {}, v)])),
-  entry.status === "failed" ? failedLine(entry) :
+  entry.followed_here === false ? el("div", { class: "small muted car-elsewhere" },
+    `followed by worker ${entry.worker}: its health only (plots and restarts there)`) : null,
+  entry.status === "failed" && entry.followed_here !== false ? failedLine(entry) :
     reasons.length ? el("div", { class: "small muted" }, reasons.join("; ")) : null);
   li.addEventListener("click", () => selectCar(entry.car));
   li.addEventListener("keydown", (ev) => { if (ev.key === "Enter" || ev.key === " ") selectCar(entry.car); });

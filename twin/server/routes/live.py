@@ -51,7 +51,34 @@ def car_entry(state, base: str, rt) -> dict:
     return {"car": car_name(base), "status": h["status"], "reason": h["reason"],
             "health": h, "stale_s": h["stale_s"],
             "samples_buffered": 0 if buf is None else min(buf.total, buf.t_s.capacity),
-            "fs_hz": None if buf is None else buf.fs_hz}
+            "fs_hz": None if buf is None else buf.fs_hz, "worker": h.get("worker"),
+            "followed_here": True}
+
+
+def others_cars(state, here: set[str]) -> dict[str, dict]:
+    """The cars that other twin workers follow, by key base, as their health says (the
+    newest health's ``stale_s`` plus its age). A field of the wrong type (the bus is
+    open to anyone) is shown as missing, never a failed request."""
+    if state.fleet is None:
+        return {}
+    me = state.worker.id if state.worker is not None else None
+
+    def text(value):
+        return value if isinstance(value, str) else None
+
+    out = {}
+    for twin_base, (h, age_s) in state.fleet.healths().items():
+        base = twin_base.replace("twin/", "multi/", 1)
+        worker = text(h.get("worker"))
+        if base in here or worker is None or worker == me:
+            continue  # ours (or our last word on a car just handed on), or no worker's
+        stale = h.get("stale_s")
+        out[base] = {"car": car_name(base), "status": text(h.get("status")) or "running",
+                     "reason": text(h.get("reason")), "health": h,
+                     "stale_s": (stale if isinstance(stale, (int, float)) else 0.0) + age_s,
+                     "samples_buffered": 0, "fs_hz": None, "worker": worker,
+                     "followed_here": False}
+    return out
 
 
 @router.get("/api/cars", summary="cars on the bus and the twin's health for each")
@@ -59,9 +86,9 @@ def cars(state: StateDep) -> list[CarEntry]:
     """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops; and
     ``status``: ``running``, or ``failed`` with the ``reason`` (the twin of that car
     stopped; a new parameter set or ``POST /api/cars/{car}/restart`` starts it again)."""
-    if state.live is None:
-        return []
-    return [car_entry(state, base, rt) for base, rt in list(state.live.cars.items())]
+    here = dict(state.live.cars) if state.live is not None else {}
+    entries = [car_entry(state, base, rt) for base, rt in here.items()]
+    return entries + list(others_cars(state, set(here)).values())
 
 
 @router.post("/api/cars/{tower}/{car}/restart", dependencies=[Authorized],
@@ -73,6 +100,11 @@ def restart_car(tower: str, car: str, state: StateDep) -> CarEntry:
     car_restart_wait_s``."""
     base = f"multi/{tower}/{car}"
     if state.live is None or base not in state.live.cars:
+        other = others_cars(state, set()).get(base)
+        if other is not None:
+            raise HTTPException(404, f"car '{tower}/{car}' is followed by worker "
+                                     f"{other['worker']}, not by this server: restart it "
+                                     f"there")
         raise HTTPException(404, f"no car '{tower}/{car}' on the bus")
     done = state.live.restart(base)
     done.wait(state.config["supervision"]["car_restart_wait_s"])
