@@ -111,26 +111,31 @@ class StreamGuard:
         self.missing_batches = 0
         self.restarts = 0  # the publisher started again (its sequence jumped back)
 
-    def restarted(self, payload: bytes, source: bytes | None = None) -> bool:
-        """Whether ``payload`` (from ``source``) comes from a publisher that started again
+    def restarted(self, seq: int, source: bytes | None = None) -> bool:
+        """Whether batch ``seq`` from ``source`` comes from a publisher that started again
         since the last batch this guard took (:func:`seq_gap`); the same number from the
-        same source is a duplicate, for :meth:`check`."""
-        head = wire.peek(payload) if self.last_seq is not None else None
-        if head is None:
-            return False
-        seq = head.seq
-        if seq == self.last_seq and source == self.last_source:
+        same source is a duplicate, for :meth:`accept`."""
+        if self.last_seq is None or (seq == self.last_seq and source == self.last_source):
             return False
         return seq_gap(self.last_seq, seq, self.last_source, source) is None
 
     def check(self, payload: bytes, source: bytes | None = None) -> wire.Batch | None:
         """The batch, or None when it is dropped; ``source``: its publisher's id
-        (:func:`source_of`)."""
+        (:func:`source_of`). :meth:`decode`, then :meth:`accept`."""
+        batch = self.decode(payload)
+        return None if batch is None else self.accept(batch, source)
+
+    def decode(self, payload: bytes) -> wire.Batch | None:
+        """The batch, or None when it is malformed (counted by reason)."""
         try:
-            batch = wire.decode(payload, self.kind)
+            return wire.decode(payload, self.kind)
         except wire.WireError as exc:
             self.drops.add(self.key, f"malformed ({_reason_class(str(exc))})", str(exc))
             return None
+
+    def accept(self, batch: wire.Batch, source: bytes | None = None) -> wire.Batch | None:
+        """The decoded ``batch`` in arrival order: None when it is dropped (a duplicate,
+        time going backwards); gaps and restarts are counted."""
         if self.last_seq is not None:
             if batch.seq == self.last_seq and source == self.last_source:
                 self.drops.add(self.key, "duplicate", f"seq {batch.seq} again")

@@ -42,13 +42,19 @@ class Aligner:
             self.late += 1  # already released (bridged) without it
             return
         skip = max(0, self.next_k - k0)
-        ks = np.arange(k0 + skip, k0 + n)
-        if len(ks) and ks[-1] - self.next_k >= self.cap:
+        last = k0 + n - 1
+        if skip < n and last - self.next_k >= self.cap:
             raise OverflowError("aligner capacity exceeded")
-        slots = ks % self.cap
-        self.buf[stream][slots] = data[skip:]
-        self.have[stream][slots] = True
-        self.newest[stream] = max(self.newest[stream], k0 + n - 1)
+        start = (k0 + skip) % self.cap
+        stop = start + n - skip
+        if stop <= self.cap:  # one slice, the usual case: no index array
+            self.buf[stream][start:stop] = data[skip:]
+            self.have[stream][start:stop] = True
+        else:
+            slots = np.arange(k0 + skip, k0 + n) % self.cap
+            self.buf[stream][slots] = data[skip:]
+            self.have[stream][slots] = True
+        self.newest[stream] = max(self.newest[stream], last)
 
     def release(self) -> tuple[int, dict[str, np.ndarray]] | None:
         """The next run of samples that is ready: (first index, rows per stream)."""

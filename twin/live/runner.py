@@ -190,20 +190,26 @@ class LiveTwin:
             return  # queued before the car went to another worker
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
-        if guard is not None and guard.restarted(payload, source):
+        kind = wire.KIND_BY_NAME[EXPECTED_KIND[stream]]
+        if guard is None:
+            guard = StreamGuard(key, self.drops, kind)
+        batch = guard.decode(payload)
+        if batch is None:
+            if rt is not None:
+                rt.guards[key] = guard
+            return
+        if guard.restarted(batch.seq, source):
             # the source started again (its clock with it): a new twin on the new stream
-            seq = wire.peek(payload).seq
             log.warning("%s: %s comes from a publisher that started again (its batch %d "
-                        "is the first to arrive): the twin restarts on it", base, key, seq)
+                        "is the first to arrive): the twin restarts on it", base, key,
+                        batch.seq)
             rt.guards.clear()
-            guard = None
+            guard = StreamGuard(key, self.drops, kind)
             if rt.status == "running":  # a failed car waits for a restart
                 rt.restarts += 1
                 self._build(rt, "restarting on a restarted stream")
-        if guard is None:
-            guard = StreamGuard(key, self.drops, wire.KIND_BY_NAME[EXPECTED_KIND[stream]])
         prev_seq, prev_source = guard.last_seq, guard.last_source
-        batch = guard.check(payload, source)
+        batch = guard.accept(batch, source)
         if batch is None:
             if rt is not None:
                 rt.guards[key] = guard
