@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 import threading
 
 from twin.bus.session import BusConfig, load_bus_config
@@ -17,6 +18,17 @@ def add_bus_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--json", action="store_true", help="print one JSON summary at the end")
+
+
+def print_summary(args: argparse.Namespace, summary: dict, status: int = 0) -> int:
+    """A bus command's end: its summary as JSON on stdout (``--json``) or on stderr;
+    returns ``status``."""
+    if args.json:
+        from twin.cli import print_json
+        print_json(summary)
+    else:
+        print(summary, file=sys.stderr)
+    return status
 
 
 def bus_config(args: argparse.Namespace) -> BusConfig:

@@ -8,7 +8,7 @@ import sys
 import time
 import warnings
 
-from twin.bus.cli_common import add_bus_options, bus_config, stop_event
+from twin.bus.cli_common import add_bus_options, bus_config, print_summary, stop_event
 from twin.bus.session import open_session
 from twin.commands.common import help_text
 from twin.errors import InputError
@@ -92,12 +92,7 @@ def run(args: argparse.Namespace) -> int:
     session.close()
     status = 0 if summary["cars"] or summary["drops"] else \
         nothing_received("twin live", args.cars, cfg)
-    if args.json:
-        from twin.cli import print_json
-        print_json(summary)
-    else:
-        print(summary, file=sys.stderr)
-    return status
+    return print_summary(args, summary, status)
 
 
 def run_fleet(args: argparse.Namespace) -> int:
@@ -115,9 +110,4 @@ def run_fleet(args: argparse.Namespace) -> int:
     session.close()
     status = 0 if summary["cars"] or summary["workers"] else \
         nothing_received("twin fleet", args.cars, cfg)
-    if args.json:
-        from twin.cli import print_json
-        print_json(summary)
-    else:
-        print(summary, file=sys.stderr)
-    return status
+    return print_summary(args, summary, status)

@@ -8,7 +8,7 @@ import sys
 import threading
 import warnings
 
-from twin.bus.cli_common import add_bus_options, bus_config, stop_event
+from twin.bus.cli_common import add_bus_options, bus_config, print_summary, stop_event
 from twin.bus.keys import CarKeys
 from twin.bus.session import open_session
 from twin.commands.common import help_text
@@ -90,7 +90,7 @@ def run_emulate(args: argparse.Namespace) -> int:
         if not args.duration:
             raise InputError("--to-file needs --duration S")
         path = write_scenario_csv(scenario, args.duration, args.to_file, params)
-        return _report(args, {"csv": str(path), "duration_s": args.duration})
+        return print_summary(args, {"csv": str(path), "duration_s": args.duration})
     if args.cars != 1 or args.step_batches != 1:
         return run_fleet(args, scenario, params)
     cfg = bus_config(args)
@@ -99,7 +99,7 @@ def run_emulate(args: argparse.Namespace) -> int:
     target = _udp_target(args.udp) if args.udp is not None else None
     em = Emulator(scenario, session, target, params, cfg.tower, cfg.car)
     summary = _run_until_stopped(args, session, em, em.keys.base, cfg.hub, scenario.name)
-    return _report(args, summary)
+    return print_summary(args, summary)
 
 
 def _udp_target(text: str) -> tuple[str, int]:
@@ -135,7 +135,7 @@ def run_fleet(args: argparse.Namespace, scenario, params) -> int:
     summary = _run_until_stopped(args, session, fleet, fleet.describe(), cfg.hub,
                                  scenario.name)
     _warn_if_behind(summary, fleet.block_s)
-    return _report(args, summary)
+    return print_summary(args, summary)
 
 
 def _warn_if_behind(summary: dict, block_s: float) -> None:
@@ -188,13 +188,5 @@ def run_bridge(args: argparse.Namespace) -> int:
     summary = bridge.report()
     bridge.close()
     session.close()
-    return _report(args, summary)
+    return print_summary(args, summary)
 
-
-def _report(args, summary: dict) -> int:
-    if args.json:
-        from twin.cli import print_json
-        print_json(summary)
-    else:
-        print(summary, file=sys.stderr)
-    return 0
