@@ -93,10 +93,20 @@ def _actuator(i: int) -> int:
 
 def parse_sensor_key(key: str) -> tuple[CarKeys, str] | None:
     """``multi/<tower>/<car>/<stream...>`` -> (CarKeys, stream) or None."""
-    parts = key.split("/")
-    if len(parts) < 4 or parts[0] != TOWER_ROOT:
+    parts = key.split("/", 3)
+    if len(parts) < 4:
+        return None
+    car = parse_car_base("/".join(parts[:3]))
+    return None if car is None else (car, parts[3])
+
+
+def parse_car_base(base: str) -> CarKeys | None:
+    """``multi/<tower>/<car>`` (a car's key base, the key of its liveliness token) ->
+    CarKeys, or None."""
+    parts = base.split("/")
+    if len(parts) != 3 or parts[0] != TOWER_ROOT:
         return None
     try:
-        return CarKeys(parts[1], parts[2]), "/".join(parts[3:])
+        return CarKeys(parts[1], parts[2])
     except InputError:
         return None

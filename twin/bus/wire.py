@@ -233,6 +233,11 @@ def _crc_ok(payload: bytes) -> bool | None:
     size = len(payload) - _CRC_TRAILER.size
     if size < 0 or payload[size] != _CRC_TAG:
         return None
+    return _crc_holds(payload, size)
+
+
+def _crc_holds(payload: bytes, size: int) -> bool:
+    """Whether the trailer at ``size`` holds the CRC-32 of the ``size`` bytes before it."""
     return _CRC_TRAILER.unpack_from(payload, size)[1] == zlib.crc32(payload[:size])
 
 
@@ -270,8 +275,7 @@ def _read_fixed(payload: bytes) -> _Fields | None:
         end += 2 + chars
     if end != size:
         return None
-    crc_ok = _CRC_TRAILER.unpack_from(payload, size)[1] == zlib.crc32(payload[:size])
-    return (*head[1::2], payload, pos, length, stream, crc_ok)
+    return (*head[1::2], payload, pos, length, stream, _crc_holds(payload, size))
 
 
 def _read_general(payload: bytes) -> _Fields:

@@ -31,7 +31,7 @@ import socket
 import threading
 import time
 
-from twin.bus.keys import WORKERS_ROOT, parse_sensor_key, worker_health, worker_token
+from twin.bus.keys import WORKERS_ROOT, parse_car_base, worker_health, worker_token
 from twin.live.runner import LiveTwin
 from twin.live.sharding import owner_of
 
@@ -114,8 +114,7 @@ class Worker:
         base = str(sample.key_expr)
         if base in self._cars or sample.kind == zenoh.SampleKind.DELETE:
             return
-        parsed = parse_sensor_key(f"{base}/travel")
-        if parsed is None or parsed[0].base != base:
+        if parse_car_base(base) is None:
             return  # not a car's key base: nothing to follow
         with self._lock:
             self._cars.add(base)
