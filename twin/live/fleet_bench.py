@@ -37,6 +37,9 @@ from twin.procs import Child, free_port
 SENSOR_STREAMS = 5  # cabin and sledge IMU, two actuator states, travel
 OUTPUT_STREAMS = 2  # predicted and residual cabin IMU
 BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
+# what one car's traffic is in the worker measurement: sensors in and out to the worker,
+# outputs and health in (nobody subscribes to them there)
+MSGS_PER_CAR_S_MEASURED = 2 * SENSOR_STREAMS * BATCHES_PER_S + OUTPUT_STREAMS * BATCHES_PER_S + 1
 
 PUBLISHER = r"""
 import json, sys, time
@@ -168,11 +171,6 @@ def worker_cost(cars: int, seconds: float, speed: float) -> dict:
             "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
             "router_cpu_us_per_msg": round((r1 - r0) / (car_s * MSGS_PER_CAR_S_MEASURED)
                                            * 1e6, 2)}
-
-
-# what one car's traffic is in the worker measurement: sensors in and out to the worker,
-# outputs and health in (nobody subscribes to them there)
-MSGS_PER_CAR_S_MEASURED = 2 * SENSOR_STREAMS * BATCHES_PER_S + OUTPUT_STREAMS * BATCHES_PER_S + 1
 
 
 def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
