@@ -6,7 +6,7 @@ holding its last value, counted."""
 import numpy as np
 import pytest
 
-from twin.live.align import STREAMS, WIDTHS, Aligner
+from twin.live.align import COLUMNS, STREAMS, WIDTHS, Aligner
 
 DT_NS = 1_000_000
 
@@ -42,8 +42,8 @@ def test_interleaved_batches_come_out_as_the_series_across_many_ring_wraps(seed)
     for s, k, m in todo:
         al.add(s, 10**9 + k * DT_NS, data[s][k:k + m])
         while (ready := al.release()) is not None:
-            for name, rows in ready[1].items():
-                got[name].append(rows)
+            for name in STREAMS:
+                got[name].append(ready[1][:, COLUMNS[name]])
     for s in STREAMS:
         out = np.vstack(got[s])
         assert len(out) == n
@@ -62,7 +62,7 @@ def test_a_stopped_stream_is_bridged_by_its_last_value_and_counted():
                 continue  # travel stops at sample 100
             al.add(s, k * DT_NS, data[s][k:k + 10])
         while (ready := al.release()) is not None:
-            out.append(ready[1]["travel"])
+            out.append(ready[1][:, COLUMNS["travel"]])
     travel = np.vstack(out)
     assert len(travel) == 200 - 40  # released up to 40 samples behind the newest (199)
     np.testing.assert_array_equal(travel[:100], data["travel"][:100])

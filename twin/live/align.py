@@ -13,6 +13,14 @@ import numpy as np
 
 STREAMS = ("cabin", "sledge", "actuator1", "actuator2", "travel")
 WIDTHS = {"cabin": 6, "sledge": 6, "actuator1": 5, "actuator2": 5, "travel": 3}
+# a released block holds every stream side by side: its columns of each stream
+COLUMNS = {}
+_first = 0
+for _s in STREAMS:
+    COLUMNS[_s] = slice(_first, _first + WIDTHS[_s])
+    _first += WIDTHS[_s]
+N_COLUMNS = _first
+STREAM_INDEX = {s: i for i, s in enumerate(STREAMS)}
 
 
 class Aligner:
@@ -22,10 +30,11 @@ class Aligner:
         self.cap = capacity
         self.t_ref: int | None = None
         self.next_k: int | None = None
-        self.buf = {s: np.zeros((capacity, WIDTHS[s])) for s in STREAMS}
-        self.have = {s: np.zeros(capacity, bool) for s in STREAMS}
-        self.newest = {s: -1 for s in STREAMS}
-        self.last_value = {s: np.zeros(WIDTHS[s]) for s in STREAMS}
+        # one ring for all streams, so a release is one copy
+        self.buf = np.zeros((capacity, N_COLUMNS))
+        self.have = np.zeros((capacity, len(STREAMS)), bool)
+        self.newest = [-1] * len(STREAMS)
+        self.last_row = np.zeros(N_COLUMNS)
         self.bridged = {s: 0 for s in STREAMS}
         self.late = 0
 
@@ -45,47 +54,56 @@ class Aligner:
         last = k0 + n - 1
         if skip < n and last - self.next_k >= self.cap:
             raise OverflowError("aligner capacity exceeded")
+        si = STREAM_INDEX[stream]
+        cols = COLUMNS[stream]
         start = (k0 + skip) % self.cap
         stop = start + n - skip
         if stop <= self.cap:  # one slice, the usual case: no index array
-            self.buf[stream][start:stop] = data[skip:]
-            self.have[stream][start:stop] = True
+            self.buf[start:stop, cols] = data[skip:]
+            self.have[start:stop, si] = True
         else:
             slots = np.arange(k0 + skip, k0 + n) % self.cap
-            self.buf[stream][slots] = data[skip:]
-            self.have[stream][slots] = True
-        self.newest[stream] = max(self.newest[stream], last)
+            self.buf[slots, cols] = data[skip:]
+            self.have[slots, si] = True
+        if last > self.newest[si]:
+            self.newest[si] = last
 
-    def release(self) -> tuple[int, dict[str, np.ndarray]] | None:
-        """The next run of samples that is ready: (first index, rows per stream)."""
+    def release(self) -> tuple[int, np.ndarray] | None:
+        """The next run of samples that is ready: (first index, rows with every stream's
+        columns, :data:`COLUMNS`)."""
         if self.next_k is None:
             return None
-        newest = max(self.newest.values())
-        complete_to = min(self.newest.values())
-        end = max(complete_to, newest - self.max_wait)
+        end = max(min(self.newest), max(self.newest) - self.max_wait)
         if end < self.next_k:
             return None
-        ks = np.arange(self.next_k, end + 1)
-        slots = ks % self.cap
-        out = {}
-        for s in STREAMS:
-            rows = self.buf[s][slots].copy()
-            ok = self.have[s][slots]
-            if not ok.all():
-                # hold the last value across what is missing
-                last = self.last_value[s]
-                for j in range(len(ks)):
-                    if ok[j]:
-                        last = rows[j]
-                    else:
-                        rows[j] = last
-                self.bridged[s] += int((~ok).sum())
-            self.last_value[s] = rows[-1].copy()
-            self.have[s][slots] = False
-            out[s] = rows
+        start = self.next_k % self.cap
+        stop = start + end + 1 - self.next_k
+        slots = slice(start, stop) if stop <= self.cap else \
+            np.arange(self.next_k, end + 1) % self.cap
+        rows = self.buf[slots].copy()
+        ok = self.have[slots]
+        if not ok.all():
+            self._bridge(rows, ok)
+        self.last_row = rows[-1].copy()
+        self.have[slots] = False
         first = self.next_k
         self.next_k = end + 1
-        return first, out
+        return first, rows
+
+    def _bridge(self, rows: np.ndarray, ok: np.ndarray) -> None:
+        """Hold each stream's last value across the samples it is missing."""
+        for si, s in enumerate(STREAMS):
+            have = ok[:, si]
+            if have.all():
+                continue
+            cols = COLUMNS[s]
+            last = self.last_row[cols]
+            for j in range(len(rows)):
+                if have[j]:
+                    last = rows[j, cols]
+                else:
+                    rows[j, cols] = last
+            self.bridged[s] += int((~have).sum())
 
     def time_ns(self, k: int) -> int:
         return self.t_ref + k * self.dt_ns

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin.live.align import Aligner
+from twin.live.align import COLUMNS, Aligner
 from twin.live.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
 from twin.model import layout as L
 from twin.model.car import CarModel
@@ -18,6 +18,8 @@ from twin.params import Params
 from twin.sim.exponential import ExponentialStepper
 
 N_INPUTS = 11  # columns of TwinOutput.inputs
+# the measured force (N) is the first column of each actuator's state
+FORCE_COLUMNS = [COLUMNS["actuator1"].start, COLUMNS["actuator2"].start]
 
 
 @dataclass
@@ -55,7 +57,7 @@ class CarTwin:
         self.aligner = Aligner(dt_ns, max_wait)
         self.estimator = SledgeMotionEstimator(params, self.fs_hz)
         self.stepper: ExponentialStepper | None = None
-        self.pending: dict[str, np.ndarray] | None = None
+        self.pending: np.ndarray | None = None  # released rows not stepped yet
         self.pending_k0 = 0
         self.health = Health()
 
@@ -71,18 +73,21 @@ class CarTwin:
             if self.pending is None:
                 self.pending_k0, self.pending = k0, rows
             else:
-                self.pending = {s: np.vstack([self.pending[s], rows[s]]) for s in rows}
-        if self.pending is None or len(self.pending["cabin"]) <= LOOKAHEAD:
+                self.pending = np.vstack([self.pending, rows])
+        if self.pending is None or len(self.pending) <= LOOKAHEAD:
             return None
-        rows = {s: v[:-LOOKAHEAD] for s, v in self.pending.items()}
-        ahead = self.pending["sledge"][-LOOKAHEAD:]
+        block = self.pending
+        n = len(block) - LOOKAHEAD
         k0 = self.pending_k0
-        n = len(rows["cabin"])
-        self.pending = {s: v[-LOOKAHEAD:] for s, v in self.pending.items()}
+        self.pending = block[n:]
         self.pending_k0 = k0 + n
-        travel_acc = rows["travel"][:, 2]
-        q, qd, qdd = self.estimator.estimate(rows["sledge"], travel_acc, ahead)
-        forces = np.column_stack([rows["actuator1"][:, 0], rows["actuator2"][:, 0]])
+        rows = block[:n]
+        sledge = rows[:, COLUMNS["sledge"]]
+        travel = rows[:, COLUMNS["travel"]]
+        travel_acc = travel[:, 2]
+        q, qd, qdd = self.estimator.estimate(sledge, travel_acc,
+                                             block[n:, COLUMNS["sledge"]])
+        forces = rows[:, FORCE_COLUMNS]
         U = self.model.input_sequence(n, f_N=forces, travel_acc_m_s2=travel_acc, sledge_q=q,
                                       sledge_qd=qd, sledge_qdd=qdd)
         if self.stepper is None:
@@ -97,10 +102,9 @@ class CarTwin:
             self.health.resets += 1
             return None
         predicted = Y[:, L.Y_CABIN_F:L.Y_CABIN_F + 6]
-        measured = rows["cabin"]
+        measured = rows[:, COLUMNS["cabin"]]
         self.health.samples += n
         return TwinOutput(self.aligner.time_ns(k0), self.dt_ns, predicted.copy(),
                           measured - predicted, measured, self.stepper.x.copy(), q[-1].copy(),
                           forces[-1].copy(), Y[-1, L.Y_STROKE:L.Y_STROKE + 2].copy(),
-                          rows["travel"][-1].copy(),
-                          np.hstack([rows["sledge"], forces, rows["travel"]]))
+                          travel[-1].copy(), np.hstack([sledge, forces, travel]))

@@ -55,27 +55,104 @@ def central_derivative_taps(half_width: int = LOOKAHEAD) -> np.ndarray:
 
 DIFF_TAPS = central_derivative_taps()  # w[k-3] .. w[k+3]
 
+# rows of the filter state (3 columns each, x y z)
+Z_W_HP, Z_ANG, Z_A_HP, Z_VEL, Z_POS = range(5)
+
 
 @njit(cache=True, nogil=True)
-def first_order_rows(b0, b1, a1, x, z, y):
-    """y = (b0 + b1 q^-1) / (1 + a1 q^-1) x down the rows of ``x``, state ``z`` per column
-    (transposed direct form II, as scipy.signal.lfilter; a compiled loop because the bus
-    delivers blocks of ten samples, where lfilter's call costs more than its work)."""
-    for k in range(x.shape[0]):
-        for c in range(x.shape[1]):
-            out = b0 * x[k, c] + z[c]
-            z[c] = b1 * x[k, c] - a1 * out
-            y[k, c] = out
+def _first_order(b0, b1, a1, x, z):
+    """One sample of y = (b0 + b1 q^-1) / (1 + a1 q^-1) x, state ``z`` (transposed direct
+    form II, as scipy.signal.lfilter)."""
+    y = b0 * x + z
+    return y, b1 * x - a1 * y
 
 
-def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (n, 3) arrays (np.cross costs ten times more on blocks
-    of ten samples, which is what the bus delivers)."""
-    out = np.empty(a.shape)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+@njit(cache=True, nogil=True)
+def estimate_rows(imu, travel_acc, ahead, R, r, g, dt, taps, coef, hp_zi, z, w_past,
+                  started, q, qd, qdd):
+    """The estimate of one block in one compiled pass (a block of ten samples, as the bus
+    delivers them, costs numpy's per-call overhead many times over its work).
+
+    ``coef`` rows: (b0, b1, a1) of the high-pass, the angle's and the strong leaky
+    integrator; ``z`` (5, 3) the filter states (``Z_*``), ``w_past`` (m, 3) the last raw
+    rates before the block, ``started[0]`` whether a block came before (else the
+    high-passes start in their steady state on this block's mean, as
+    ``hp_zi * mean``, and ``w_past`` holds the first rate). Writes ``q``, ``qd``, ``qdd``.
+    """
+    n = imu.shape[0]
+    m = w_past.shape[0]
+    f = np.empty((n, 3))
+    span = np.empty((n + 2 * m, 3))
+    for k in range(n):
+        for i in range(3):
+            fs = 0.0
+            ws = 0.0
+            for j in range(3):
+                fs += R[i, j] * imu[k, j]
+                ws += R[i, j] * imu[k, 3 + j]
+            f[k, i] = fs
+            span[m + k, i] = ws
+    for k in range(m):
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                acc += R[i, j] * ahead[k, 3 + j]
+            span[m + n + k, i] = acc
+    if not started[0]:
+        for k in range(m):
+            w_past[k] = span[m]
+        for i in range(3):
+            mean = 0.0
+            for k in range(n):
+                mean += span[m + k, i]
+            z[Z_W_HP, i] = hp_zi * mean / n
+    for k in range(m):
+        span[k] = w_past[k]
+    hb0, hb1, ha1 = coef[0, 0], coef[0, 1], coef[0, 2]
+    ab0, ab1, aa1 = coef[1, 0], coef[1, 1], coef[1, 2]
+    ib0, ib1, ia1 = coef[2, 0], coef[2, 1], coef[2, 2]
+    w = np.empty(3)
+    ang = np.empty(3)
+    a_su = np.empty((n, 3))
+    for k in range(n):
+        for i in range(3):
+            w[i], z[Z_W_HP, i] = _first_order(hb0, hb1, ha1, span[m + k, i], z[Z_W_HP, i])
+            ang[i], z[Z_ANG, i] = _first_order(ab0, ab1, aa1, w[i], z[Z_ANG, i])
+            qd[k, 3 + i] = w[i]
+            q[k, 3 + i] = ang[i]
+            d = 0.0
+            for j in range(2 * m + 1):
+                d += taps[j] * span[k + j, i]
+            qdd[k, 3 + i] = d / dt
+        # specific force to O axes with the estimated tilt: a = R f - g e_z (small angles)
+        a_su[k, 0] = f[k, 0] + ang[1] * f[k, 2] - ang[2] * f[k, 1]
+        a_su[k, 1] = f[k, 1] + ang[2] * f[k, 0] - ang[0] * f[k, 2]
+        a_su[k, 2] = f[k, 2] + ang[0] * f[k, 1] - ang[1] * f[k, 0] - g - travel_acc[k]
+    if not started[0]:
+        for i in range(3):
+            mean = 0.0
+            for k in range(n):
+                mean += a_su[k, i]
+            z[Z_A_HP, i] = hp_zi * mean / n
+        started[0] = True
+    for k in range(n):
+        wx, wy, wz = qd[k, 3], qd[k, 4], qd[k, 5]
+        dx, dy, dz = qdd[k, 3], qdd[k, 4], qdd[k, 5]
+        # w x r, then w x (w x r) and w' x r: C_s from S_u on the rigid sledge
+        cx, cy, cz = wy * r[2] - wz * r[1], wz * r[0] - wx * r[2], wx * r[1] - wy * r[0]
+        ccx, ccy, ccz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+        ex, ey, ez = dy * r[2] - dz * r[1], dz * r[0] - dx * r[2], dx * r[1] - dy * r[0]
+        rigid = (ex + ccx, ey + ccy, ez + ccz)
+        for i in range(3):
+            a, z[Z_A_HP, i] = _first_order(hb0, hb1, ha1, a_su[k, i], z[Z_A_HP, i])
+            a_cs = a - rigid[i]
+            v, z[Z_VEL, i] = _first_order(ib0, ib1, ia1, a_cs, z[Z_VEL, i])
+            p, z[Z_POS, i] = _first_order(ib0, ib1, ia1, v, z[Z_POS, i])
+            qdd[k, i] = a_cs
+            qd[k, i] = v
+            q[k, i] = p
+    for k in range(m):  # the newest m raw rates before the next block
+        w_past[k] = span[n + k]
 
 
 class SledgeMotionEstimator:
@@ -83,32 +160,24 @@ class SledgeMotionEstimator:
                  f_leak_hz: float = 1.0):
         self.dt = 1.0 / fs_hz
         self.g = params.g
-        self.R_mount = rpy_matrix(params["imu.sledge.mount_rpy_rad"])
-        self.r_su = np.asarray(params.points["Cs_to_Su"])
-        self.hp = signal.butter(1, f_highpass_hz, "highpass", fs=fs_hz)
-        self.integ_angle = self._leaky_integrator(f_highpass_hz)
-        self.integ = self._leaky_integrator(f_leak_hz)
+        self.R_mount = np.ascontiguousarray(rpy_matrix(params["imu.sledge.mount_rpy_rad"]))
+        self.r_su = np.ascontiguousarray(params.points["Cs_to_Su"], dtype=float)
+        b, a = signal.butter(1, f_highpass_hz, "highpass", fs=fs_hz)
+        self.hp_zi = float(signal.lfilter_zi(b, a)[0])
+        self.coef = np.array([[b[0], b[1], a[1]], self._leaky_integrator(f_highpass_hz),
+                              self._leaky_integrator(f_leak_hz)])
         self.reset()
 
-    def _leaky_integrator(self, f_hz: float):
-        """y_k = leak y_{k-1} + dt/2 (x_k + x_{k-1}): a trapezoid integrator that forgets
-        below ``f_hz``."""
+    def _leaky_integrator(self, f_hz: float) -> list[float]:
+        """(b0, b1, a1) of y_k = leak y_{k-1} + dt/2 (x_k + x_{k-1}): a trapezoid
+        integrator that forgets below ``f_hz``."""
         leak = np.exp(-2 * np.pi * f_hz * self.dt)
-        return np.array([self.dt / 2, self.dt / 2]), np.array([1.0, -leak])
+        return [self.dt / 2, self.dt / 2, -leak]
 
     def reset(self) -> None:
-        z1 = np.zeros((1, 3))
-        self.z = {"w_hp": None, "a_hp": None, "ang": z1.copy(), "vel": z1.copy(),
-                  "pos": z1.copy()}
-        self.w_past = None  # the last LOOKAHEAD raw rates before the block
-
-    def _run(self, name: str, ba, x: np.ndarray) -> np.ndarray:
-        if self.z[name] is None:  # start the high-pass in its steady state on the first block
-            self.z[name] = signal.lfilter_zi(*ba)[:, None] * x.mean(axis=0, keepdims=True)
-        b, a = ba
-        y = np.empty_like(x)
-        first_order_rows(b[0], b[1], a[1], np.ascontiguousarray(x), self.z[name][0], y)
-        return y
+        self.z = np.zeros((5, 3))
+        self.w_past = np.zeros((LOOKAHEAD, 3))  # the last LOOKAHEAD raw rates before the block
+        self.started = np.zeros(1, dtype=np.bool_)
 
     def estimate(self, sledge_imu: np.ndarray, travel_acc_m_s2: np.ndarray,
                  sledge_imu_ahead: np.ndarray):
@@ -117,24 +186,13 @@ class SledgeMotionEstimator:
         ``sledge_imu`` (n, 6): specific force (m/s^2) and rate (rad/s) in sensor axes;
         ``sledge_imu_ahead``: the ``LOOKAHEAD`` samples that follow the block.
         """
-        f = sledge_imu[:, 0:3] @ self.R_mount.T
-        w_raw = sledge_imu[:, 3:6] @ self.R_mount.T
-        w_next = sledge_imu_ahead[:, 3:6] @ self.R_mount.T
-        if self.w_past is None:
-            self.w_past = np.repeat(w_raw[:1], LOOKAHEAD, axis=0)
-        span = np.vstack([self.w_past, w_raw, w_next])
-        self.w_past = span[-2 * LOOKAHEAD:-LOOKAHEAD].copy()
-        n = len(w_raw)
-        # the bias is constant, so differentiating the raw rate loses nothing
-        wd = sum(c * span[j:j + n] for j, c in enumerate(DIFF_TAPS)) / self.dt
-        w = self._run("w_hp", self.hp, w_raw)
-        ang = self._run("ang", self.integ_angle, w)
-        # specific force to O axes with the estimated tilt: a = R f - g e_z (small angles)
-        a_su = f + cross_rows(ang, f)
-        a_su[:, 2] -= self.g + travel_acc_m_s2
-        a_su = self._run("a_hp", self.hp, a_su)
-        r = np.broadcast_to(self.r_su, a_su.shape)
-        a_cs = a_su - cross_rows(wd, r) - cross_rows(w, cross_rows(w, r))
-        vel = self._run("vel", self.integ, a_cs)
-        pos = self._run("pos", self.integ, vel)
-        return np.hstack([pos, ang]), np.hstack([vel, w]), np.hstack([a_cs, wd])
+        n = len(sledge_imu)
+        q, qd, qdd = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+        if n == 0:
+            return q, qd, qdd
+        estimate_rows(np.ascontiguousarray(sledge_imu, dtype=float),
+                      np.ascontiguousarray(travel_acc_m_s2, dtype=float),
+                      np.ascontiguousarray(sledge_imu_ahead, dtype=float), self.R_mount,
+                      self.r_su, self.g, self.dt, DIFF_TAPS, self.coef, self.hp_zi, self.z,
+                      self.w_past, self.started, q, qd, qdd)
+        return q, qd, qdd
