@@ -128,17 +128,41 @@ def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_s
         {c.replace("twin/", "multi/", 1) for c in w4_cars}
 
 
+D_KEY = "bearing.d_Nms_per_rad"
+
+
 def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_the_rest(
         tmp_path):
     """``twin serve --worker`` alone follows every car of its embedded emulator; once a
     ``twin live --worker`` joins, each follows the cars the rule gives it, none twice,
-    and the server's /api/cars shows the other's cars too, from their health."""
+    and the server's /api/cars shows the other's cars too, from their health, with their
+    outputs from the bus in its buffers (comfort works on them; a live gap diagnosis, which
+    needs the twin's inputs, is refused with the reason).
+
+    Parameters over the bus: a version put in force before the other worker starts is
+    the one it runs from the start (it asks the server on ``twin/@params``); one put in
+    force later reaches every car's twin on both workers, with the same digest; a
+    malformed set on the bus is refused and counted, and the set in force stays."""
     from server_helpers import ServedTwin
     cars = {f"multi/rottweil/car{i}" for i in range(1, 7)}
 
     def followed(served):
         return {f"multi/{e['car']}": e["worker"]
                 for e in served.client.get("/api/cars").json()}
+
+    def new_version(served, factor):
+        d = served.client.get("/api/params").json()["values"]
+        damping = next(v["value"] for v in d if v["key"] == D_KEY)
+        r = served.client.put("/api/params", json={
+            "values": {D_KEY: [x * factor for x in damping]}, "note": "bus test"})
+        assert r.status_code == 201, r.text
+        return r.json()["version"]
+
+    def every_car_runs(served, version):
+        entries = served.client.get("/api/cars").json()
+        runs = {f"multi/{e['car']}": e["params_version"] for e in entries}
+        digests = {e["health"].get("params", {}).get("digest") for e in entries}
+        return digests if set(runs) == cars and set(runs.values()) == {version} else None
 
     with ServedTwin(tmp_path, speed=0.5, viser=False,
                     extra=("--worker", "--emulator-cars", 6)) as served:
@@ -151,31 +175,60 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
         server_id = set(alone.values())
         assert len(server_id) == 1, alone
         (server_id,) = server_id
+        v1 = new_version(served, 1.01)
+        wait_for(f"the server's twins on version {v1}", lambda: every_car_runs(served, v1),
+                 30)
         other = twin("live", "--worker", "--worker-id", "other", "--hub", served.hub,
                      "--json", name="other")
+        session = None
         try:
             other.wait_line("worker other following", timeout_s=60)
             mine = {c for c in cars if owner_of(c, [server_id, "other"]) == server_id}
             def split():
                 entries = served.client.get("/api/cars").json()
                 here = {f"multi/{e['car']}" for e in entries if e["followed_here"]}
-                there = {f"multi/{e['car']}": e["worker"] for e in entries
-                         if not e["followed_here"]}
+                there = {f"multi/{e['car']}": (e["worker"], e["params_version"])
+                         for e in entries if not e["followed_here"]}
                 return (here, there) if here == mine and set(there) == cars - mine \
                     else None
 
             # the server follows its share and shows the other's cars from their health
             here, there = wait_for("the server keeps its share, shows the rest", split, 30)
-            assert set(there.values()) == {"other"}
+            # the joiner ran the version in force from its first health on
+            assert set(there.values()) == {("other", v1)}, there
             assert set(followed(served)) == cars
-            time.sleep(2.0)  # the other worker's twins produce outputs
+            # the other's outputs reach the server's buffers: plots and comfort for them
+            remote = sorted(there)[0].removeprefix("multi/")
+
+            def buffered():
+                entry = next(e for e in served.client.get("/api/cars").json()
+                             if e["car"] == remote)
+                return entry["samples_buffered"] > 1500
+            wait_for(f"{remote}'s outputs buffered from the bus", buffered, 30)
+            r = served.client.get("/api/comfort", params={"car": remote, "window_s": 1.0})
+            assert r.status_code == 200, r.text
+            r = served.client.post("/api/gap", json={"live": {"car": remote, "window_s": 1.0}})
+            assert r.status_code == 422 and "another twin worker" in r.text, r.text
+            v2 = new_version(served, 1.02)
+            digests = wait_for(f"every car on version {v2}", lambda: every_car_runs(served, v2),
+                               30)
+            assert len(digests) == 1 and None not in digests, digests
+            # a malformed set from anyone on the bus: refused, counted, v2 stays
+            session = open_session(load_bus_config().with_hub(served.hub))
+            session.put("twin/@params", b'{"schema": "multi-twin.params.v1", "version": 99}')
+            time.sleep(2.0)  # the other worker's twins produce outputs; the put arrives
+            assert every_car_runs(served, v2) == digests
             other.interrupt()
             summary = other.json()
         finally:
+            if session is not None:
+                session.close()
             cleanup(other)
     assert set(summary["cars"]) == cars - mine
-    assert all(h["worker"] == "other" and h["outputs"] > 0
+    assert all(h["worker"] == "other" and h["outputs"] > 0 and h["params"]["version"] == v2
                for h in summary["cars"].values()), summary["cars"]
+    assert summary["worker"]["params"]["version"] == v2
+    assert summary["worker"]["params_refused"] == 1, summary["worker"]
 
 
 @pytest.mark.parametrize("source", ["bridge", "replay"])

@@ -18,6 +18,8 @@ TWIN_ROOT = "twin"
 # starts with "@" is verbatim in zenoh: no wildcard matches it, so neither twin/*/*/health
 # nor twin/** (a car's consumers, a recorder) sees the workers' keys
 WORKERS_ROOT = f"{TWIN_ROOT}/@workers"
+# the parameter set in force, announced by the server to every worker (twin.live.params_bus)
+PARAMS_KEY = f"{TWIN_ROOT}/@params"
 _NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 

@@ -40,11 +40,13 @@ from twin import params as params_mod
 from twin.bus import wire
 from twin.bus.keys import CarKeys, parse_sensor_key
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard, seq_gap, source_of
-from twin.live import faults
+from twin.live import faults, params_bus
 from twin.live.car import CarTwin
 
 log = logging.getLogger("twin.live")
 
+DRAIN_MAX = 500  # queued batches handled before the cars are stepped (a second of a car)
+MAX_ROUTES = 100_000  # parsed sensor keys kept (20 000 cars' five streams)
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
                  "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
@@ -95,11 +97,15 @@ class LiveTwin:
         self.on_output = on_output  # called as on_output(car_base, TwinOutput, travel rows)
         self.selector = selector.rstrip("/")
         self.params = params if params is not None else params_mod.load()
+        self.params_identity = params_bus.identity(self.params)  # what the health names
         self.max_wait = max_wait_samples
         self.health_period_s = health_period_s
         self.drops = DropLog()
         self.cars: dict[str, CarRuntime] = {}
         self.queue: queue.Queue = queue.Queue(maxsize=100_000)
+        self._routes: dict[str, tuple[CarKeys, str] | None] = {}
+        # cars that got data since they were last stepped: key base -> (runtime, arrival)
+        self._pending: dict[str, tuple[CarRuntime, float]] = {}
         self.stop_event = threading.Event()
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
         self._sub = (session.declare_subscriber(f"{self.selector}/**", self.on_sample)
@@ -110,18 +116,28 @@ class LiveTwin:
     def on_sample(self, sample) -> None:
         arrival = time.perf_counter()
         key = str(sample.key_expr)
-        parsed = parse_sensor_key(key)
-        if parsed is None:
-            return
-        car_keys, stream_path = parsed
-        stream = STREAM_OF_KEY.get(stream_path)
-        if stream is None:
+        route = self._routes.get(key, False)
+        if route is False:
+            route = self._route(key)
+        if route is None:
             return  # commands, abort and other keys are not the twin's input
+        car_keys, stream = route
         try:
             self.queue.put_nowait((car_keys, stream, key, bytes(sample.payload.to_bytes()),
                                    arrival, source_of(sample)))
         except queue.Full:
             self.drops.add(key, "queue full", "the twin falls behind")
+
+    def _route(self, key: str) -> tuple[CarKeys, str] | None:
+        """The car and stream of a sensor key (None: not one of the twin's inputs), parsed
+        once per key: a car's keys repeat a hundred times a second."""
+        parsed = parse_sensor_key(key)
+        stream = STREAM_OF_KEY.get(parsed[1]) if parsed is not None else None
+        route = (parsed[0], stream) if stream is not None else None
+        if len(self._routes) >= MAX_ROUTES:  # keys of no car's streams must not pile up
+            self._routes.clear()
+        self._routes[key] = route
+        return route
 
     # ---- worker thread ----------------------------------------------------------------
     def _car(self, car_keys: CarKeys, dt_ns: int) -> CarRuntime:
@@ -166,15 +182,7 @@ class LiveTwin:
             except queue.Empty:
                 item = None
             if item is not None:
-                try:
-                    if callable(item):
-                        item()
-                    else:
-                        self.handle(*item)
-                except Exception:  # never the end of the thread that steps every car
-                    log.exception("the live twin's worker: an item failed")
-                finally:
-                    self.queue.task_done()
+                self._take(item)
             now = time.perf_counter()
             if now >= next_health:
                 try:
@@ -182,6 +190,44 @@ class LiveTwin:
                 except Exception:
                     log.exception("the live twin's health")
                 next_health = now + self.health_period_s
+
+    def _take(self, item) -> None:
+        """Handle ``item`` and what else is queued (up to ``DRAIN_MAX``), then step each
+        car that got data once: when the twin falls behind, it steps longer blocks, whose
+        cost per sample is lower, and catches up."""
+        taken = 0
+        try:
+            while item is not None:
+                taken += 1
+                try:
+                    if callable(item):
+                        self._step_pending()  # a change applies after the batches before it
+                        item()
+                    else:
+                        self.handle(*item)
+                except Exception:  # never the end of the thread that steps every car
+                    log.exception("the live twin's worker: an item failed")
+                if taken >= DRAIN_MAX:
+                    break
+                try:
+                    item = self.queue.get_nowait()
+                except queue.Empty:
+                    item = None
+            self._step_pending()
+        finally:
+            for _ in range(taken):
+                self.queue.task_done()
+
+    def _step_pending(self) -> None:
+        """Step every car that got data since the last call, and publish its outputs."""
+        pending, self._pending = self._pending, {}
+        for base, (rt, arrival_s) in pending.items():
+            if rt.twin is None or rt.status == "failed" or self.cars.get(base) is not rt:
+                continue
+            try:
+                self._outputs(rt, arrival_s)
+            except Exception as exc:
+                self._failed(rt, exc, "stepping")
 
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
                arrival_s: float, source: bytes | None = None) -> None:
@@ -227,11 +273,11 @@ class LiveTwin:
         after_gap = prev_seq is not None and bool(
             seq_gap(prev_seq, batch.seq, prev_source, source))
         try:
-            self._step(rt, stream, key, batch, arrival_s, after_gap)
+            self._add(rt, stream, key, batch, arrival_s, after_gap)
         except Exception as exc:
             self._failed(rt, exc, "stepping")
 
-    def _step(self, rt: CarRuntime, stream: str, key: str, batch, arrival_s: float,
+    def _add(self, rt: CarRuntime, stream: str, key: str, batch, arrival_s: float,
               after_gap: bool = False) -> None:
         base = rt.keys.base
         try:
@@ -253,6 +299,12 @@ class LiveTwin:
             rt.twin.add(stream, batch.t0_ns, batch.data)
         rt.newest_sensor_ns = max(rt.newest_sensor_ns, batch.t_end_ns)
         rt.last_arrival_s = arrival_s
+        self._pending[base] = (rt, arrival_s)
+
+    def _outputs(self, rt: CarRuntime, arrival_s: float) -> None:
+        """Step the car over what its aligner releases and publish the outputs; the
+        latency counts from ``arrival_s``, the newest batch's arrival."""
+        base = rt.keys.base
         while True:
             faults.check("car_step", base)  # a no-op unless TWIN_FAULT_INJECT (tests)
             out = rt.twin.process()
@@ -279,11 +331,13 @@ class LiveTwin:
             log.info("%s: no longer followed here", base)
         self.queue.put(forget)
 
-    def set_params(self, params) -> None:
-        """Put another parameter set in force: every car's twin restarts from it (on the
-        worker thread, between two batches, so no step sees a half-changed model)."""
+    def set_params(self, params, version: int | None = None) -> None:
+        """Put another parameter set in force (``version``: its number on the server):
+        every car's twin restarts from it (on the worker thread, between two batches, so
+        no step sees a half-changed model)."""
         def swap():
             self.params = params
+            self.params_identity = params_bus.identity(params, version)
             for rt in self.cars.values():
                 rt.restarts += 1
                 self._build(rt, "the new parameter set")
@@ -317,7 +371,7 @@ class LiveTwin:
         twin = rt.twin
         al = twin.aligner if twin is not None else None
         return {
-            "car": rt.keys.base, "worker": self.worker_id,
+            "car": rt.keys.base, "worker": self.worker_id, "params": self.params_identity,
             "status": rt.status, "reason": rt.reason,
             "failures": rt.failures, "restarts": rt.restarts,
             "samples": twin.health.samples if twin is not None else 0, "outputs": rt.outputs,

@@ -32,6 +32,7 @@ import threading
 import time
 
 from twin.bus.keys import WORKERS_ROOT, parse_car_base, worker_health, worker_token
+from twin.live.params_bus import ParamsFollower
 from twin.live.runner import LiveTwin
 from twin.live.sharding import owner_of
 
@@ -52,7 +53,8 @@ class Worker:
     :class:`~twin.live.runner.LiveTwin`."""
 
     def __init__(self, session, selector: str = "multi/*/*", params=None,
-                 worker_id: str | None = None, health_period_s: float = 1.0, **live):
+                 worker_id: str | None = None, health_period_s: float = 1.0,
+                 params_from_bus: bool = True, **live):
         self.id = worker_id or default_worker_id()
         worker_token(self.id)  # an id the key space cannot hold is refused here
         self.session = session
@@ -68,6 +70,9 @@ class Worker:
         self._stop = threading.Event()
         self.twin = LiveTwin(session, selector, params, follows=self._follows,
                              worker_id=self.id, health_period_s=health_period_s, **live)
+        # the server's set in force, if one announces it, before the first car is built
+        self.params = ParamsFollower(session, self.twin.set_params, self.twin.drops) \
+            if params_from_bus else None
         liveliness = session.liveliness()
         self._member_sub = liveliness.declare_subscriber(
             f"{WORKERS_ROOT}/*", self._on_member, history=True)
@@ -167,7 +172,8 @@ class Worker:
         with self._lock:
             members, known = sorted(self._members), len(self._cars)
         return {"worker": self.id, "cars": sorted(self.owned), "workers": members,
-                "known_cars": known,
+                "known_cars": known, "params": self.twin.params_identity,
+                "params_refused": self.twin.drops.total("refused parameter set"),
                 "taken": sum(e["change"] == "taken" for e in self.events),
                 "given": sum(e["change"] == "given" for e in self.events)}
 
@@ -180,4 +186,6 @@ class Worker:
                        self._health_pub):
             with contextlib.suppress(Exception):  # the session may already be closed
                 entity.undeclare()
+        if self.params is not None:
+            self.params.close()
         self.twin.close(drain_s)

@@ -28,6 +28,11 @@ SCHEMA = {
         "worker": {"type": ["string", "null"],
                    "description": "the twin worker that follows the car (twin live "
                                   "--worker), null for a twin that follows every car"},
+        "params": {"type": "object", "description": "the parameter set the twin runs: "
+                   "the server's version number (null: the worker's own file) and a digest "
+                   "of the values",
+                   "properties": {"version": {"type": ["integer", "null"]},
+                                  "digest": {"type": "string"}}},
         "status": {"type": "string", "enum": ["running", "failed"]},
         "reason": {"type": ["string", "null"]},
         "failures": {"type": "integer"},

@@ -84,24 +84,38 @@ class CarBuffer:
         # position of 500 m keeps 3e-5 m (force ripple's pole pitch is 24 mm)
         self.gap_rows = SampleRing(capacity, GAP_WIDTH)
         self.pose: CarPose | None = None
+        # its newest block came from another worker's outputs on the bus, without inputs
+        self.remote = False
         self.lock = threading.Lock()
 
     def append(self, out: TwinOutput) -> None:
-        n = len(out.measured)
-        t = (out.t0_ns + out.dt_ns * np.arange(n)) * 1e-9
+        pose = CarPose(0.0, out.x_end, out.sledge_q_end, out.forces_end_N, out.stroke_end_m,
+                       out.travel_end, out.residual[-1, :3])
+        self.append_rows(out.t0_ns, out.dt_ns, out.predicted, out.measured, out.inputs, pose)
+        self.remote = False
+
+    def append_rows(self, t0_ns: int, dt_ns: int, predicted: np.ndarray,
+                    measured: np.ndarray, inputs: np.ndarray | None = None,
+                    pose: CarPose | None = None) -> None:
+        """One block: predicted and measured cabin IMU (n, 6), the twin's inputs (n, 11;
+        None: not known here, nothing to diagnose from) and the pose at its end (None: the
+        one before stays)."""
+        n = len(measured)
+        t = (t0_ns + dt_ns * np.arange(n)) * 1e-9
         rows = np.empty((n, GAP_WIDTH), np.float32)
-        rows[:, :6] = out.measured
-        if out.inputs.shape == (n, N_INPUTS):
-            rows[:, 6:] = out.inputs
-        else:  # an output built without its inputs: nothing to diagnose from
+        rows[:, :6] = measured
+        if inputs is not None and inputs.shape == (n, N_INPUTS):
+            rows[:, 6:] = inputs
+        else:
             rows[:, 6:] = np.nan
         with self.lock:
             self.t_s.append(t[:, None])
-            self.measured.append(out.measured[:, :3])
-            self.predicted.append(out.predicted[:, :3])
+            self.measured.append(measured[:, :3])
+            self.predicted.append(predicted[:, :3])
             self.gap_rows.append(rows)
-            self.pose = CarPose(float(t[-1]), out.x_end, out.sledge_q_end, out.forces_end_N,
-                                out.stroke_end_m, out.travel_end, out.residual[-1, :3])
+            if pose is not None:
+                pose.t_s = float(t[-1])
+                self.pose = pose
 
     @property
     def total(self) -> int:
@@ -154,13 +168,25 @@ class LiveHub:
         self.lock = threading.Lock()
 
     def on_output(self, car: str, out: TwinOutput) -> None:
+        """An output of the server's own twin (``car``: the key base)."""
+        self._buffer(car, out.dt_ns).append(out)
+
+    def append_outputs(self, car: str, t0_ns: int, dt_ns: int, predicted: np.ndarray,
+                       measured: np.ndarray) -> None:
+        """A block of a car another worker follows: its outputs from the bus, without
+        the twin's inputs or pose (:mod:`twin.server.remote_outputs`)."""
+        buf = self._buffer(car, dt_ns)
+        buf.append_rows(t0_ns, dt_ns, predicted, measured)
+        buf.remote = True
+
+    def _buffer(self, car: str, dt_ns: int) -> CarBuffer:
         buf = self.cars.get(car)
         if buf is None:
-            fs_hz = 1e9 / out.dt_ns
+            fs_hz = 1e9 / dt_ns
             with self.lock:
                 buf = self.cars.setdefault(car, CarBuffer(int(self.buffer_s * fs_hz), fs_hz,
                                                           car))
-        buf.append(out)
+        return buf
 
     def car(self, name: str) -> CarBuffer:
         """The buffer of ``tower/car`` (or the key base ``multi/tower/car``)."""

@@ -53,9 +53,13 @@ class CarEntry(Closed):
     fs_hz: float | None = Field(description="the car's sampling rate (Hz)")
     worker: str | None = Field(None, description="the twin worker that follows the car "
                                                 "(null: the server's twin, not a worker)")
-    followed_here: bool = Field(True, description="true: this server's twin follows the car "
-                                                  "and keeps its samples; false: another "
-                                                  "worker does, and only its health is here")
+    params_version: int | None = Field(None, description="the parameter version the car's "
+                                       "twin runs (/api/params/versions), as its health "
+                                       "says; null: unknown or a worker's own file")
+    followed_here: bool = Field(True, description="true: this server's twin follows the car; "
+                                                  "false: another worker does, and the server "
+                                                  "keeps its outputs from the bus (no inputs, "
+                                                  "no pose: no live gap diagnosis, no 3D view)")
 
 
 class Scene(Closed):

@@ -342,12 +342,16 @@ class EmulatorSupervisor:
 
 
 def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
+    from twin.live import params_bus
+    from twin.live.params_bus import ParamsAnnouncer
     from twin.live.runner import LiveTwin
     from twin.server.ident_runs import IdentRunManager
     from twin.server.run_store import RunStore
     state.session = open_session(bus, is_hub=False)
     from twin.live.fleet import FleetWatch
     state.fleet = FleetWatch(state.session, outputs=False)
+    # every worker on the bus runs the set in force here, this server's own among them
+    state.params_announcer = ParamsAnnouncer(state.session, state.params)
     if cfg["live"]["worker"]:
         from twin.live.worker import Worker
         state.worker = Worker(state.session, cfg["live"]["cars"], state.params.params,
@@ -356,7 +360,12 @@ def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
     else:
         state.live = LiveTwin(state.session, cfg["live"]["cars"], state.params.params,
                               on_output=state.hub.on_output)
-    state.params.on_change(state.live.set_params)
+        state.live.params_identity = params_bus.identity(state.params.params,
+                                                         state.params.active)
+        state.params.on_change(
+            lambda params: state.live.set_params(params, state.params.active))
+    from twin.server.remote_outputs import RemoteOutputs
+    state.remote_outputs = RemoteOutputs(state.session, state.hub, state.followed_here)
     state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
                                   state.recordings.dir, cfg["ident_runs"],
                                   store=RunStore(state.state_dir / "runs"))

@@ -33,6 +33,8 @@ class ServerState:
     live: object = None  # twin.live.runner.LiveTwin
     worker: object = None  # twin.live.worker.Worker whose twin ``live`` is (or None)
     fleet: object = None  # twin.live.fleet.FleetWatch: the cars other workers follow
+    params_announcer: object = None  # twin.live.params_bus.ParamsAnnouncer: the set on the bus
+    remote_outputs: object = None  # twin.server.remote_outputs.RemoteOutputs: others' cars
     ident: object = None  # twin.server.ident_runs.IdentRunManager
     scene: object = None  # twin.server.scene.CarScene
     viser_url: str | None = None
@@ -56,6 +58,13 @@ class ServerState:
     def state_dir(self) -> Path:
         """Where what must survive a restart is kept (the last gap result, the runs)."""
         return self.data_dir / "state"
+
+    def followed_here(self, base: str) -> bool:
+        """Whether this server's twin follows car ``base`` (``multi/<tower>/<car>``): a
+        worker's share, or every car its twin has seen."""
+        if self.worker is not None:
+            return base in self.worker.owned
+        return self.live is not None and base in self.live.cars
 
     def health(self) -> dict:
         """``status`` ok or degraded, with ``reasons``: each part that is down (no bus

@@ -67,6 +67,7 @@ function carItem(entry) {
     ["late / bridged", `${fmtNum(total(h.late_batches))} / ${fmtNum(bridged)}`],
     ["samples", isNum(h.samples) ? h.samples.toLocaleString("en") : "–"],
     ["resets", fmtNum(total(h.resets))],
+    ["parameters", isNum(entry.params_version) ? `v${entry.params_version}` : (h.params && h.params.digest ? `own file ${h.params.digest.slice(0, 8)}` : "–")],
   ];
   const li = el("li", {
     dataset: { car: entry.car, health: state },
@@ -77,7 +78,7 @@ function carItem(entry) {
   el("div", { class: "car-name" }, el("span", { class: "dot", dataset: { health: state } }), entry.car),
   el("dl", { class: "car-stats" }, stats.flatMap(([k, v]) => [el("dt", {}, k), el("dd", {}, v)])),
   entry.followed_here === false ? el("div", { class: "small muted car-elsewhere" },
-    `followed by worker ${entry.worker}: its health only (plots and restarts there)`) : null,
+    `followed by worker ${entry.worker}: plots from its outputs on the bus; restart, 3D view and live gap diagnosis for this server's own cars only`) : null,
   entry.status === "failed" && entry.followed_here !== false ? failedLine(entry) :
     reasons.length ? el("div", { class: "small muted" }, reasons.join("; ")) : null);
   li.addEventListener("click", () => selectCar(entry.car));

@@ -199,6 +199,10 @@ async def diagnose_request(body, request: Request, state) -> dict:
             buf = state.hub.car(body.live.car)
         except KeyError:
             raise not_found("car", body.live.car) from None
+        if buf.remote:
+            raise HTTPException(422, f"car {body.live.car!r} is followed by another twin "
+                                     "worker, whose inputs stay there: record it (POST "
+                                     "/api/recordings) and diagnose the recording")
         source = ("live", buf, body.live.window_s, None)
     svc.begin(what)
     job = {"started": False}

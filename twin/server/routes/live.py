@@ -47,12 +47,25 @@ def health(state: StateDep) -> Health:
 
 def car_entry(state, base: str, rt) -> dict:
     h = state.live.health(rt)
-    buf = state.hub.cars.get(base)
     return {"car": car_name(base), "status": h["status"], "reason": h["reason"],
-            "health": h, "stale_s": h["stale_s"],
-            "samples_buffered": 0 if buf is None else min(buf.total, buf.t_s.capacity),
-            "fs_hz": None if buf is None else buf.fs_hz, "worker": h.get("worker"),
-            "followed_here": True}
+            "health": h, "stale_s": h["stale_s"], **buffered(state, base),
+            "worker": h.get("worker"),
+            "params_version": params_version(h), "followed_here": True}
+
+
+def buffered(state, base: str) -> dict:
+    """What the hub keeps of the car: ``samples_buffered`` and ``fs_hz``."""
+    buf = state.hub.cars.get(base)
+    return {"samples_buffered": 0 if buf is None else min(buf.total, buf.t_s.capacity),
+            "fs_hz": None if buf is None else buf.fs_hz}
+
+
+def params_version(health: dict) -> int | None:
+    """The server's version number of the set the car's twin runs, as its health says
+    (None: unknown, or the worker's own file)."""
+    ident = health.get("params")
+    version = ident.get("version") if isinstance(ident, dict) else None
+    return version if isinstance(version, int) and not isinstance(version, bool) else None
 
 
 def others_cars(state, here: set[str]) -> dict[str, dict]:
@@ -76,8 +89,8 @@ def others_cars(state, here: set[str]) -> dict[str, dict]:
         out[base] = {"car": car_name(base), "status": text(h.get("status")) or "running",
                      "reason": text(h.get("reason")), "health": h,
                      "stale_s": (stale if isinstance(stale, (int, float)) else 0.0) + age_s,
-                     "samples_buffered": 0, "fs_hz": None, "worker": worker,
-                     "followed_here": False}
+                     **buffered(state, base), "worker": worker,
+                     "params_version": params_version(h), "followed_here": False}
     return out
 
 
