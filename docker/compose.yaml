@@ -15,8 +15,8 @@
 #   worker    more twin workers (`twin live --worker`), none by default: with
 #             `--scale worker=N` the server and the N workers share the cars by
 #             rendezvous hashing and take over a stopped one's (`twin fleet` shows who
-#             follows what); the dashboard plots the server's own share and lists
-#             the others' cars with their health
+#             follows what); the dashboard plots every car, and parameter changes
+#             reach every worker over the bus
 #
 # The emulator and the twin are zenoh clients of the router (docker/bus.toml). A client
 # that starts before the router listens exits at once; `restart: on-failure` retries.
