@@ -36,6 +36,12 @@ log = logging.getLogger("twin.bus")
 SEQ_MODULUS = 1 << 32  # batch sequence numbers are uint32 (twin.bus.wire) and wrap
 SEQ_RESTART = 1 << 31  # an unsigned gap this large is a jump back
 SOURCE_ID_BYTES = 8  # the random id of a BatchPublisher, sent as each batch's attachment
+# Batches go through zenoh's own batching, not one network write each (express): on
+# loopback a subscriber's CPU time per 0.5 kB batch falls from 45 to 11 us, and a
+# router's from 23 to 1.4 us (``twin bench fleet``), for about 0.1 ms more median latency
+# and the same p99 at 1 kHz. Per car that is the difference between the bus and the twin
+# setting the cost (issue 16).
+EXPRESS = False
 
 
 def seq_gap(last: int, seq: int, last_source: bytes | None = None,
@@ -109,6 +115,7 @@ class StreamGuard:
         self.last_end_ns: int | None = None
         self.accepted = 0
         self.missing_batches = 0
+        self.last_gap = 0  # batches missing just before the last one taken
         self.restarts = 0  # the publisher started again (its sequence jumped back)
 
     def restarted(self, seq: int, source: bytes | None = None) -> bool:
@@ -149,6 +156,7 @@ class StreamGuard:
                                f"{self.last_end_ns} ns (seq {batch.seq})")
                 return None
             gap = seq_gap(self.last_seq, batch.seq, self.last_source, source)
+            self.last_gap = gap or 0
             if gap is None:
                 self.restarts += 1
                 self.drops.add(self.key, "restarted", f"seq {batch.seq} after "
@@ -191,7 +199,7 @@ class BatchPublisher:
         self.source = new_source_id()
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self.pub = session.declare_publisher(key, encoding=wire.encoding_for(kind),
-                                             congestion_control=cc, express=True)
+                                             congestion_control=cc, express=EXPRESS)
 
     def publish(self, t0_ns: int, dt_ns: int, data) -> bytes:
         payload = wire.encode(wire.Batch(self.kind, self.seq, t0_ns, dt_ns, data,

@@ -39,7 +39,7 @@ import numpy as np
 from twin import params as params_mod
 from twin.bus import wire
 from twin.bus.keys import CarKeys, parse_sensor_key
-from twin.bus.stream import BatchPublisher, DropLog, StreamGuard, seq_gap, source_of
+from twin.bus.stream import BatchPublisher, DropLog, StreamGuard, source_of
 from twin.live import faults, params_bus
 from twin.live.car import CarTwin
 
@@ -51,8 +51,9 @@ LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's lat
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
                  "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
                  "travel": "travel"}
-EXPECTED_KIND = {"cabin": "imu", "sledge": "imu", "actuator1": "actuator_state",
-                 "actuator2": "actuator_state", "travel": "travel"}
+STREAM_KIND = {stream: wire.KIND_BY_NAME[kind] for stream, kind in (
+    ("cabin", "imu"), ("sledge", "imu"), ("actuator1", "actuator_state"),
+    ("actuator2", "actuator_state"), ("travel", "travel"))}
 
 
 @dataclass
@@ -236,7 +237,7 @@ class LiveTwin:
             return  # queued before the car went to another worker
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
-        kind = wire.KIND_BY_NAME[EXPECTED_KIND[stream]]
+        kind = STREAM_KIND[stream]
         if guard is None:
             guard = StreamGuard(key, self.drops, kind)
         batch = guard.decode(payload)
@@ -254,7 +255,6 @@ class LiveTwin:
             if rt.status == "running":  # a failed car waits for a restart
                 rt.restarts += 1
                 self._build(rt, "restarting on a restarted stream")
-        prev_seq, prev_source = guard.last_seq, guard.last_source
         batch = guard.accept(batch, source)
         if batch is None:
             if rt is not None:
@@ -270,8 +270,7 @@ class LiveTwin:
             rt.last_arrival_s = arrival_s  # data arrive; the twin is what is down
             return  # set aside until the car's twin is started again
         # batches lost on the way just before this one (a link that was down)
-        after_gap = prev_seq is not None and bool(
-            seq_gap(prev_seq, batch.seq, prev_source, source))
+        after_gap = guard.last_gap > 0
         try:
             self._add(rt, stream, key, batch, arrival_s, after_gap)
         except Exception as exc:

@@ -36,7 +36,7 @@ import numpy as np
 from twin.bus import wire
 from twin.bus.cli_common import set_on_signals
 from twin.bus.keys import parse_sensor_key
-from twin.bus.stream import announce_car
+from twin.bus.stream import EXPRESS, announce_car
 from twin.errors import InputError
 from twin.record import mcap_io
 
@@ -156,7 +156,7 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
                 zenoh.Encoding.APPLICATION_JSON
             pubs[key] = session.declare_publisher(
                 key, encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK,
-                express=True)
+                express=EXPRESS)
         cars = {parsed[0].base for key in p.seq_shift
                 if (parsed := parse_sensor_key(key)) is not None}
         tokens = [announce_car(session, base) for base in sorted(cars)]
