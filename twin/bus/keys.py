@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 
 from twin.errors import InputError
 
@@ -40,8 +41,8 @@ class CarKeys:
         _check(self.tower, "tower name")
         _check(self.car, "car name")
 
-    @property
-    def base(self) -> str:
+    @cached_property
+    def base(self) -> str:  # cached: the live twin asks for it several times per batch
         return f"{TOWER_ROOT}/{self.tower}/{self.car}"
 
     @property

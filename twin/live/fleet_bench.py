@@ -9,11 +9,13 @@ Two measurements, separate processes on loopback:
    second that arrive and the router's CPU time per message: the router's ceiling, with
    zenoh batching many messages into one write.
 2. A worker, end to end. A ``twin router``, ``twin emulate --cars C`` and one ``twin live
-   --worker``, all clients of the router. The figures are the worker's CPU time per car
-   and sensor second (bus in, decode, twin, encode, bus out), taken between two readings
-   after the start-up (cars per core is its inverse), and the router's CPU time per
-   message it forwarded meanwhile: batches sent one by one as they are made (express),
-   many times the ceiling's cost, and the one a fleet pays.
+   --worker``, all clients of the router, and this process as the consumer of the
+   outputs. The figures are the worker's CPU time per car and sensor second (bus in,
+   decode, twin, encode, bus out), taken between two readings after the start-up, the
+   sensor seconds counted from the outputs (cars per core is its inverse), and the
+   router's CPU time per message it forwarded meanwhile: batches as the data path sends
+   them, a hundred a second per stream, far fewer at a time than the ceiling's, and the
+   cost a fleet pays.
 
 :func:`fleet_estimate` turns the two into workers and routers for a fleet. The cost of
 a car to the router counts its sensor batches in and out to its worker, its twin
@@ -29,6 +31,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -38,8 +41,8 @@ SENSOR_STREAMS = 5  # cabin and sledge IMU, two actuator states, travel
 OUTPUT_STREAMS = 2  # predicted and residual cabin IMU
 BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
 # what one car's traffic is in the worker measurement: sensors in and out to the worker,
-# outputs and health in (nobody subscribes to them there)
-MSGS_PER_CAR_S_MEASURED = 2 * SENSOR_STREAMS * BATCHES_PER_S + OUTPUT_STREAMS * BATCHES_PER_S + 1
+# outputs in and out to the bench's counter, health in (nobody subscribes to it there)
+MSGS_PER_CAR_S_MEASURED = 2 * (SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S + 1
 
 PUBLISHER = r"""
 import json, sys, time
@@ -137,17 +140,48 @@ def throughput(seconds: float, keys: int, through_router: bool) -> dict:
     return out
 
 
+class OutputCounter:
+    """The consumer of every car's two outputs (as the fleet estimate has one): counts
+    the residual samples, the sensor time the twins covered."""
+
+    def __init__(self, session):
+        from twin.bus import wire
+        self._peek = wire.peek
+        self._lock = threading.Lock()
+        self.samples = 0
+        self.dt_ns = 0
+        self._subs = [session.declare_subscriber("twin/*/*/predicted/imu/cabin",
+                                                 lambda _sample: None),
+                      session.declare_subscriber("twin/*/*/residual/imu/cabin", self._on)]
+
+    def _on(self, sample) -> None:
+        head = self._peek(sample.payload.to_bytes())
+        if head is not None:
+            with self._lock:
+                self.samples += head.n
+                self.dt_ns = head.dt_ns
+
+    def sensor_s(self) -> float:
+        with self._lock:
+            return self.samples * self.dt_ns * 1e-9
+
+
 def worker_cost(cars: int, seconds: float, speed: float) -> dict:
     """One ``twin live --worker`` following ``cars`` emulated cars through a router: its
-    CPU per car and sensor second, and the router's."""
+    CPU per car and sensor second, and the router's. The sensor seconds are those the
+    twins' outputs covered in the window (an emulator that falls behind its speed on a
+    busy machine makes fewer than ``cars * speed`` per second)."""
+    from twin.bus.session import load_bus_config, open_session
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = em = worker = None
+    router = em = worker = session = None
     warmup_s = 6.0
     with tempfile.TemporaryDirectory() as tmp:
         bus = _client_bus(Path(tmp), endpoint)
         try:
             router = Child.twin("twin router", ["router", "--listen", endpoint])
             router.wait_line("twin router:", 30)
+            session = open_session(load_bus_config(bus))
+            counter = OutputCounter(session)
             worker = Child.twin("twin live --worker", ["live", "--worker", "--worker-id",
                                                        "bench", "--bus", bus, "--json"])
             worker.wait_line("worker bench following", 60)
@@ -155,17 +189,24 @@ def worker_cost(cars: int, seconds: float, speed: float) -> dict:
                                              "--join", "--speed", speed, "--step-batches",
                                              2, "--duration", warmup_s + seconds + 5])
             time.sleep(warmup_s)
-            w0, r0, t0 = worker.cpu_s(), router.cpu_s(), time.monotonic()
+            w0, r0, t0, s0 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
+                counter.sensor_s()
             time.sleep(seconds)
-            w1, r1, t1 = worker.cpu_s(), router.cpu_s(), time.monotonic()
+            w1, r1, t1, s1 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
+                counter.sensor_s()
             worker.interrupt_and_wait(60)
             summary = json.loads(worker.stdout)
         finally:
             _stop(em, worker, router)
-    car_s = cars * (t1 - t0) * speed  # sensor seconds of all cars in the window
+            if session is not None:
+                session.close()
+    car_s = s1 - s0  # sensor seconds of all cars the twins covered in the window
+    if car_s <= 0:
+        raise RuntimeError("the worker produced no outputs in the measurement window")
     followed = sum(h["outputs"] > 0 for h in summary["cars"].values())
     return {"cars": cars, "cars_followed": followed, "speed": speed,
             "window_s": round(t1 - t0, 2),
+            "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
             "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
             "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
             "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
@@ -209,7 +250,8 @@ def format_report(r: dict) -> str:
         f"  through a router {q['msgs_per_s']:>9d} msgs/s, router "
         f"{q['router_cpu_us_per_msg']:.2f} us CPU per message",
         f"one twin worker, {w['cars']} cars at {w['speed']:g}x real time through a router "
-        f"({w['cars_followed']} followed, {w['window_s']:g} s):",
+        f"({w['cars_followed']} followed, {w['window_s']:g} s, the emulator kept "
+        f"{w['achieved_speed']:g}x):",
         f"  worker {w['worker_cpu_ms_per_car_s']:.1f} ms CPU per car-second -> "
         f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
         f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
