@@ -45,3 +45,38 @@ def _doc(params, **change):
 def test_a_bad_payload_is_refused_saying_what_is_wrong(params, mutate, says):
     with pytest.raises(InputError, match=says):
         params_bus.decode(mutate(params))
+
+
+def test_a_follower_applies_newer_sets_once_and_counts_bad_ones(params, tmp_path):
+    """A real zenoh session (loopback, no scouting): the follower takes a newer
+    announcement, skips an older one and one that names the set it runs (a restarted
+    server announcing again), and counts a malformed one."""
+    import time
+
+    from twin.bus.keys import PARAMS_KEY
+    from twin.bus.session import load_bus_config, open_session
+    from twin.bus.stream import DropLog
+    from twin.procs import free_port
+    session = open_session(load_bus_config().with_hub(f"tcp/127.0.0.1:{free_port()}"),
+                           is_hub=True)
+    applied = []
+    drops = DropLog()
+    try:
+        follower = params_bus.ParamsFollower(session, lambda p, v: applied.append(v), drops)
+        other = params.replace(**{"bodies.frame_cabin.mass_kg":
+                                  params["bodies.frame_cabin.mass_kg"] * 1.02})
+        older = params_bus.encode(params, 3)  # announced before the next, arrives after it
+        time.sleep(0.001)
+        first = params_bus.encode(other, 4)
+        time.sleep(0.001)
+        again = params_bus.encode(other, 4)  # the same set announced again
+        for payload in (first, older, again, b"junk", params_bus.encode(params, 5)):
+            session.put(PARAMS_KEY, payload)
+        deadline = time.monotonic() + 5
+        while (len(applied) < 2 or drops.total() < 1) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        follower.close()
+    finally:
+        session.close()
+    assert applied == [4, 5]
+    assert drops.total("refused parameter set") == 1

@@ -5,8 +5,9 @@ and no recorder of ``twin/**`` sees it). The server (:class:`ParamsAnnouncer`, o
 version store) puts the set on it whenever another comes into force, and answers queries
 on it with the set in force, so a worker that starts later runs it from the start. A
 worker (:class:`ParamsFollower`) subscribes, then asks once. It takes each announcement
-newer than the one it runs. A payload that is not a valid set is refused: counted and
-logged, and the set in force stays.
+newer than the one it runs, unless it names the set it runs already (a restarted server
+announces its set again: the twins go on). A payload that is not a valid set is
+refused: counted and logged, and the set in force stays.
 
 Payload: JSON ``{"schema": "multi-twin.params.v1", "version": <the server's version
 number>, "digest": <of the values>, "announced_ns": <wall clock>, "tree": {...}}``. Every
@@ -110,6 +111,7 @@ class ParamsFollower:
         self.apply = apply
         self.drops = drops
         self.applied_ns = -1
+        self.applied: tuple[int, str] | None = None  # (version, digest) last applied
         self._lock = threading.Lock()
         self._sub = session.declare_subscriber(PARAMS_KEY, self._on_sample)
         for reply in session.get(PARAMS_KEY, timeout=QUERY_TIMEOUT_S):
@@ -128,10 +130,14 @@ class ParamsFollower:
         except InputError as exc:
             self.drops.add(PARAMS_KEY, "refused parameter set", str(exc))
             return
+        same = (version, digest(params))
         with self._lock:
             if announced <= self.applied_ns:
                 return  # an older announcement, arrived late (the query's answer)
             self.applied_ns = announced
+            if same == self.applied:
+                return  # the set running (a restarted server announces it again)
+            self.applied = same
         log.info("parameter set version %d from the bus", version)
         self.apply(params, version)
 
