@@ -7,8 +7,10 @@ sledge motion, steps the 3-DOF model on the measured forces, and publishes on
 ``residual/imu/cabin`` (measured minus predicted) and ``health`` (JSON, every
 ``health_period_s``: latency, lag, gaps, drops, bridged samples).
 
-zenoh callbacks only decode, check and queue; one worker thread does the numerical work,
-so a slow step never blocks the network threads. Bad messages are counted and logged
+zenoh callbacks only queue what arrives; one worker thread decodes and checks each batch
+and steps the cars, so a slow step never blocks the network threads. It takes what is
+queued before it steps each car that got data once, so a twin that falls behind steps
+longer blocks, which cost less per sample, and catches up. Bad messages are counted and logged
 once per key and reason (see :mod:`twin.bus.stream`); gaps and stopped sensors are
 bridged by the aligner and reported, never fatal.
 
