@@ -207,7 +207,7 @@ class LiveTwin:
                         self._step_pending()  # a change applies after the batches before it
                         item()
                     else:
-                        self.handle(*item)
+                        self._receive(*item)
                 except Exception:  # never the end of the thread that steps every car
                     log.exception("the live twin's worker: an item failed")
                 if taken >= DRAIN_MAX:
@@ -234,6 +234,14 @@ class LiveTwin:
 
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
                arrival_s: float, source: bytes | None = None) -> None:
+        """Take one batch as the worker thread does, and step its car at once (for a
+        caller that feeds batches by hand; the thread steps after draining its queue)."""
+        self._receive(car_keys, stream, key, payload, arrival_s, source)
+        self._step_pending()
+
+    def _receive(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
+                 arrival_s: float, source: bytes | None = None) -> None:
+        """Check a batch and add it to its car's twin (stepped by :meth:`_step_pending`)."""
         base = car_keys.base
         if self.follows is not None and not self.follows(base):
             return  # queued before the car went to another worker
