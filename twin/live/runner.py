@@ -8,11 +8,9 @@ sledge motion, steps the 3-DOF model on the measured forces, and publishes on
 ``health_period_s``: latency, lag, gaps, drops, bridged samples).
 
 zenoh callbacks only queue what arrives; one worker thread decodes and checks each batch
-and steps the cars, so a slow step never blocks the network threads. It takes what is
-queued before it steps each car that got data once, so a twin that falls behind steps
-longer blocks, which cost less per sample, and catches up. Bad messages are counted and logged
-once per key and reason (see :mod:`twin.bus.stream`); gaps and stopped sensors are
-bridged by the aligner and reported, never fatal.
+and steps its car, so a slow step never blocks the network threads. Bad messages are
+counted and logged once per key and reason (see :mod:`twin.bus.stream`); gaps and stopped
+sensors are bridged by the aligner and reported, never fatal.
 
 Each car's twin is supervised: an exception while building or stepping it (no static
 equilibrium for a new set, a bug) marks that car ``failed`` with the reason (its
@@ -47,7 +45,7 @@ from twin.live.car import CarTwin
 
 log = logging.getLogger("twin.live")
 
-DRAIN_MAX = 500  # queued batches handled before the cars are stepped (a second of a car)
+DRAIN_MAX = 500  # queued items handled in one go, between two looks at the health clock
 MAX_ROUTES = 100_000  # parsed sensor keys kept (20 000 cars' five streams)
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
@@ -195,9 +193,10 @@ class LiveTwin:
                 next_health = now + self.health_period_s
 
     def _take(self, item) -> None:
-        """Handle ``item`` and what else is queued (up to ``DRAIN_MAX``), then step each
-        car that got data once: when the twin falls behind, it steps longer blocks, whose
-        cost per sample is lower, and catches up."""
+        """Handle ``item`` and what else is queued (up to ``DRAIN_MAX``). Each batch steps
+        its car at once, so the twin's output blocks follow the sensor blocks whatever
+        the arrival timing: a replay reproduces a live run bit for bit (the sledge-motion
+        estimate starts its high-passes on the first block's mean)."""
         taken = 0
         try:
             while item is not None:
@@ -207,7 +206,7 @@ class LiveTwin:
                         self._step_pending()  # a change applies after the batches before it
                         item()
                     else:
-                        self._receive(*item)
+                        self.handle(*item)
                 except Exception:  # never the end of the thread that steps every car
                     log.exception("the live twin's worker: an item failed")
                 if taken >= DRAIN_MAX:
