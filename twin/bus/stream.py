@@ -110,6 +110,9 @@ class StreamGuard:
         self.key = key
         self.kind = kind
         self.drops = drops
+        self._start_afresh()
+
+    def _start_afresh(self) -> None:
         self.last_seq: int | None = None
         self.last_source: bytes | None = None
         self.last_end_ns: int | None = None
@@ -125,6 +128,20 @@ class StreamGuard:
         if self.last_seq is None or (seq == self.last_seq and source == self.last_source):
             return False
         return seq_gap(self.last_seq, seq, self.last_source, source) is None
+
+    def receive(self, payload: bytes, source: bytes | None = None
+                ) -> tuple[wire.Batch | None, bool]:
+        """The batch (None when it is dropped) and whether its publisher started again
+        (:meth:`restarted`), for a consumer that follows restarts: the guard then starts
+        afresh on that batch, as a new guard would, so the new stream's clock is not
+        refused as time going backwards. :meth:`check` refuses such a batch instead."""
+        batch = self.decode(payload)
+        if batch is None:
+            return None, False
+        restarted = self.restarted(batch.seq, source)
+        if restarted:
+            self._start_afresh()
+        return self.accept(batch, source), restarted
 
     def check(self, payload: bytes, source: bytes | None = None) -> wire.Batch | None:
         """The batch, or None when it is dropped; ``source``: its publisher's id
@@ -148,8 +165,7 @@ class StreamGuard:
                 self.drops.add(self.key, "duplicate", f"seq {batch.seq} again")
                 return None
             # a restarted publisher whose clock started again is dropped here too: a
-            # consumer that follows restarts asks :meth:`restarted` first and starts a
-            # new guard (the live twin does)
+            # consumer that follows restarts takes batches with :meth:`receive`
             if batch.t0_ns <= self.last_end_ns:
                 self.drops.add(self.key, "time backwards",
                                f"batch starts at {batch.t0_ns} ns, previous ended at "

@@ -105,8 +105,6 @@ class LiveTwin:
         self.cars: dict[str, CarRuntime] = {}
         self.queue: queue.Queue = queue.Queue(maxsize=100_000)
         self._routes: dict[str, tuple[CarKeys, str] | None] = {}
-        # cars that got data since they were last stepped: key base -> (runtime, arrival)
-        self._pending: dict[str, tuple[CarRuntime, float]] = {}
         self.stop_event = threading.Event()
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
         self._sub = (session.declare_subscriber(f"{self.selector}/**", self.on_sample)
@@ -193,17 +191,17 @@ class LiveTwin:
                 next_health = now + self.health_period_s
 
     def _take(self, item) -> None:
-        """Handle ``item`` and what else is queued (up to ``DRAIN_MAX``). Each batch steps
-        its car at once, so the twin's output blocks follow the sensor blocks whatever
-        the arrival timing: a replay reproduces a live run bit for bit (the sledge-motion
-        estimate starts its high-passes on the first block's mean)."""
+        """Handle ``item`` and what else is queued (up to ``DRAIN_MAX``, one wake-up of
+        the thread for them all). Each batch steps its car at once, so the twin's output
+        blocks follow the sensor blocks whatever the arrival timing: a replay reproduces
+        a live run bit for bit (the sledge-motion estimate starts its high-passes on the
+        first block's mean)."""
         taken = 0
         try:
             while item is not None:
                 taken += 1
                 try:
                     if callable(item):
-                        self._step_pending()  # a change applies after the batches before it
                         item()
                     else:
                         self.handle(*item)
@@ -215,56 +213,32 @@ class LiveTwin:
                     item = self.queue.get_nowait()
                 except queue.Empty:
                     item = None
-            self._step_pending()
         finally:
             for _ in range(taken):
                 self.queue.task_done()
 
-    def _step_pending(self) -> None:
-        """Step every car that got data since the last call, and publish its outputs."""
-        pending, self._pending = self._pending, {}
-        for base, (rt, arrival_s) in pending.items():
-            if rt.twin is None or rt.status == "failed" or self.cars.get(base) is not rt:
-                continue
-            try:
-                self._outputs(rt, arrival_s)
-            except Exception as exc:
-                self._failed(rt, exc, "stepping")
-
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
                arrival_s: float, source: bytes | None = None) -> None:
-        """Take one batch as the worker thread does, and step its car at once (for a
-        caller that feeds batches by hand; the thread steps after draining its queue)."""
-        self._receive(car_keys, stream, key, payload, arrival_s, source)
-        self._step_pending()
-
-    def _receive(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
-                 arrival_s: float, source: bytes | None = None) -> None:
-        """Check a batch and add it to its car's twin (stepped by :meth:`_step_pending`)."""
+        """Check one batch, add it to its car's twin and step the car over what that
+        releases (the worker thread's work for a queued batch; a caller may feed batches
+        by hand)."""
         base = car_keys.base
         if self.follows is not None and not self.follows(base):
             return  # queued before the car went to another worker
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
-        kind = STREAM_KIND[stream]
         if guard is None:
-            guard = StreamGuard(key, self.drops, kind)
-        batch = guard.decode(payload)
-        if batch is None:
-            if rt is not None:
-                rt.guards[key] = guard
-            return
-        if guard.restarted(batch.seq, source):
+            guard = StreamGuard(key, self.drops, STREAM_KIND[stream])
+        batch, restarted = guard.receive(payload, source)
+        if restarted:
             # the source started again (its clock with it): a new twin on the new stream
             log.warning("%s: %s comes from a publisher that started again (its batch %d "
                         "is the first to arrive): the twin restarts on it", base, key,
-                        batch.seq)
+                        guard.last_seq)
             rt.guards.clear()
-            guard = StreamGuard(key, self.drops, kind)
             if rt.status == "running":  # a failed car waits for a restart
                 rt.restarts += 1
                 self._build(rt, "restarting on a restarted stream")
-        batch = guard.accept(batch, source)
         if batch is None:
             if rt is not None:
                 rt.guards[key] = guard
@@ -307,7 +281,7 @@ class LiveTwin:
             rt.twin.add(stream, batch.t0_ns, batch.data)
         rt.newest_sensor_ns = max(rt.newest_sensor_ns, batch.t_end_ns)
         rt.last_arrival_s = arrival_s
-        self._pending[base] = (rt, arrival_s)
+        self._outputs(rt, arrival_s)
 
     def _outputs(self, rt: CarRuntime, arrival_s: float) -> None:
         """Step the car over what its aligner releases and publish the outputs; the

@@ -89,8 +89,9 @@ class CarBuffer:
         self.lock = threading.Lock()
 
     def append(self, out: TwinOutput) -> None:
-        pose = CarPose(0.0, out.x_end, out.sledge_q_end, out.forces_end_N, out.stroke_end_m,
-                       out.travel_end, out.residual[-1, :3])
+        t_end_s = (out.t0_ns + out.dt_ns * (len(out.residual) - 1)) * 1e-9
+        pose = CarPose(t_end_s, out.x_end, out.sledge_q_end, out.forces_end_N,
+                       out.stroke_end_m, out.travel_end, out.residual[-1, :3])
         self.append_rows(out.t0_ns, out.dt_ns, out.predicted, out.measured, out.inputs, pose)
         self.remote = False
 
@@ -114,7 +115,6 @@ class CarBuffer:
             self.predicted.append(predicted[:, :3])
             self.gap_rows.append(rows)
             if pose is not None:
-                pose.t_s = float(t[-1])
                 self.pose = pose
 
     @property

@@ -55,11 +55,8 @@ class RemoteOutputs:
             if guard is None:
                 guard = self._guards[key] = StreamGuard(key, self.drops,
                                                         wire.KIND_BY_NAME[kind])
-            batch = guard.decode(sample.payload.to_bytes())
-            if batch is not None and guard.restarted(batch.seq, source):
-                # another worker took the car over: its stream starts afresh
-                guard = self._guards[key] = StreamGuard(key, self.drops, guard.kind)
-            batch = None if batch is None else guard.accept(batch, source)
+            # a restart: another worker took the car over, its stream starts afresh
+            batch, _ = guard.receive(sample.payload.to_bytes(), source)
         return None if batch is None else (base, batch)
 
     def _on_predicted(self, sample) -> None:
