@@ -1,7 +1,8 @@
-"""``twin bench live`` at a tiny size: it runs and prints the three figures side by side
-(raw zenoh latency, twin sample-to-residual latency, cars per core). Speeds are not
-asserted (a shared machine); only that the figures exist and are sane."""
+"""``twin bench live`` at a tiny size: it runs and prints the figures side by side (raw
+zenoh latency idle and beside the twin, twin sample-to-residual latency, cars per core).
+Speeds are not asserted (a shared machine); only that the figures exist and are sane."""
 
+import json
 import math
 import subprocess
 import sys
@@ -16,8 +17,21 @@ def test_bench_live_tiny_prints_side_by_side():
     assert r.returncode == 0, r.stderr
     out = r.stdout
     print("\n" + out)
-    for line in ("raw zenoh", "twin sample-to-residual", "cars per core"):
+    for line in ("raw zenoh", "twin sample-to-residual", "raw two hops, same run",
+                 "the twin adds", "cars per core"):
         assert line in out
+
+
+def test_bench_live_measures_the_relay_beside_the_twin():
+    """The raw two hops come from the same run: the relay puts again every block the twin
+    steps (all five streams' echoes in), and the addition is the difference of p99s."""
+    from twin.live import bench
+    tw = bench.twin_latency(2.0)
+    # 3 s of emulated blocks at 100 a second, less the first half second: ~250 each
+    assert tw["n"] > 150 and abs(tw["raw_two_hops_n"] - tw["n"]) <= 0.1 * tw["n"], tw
+    assert 0 < tw["raw_two_hops_median_ms"] < 1000 and 0 < tw["median_ms"] < 1000
+    assert tw["twin_addition_p99_ms"] == round(tw["p99_ms"] - tw["raw_two_hops_p99_ms"], 3)
+    assert tw["bridged_samples"] == 0
 
 
 def test_bench_live_run_figures():
@@ -35,7 +49,6 @@ def test_bench_fleet_tiny_measures_the_router_and_a_worker():
                         "--keys", "5", "--cars", "2", "--json"], cwd=ROOT, env=ENV,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    import json
     out = json.loads(r.stdout)
     routed, worker, fleet = out["through_router"], out["worker"], out["fleet"]
     assert 0.99 * routed["sent"] <= routed["received"] <= routed["sent"]  # blocking puts

@@ -2,17 +2,30 @@
 
 Three figures from one run, on this machine:
 
-1. **Raw zenoh one-way latency**: a publisher process (the hub) sends small messages
-   (32 bytes) at 1 kHz with its CLOCK_MONOTONIC time in the payload; a subscriber
-   process (another peer on loopback) takes the difference on arrival. Median and p99.
-2. **The twin's sample-to-residual latency**: the emulator (the hub, real time) ->
-   ``twin live`` -> an observer process. For each residual batch the observer takes
-   its arrival time minus the publish time of the last sensor message that batch needed
-   (the block holding its last sample plus the look-ahead, the latest of the five
-   streams). So it holds two bus hops, the queue, alignment, sledge-motion estimate,
-   model step and encoding; not the up to 10 ms a sample waits in its batch of 10 at the
-   tower (that is the bridge's batching). Also the twin's own in-process figure (batch
-   arrival in its callback to the residual's publication) from its health summary.
+1. **Raw zenoh one-way latency** on an idle machine: a publisher process (the hub) sends
+   small messages (32 bytes) at 1 kHz with its CLOCK_MONOTONIC time in the payload; a
+   subscriber process (another peer on loopback) takes the difference on arrival.
+2. **The twin's sample-to-residual latency**: the emulator (the hub, real time) -> the
+   twin's process (a :class:`~twin.live.runner.LiveTwin`, as ``twin live`` runs it) ->
+   an observer process. For each residual batch the observer takes its arrival time
+   minus the publish time of the last sensor message that batch needed (the block
+   holding its last sample plus the look-ahead, the latest of the five streams). So it
+   holds two bus hops, the queue, alignment, sledge-motion estimate, model step and
+   encoding; not the up to 10 ms a sample waits in its batch of 10 at the tower (that is
+   the bridge's batching).
+
+   **The raw two hops in the same run**: a relay process, a bare zenoh subscriber that
+   puts every sensor batch again untouched on ``bench/echo/...``, stands beside the
+   twin's process; the observer takes, per block, the arrival of the last of its five
+   echoes minus the same publish time. The twin's addition to the p99 is the difference
+   of the two p99s. On two cores the emulator's plant, the twin, the relay and the
+   observer compete for the CPU, and a thread woken on a busy machine waits for one
+   (with the twin pinned to a core of its own, its queue's p99 fell from 1.5 to 0.4 ms):
+   that share is the machine's load, which the idle figure of (1) does not hold and the
+   relay does. The relay is a process of its own, not a subscriber in the twin's, so
+   that it waits for no lock the twin holds. Also the twin's own figure (batch arrival
+   in its callback to the residual's publication). Each without the first half second
+   (start-up).
 3. **Cars per core at 1 kHz**: in-process, one thread, the time CarTwin takes for N s
    of one car's sensor data (made beforehand by the emulator's plant, offline; not
    timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (exponential
@@ -20,7 +33,7 @@ Three figures from one run, on this machine:
    input batch (StreamGuard) and encoding both output batches, as ``twin live`` does.
    Cars per core = sensor seconds / wall seconds. Not included: zenoh's own threads.
 
-Aim (issue 5): p99 under 2 ms and at least 50 cars per core.
+Aim (issue 16): the twin adds under 1 ms to the p99, and at least 50 cars per core.
 """
 
 from __future__ import annotations
@@ -75,18 +88,67 @@ print(json.dumps({"received": len(lat), "lat_ns": lat}))
 s.close()
 """
 
+TWIN = r"""
+import json, sys, time, warnings
+from twin import params as params_mod
+from twin.bus.session import load_bus_config, open_session
+from twin.live.runner import LiveTwin
+hub, car, seconds, warm = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    params = params_mod.load()
+s = open_session(load_bus_config().with_hub(hub), is_hub=False)
+twin = LiveTwin(s, car, params)  # what twin live runs
+time.sleep(seconds)
+twin.close()
+rt = twin.cars[car]
+print(json.dumps({"health": twin.health(rt),
+                  "in_process_ns": [int(x * 1e9) for x in list(rt.latencies_s)[warm:]]}))
+s.close()
+"""
+
+RELAY = r"""
+import sys, time
+import zenoh
+from twin.bus.session import load_bus_config, open_session
+from twin.bus.stream import EXPRESS
+hub, car, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+s = open_session(load_bus_config().with_hub(hub), is_hub=False)
+pubs = {}
+def relay(sample):  # each sensor batch put again as it came: zenoh's two hops, no twin
+    key = str(sample.key_expr)
+    pub = pubs.get(key)
+    if pub is None:
+        pub = pubs[key] = s.declare_publisher(
+            "bench/echo/" + key, congestion_control=zenoh.CongestionControl.BLOCK,
+            express=EXPRESS)
+    pub.put(sample.payload)
+sub = s.declare_subscriber(car + "/**", relay)
+time.sleep(seconds)
+s.close()
+"""
+
 OBSERVER = r"""
 import bisect, json, sys, threading, time
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
-hub, car, twin_car, seconds = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+hub, car, twin_car, seconds, warm = (sys.argv[1], sys.argv[2], sys.argv[3],
+                                     float(sys.argv[4]), int(sys.argv[5]))
 lock = threading.Lock()
 pub_of_block = {}   # sensor t0 -> latest publish time (ns, time.time_ns) of its streams
+echo_of_block = {}  # sensor t0 -> [echoes received, the latest one's arrival]
 lat = []
 def on_sensor(sample):
     b = wire.decode(sample.payload.to_bytes())
     with lock:
         pub_of_block[b.t0_ns] = max(pub_of_block.get(b.t0_ns, 0), b.publish_ns)
+def on_echo(sample):
+    now = time.time_ns()
+    head = wire.peek(sample.payload.to_bytes())
+    with lock:
+        seen = echo_of_block.setdefault(head.t0_ns, [0, 0])
+        seen[0] += 1
+        seen[1] = max(seen[1], now)
 def on_resid(sample):
     now = time.time_ns()
     b = wire.decode(sample.payload.to_bytes())
@@ -98,13 +160,18 @@ def on_resid(sample):
             lat.append(now - pub_of_block[t0s[i]])
 s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 subs = [s.declare_subscriber(car + "/**", on_sensor),
+        s.declare_subscriber("bench/echo/" + car + "/**", on_echo),
         s.declare_subscriber(twin_car + "/residual/imu/cabin", on_resid)]
-print("observing", file=sys.stderr, flush=True)
 time.sleep(seconds)
 with lock:
-    print(json.dumps({"lat_ns": lat[50:]}))   # the first half second: start-up
+    # a block through the twin's process untouched: its five streams' echoes all in
+    echo = [arrival - pub_of_block[t0] for t0, (n, arrival) in sorted(echo_of_block.items())
+            if n == 5 and t0 in pub_of_block]
+    print(json.dumps({"lat_ns": lat[warm:], "echo_ns": echo[warm:]}))
 s.close()
 """
+
+WARM_BLOCKS = 50  # the first half second of either path: start-up, not the steady state
 
 
 def _stats_ms(lat_ns) -> dict:
@@ -132,29 +199,39 @@ def raw_zenoh_latency(seconds: float) -> dict:
 
 
 def twin_latency(seconds: float) -> dict:
-    """Emulator (real time) -> twin live -> observer: sample-to-residual latency."""
+    """Emulator (real time) -> the twin's process -> observer: sample-to-residual latency,
+    and beside it in the same run the raw two hops emulator -> relay -> observer (each
+    sensor batch put again untouched), so that the difference of the two is what the
+    twin adds and not what the machine's load adds to zenoh."""
     hub = f"tcp/127.0.0.1:{free_port()}"
     car, twin_car = "multi/rottweil/car1", "twin/rottweil/car1"
     em = Child.twin("twin emulate", ["emulate", "--hub", hub, "--duration",
-                                     str(seconds + 1.0), "--wait", "30", "--peers", "2",
+                                     str(seconds + 1.0), "--wait", "30", "--peers", "3",
                                      "--json"])
     procs = [em]
     try:
         em.wait_line("twin emulate:", 30.0)
-        live = Child.twin("twin live", ["live", "--hub", hub, "--json"])
-        obs = Child("observer", ["-c", OBSERVER, hub, car, twin_car, seconds + 2.0])
-        procs += [live, obs]
+        live = Child("twin live", ["-c", TWIN, hub, car, seconds + 3.0, WARM_BLOCKS])
+        relay = Child("relay", ["-c", RELAY, hub, car, seconds + 3.0])
+        obs = Child("observer", ["-c", OBSERVER, hub, car, twin_car, seconds + 2.0,
+                                 WARM_BLOCKS])
+        procs += [live, relay, obs]
         em.wait_line("subscribers ready", 30.0)
         em.wait(timeout_s=seconds + 60)
-        obs.wait(timeout_s=60)
-        live.interrupt_and_wait(timeout_s=30)
+        for c in (obs, live, relay):
+            c.wait(timeout_s=60)
     finally:
         for c in procs:
             c.stop()
-    health = json.loads(live.stdout)["cars"][car]
-    return {**_stats_ms(json.loads(obs.stdout)["lat_ns"]),
-            "twin_in_process_median_ms": round(health["latency_median_s"] * 1e3, 3),
-            "twin_in_process_p99_ms": round(health["latency_p99_s"] * 1e3, 3),
+    seen, twin = json.loads(obs.stdout), json.loads(live.stdout)
+    health, path, raw = twin["health"], _stats_ms(seen["lat_ns"]), _stats_ms(seen["echo_ns"])
+    in_process = _stats_ms(twin["in_process_ns"])
+    return {**path,
+            "raw_two_hops_median_ms": raw["median_ms"], "raw_two_hops_p99_ms": raw["p99_ms"],
+            "raw_two_hops_n": raw["n"],
+            "twin_addition_p99_ms": round(path["p99_ms"] - raw["p99_ms"], 3),
+            "twin_in_process_median_ms": in_process["median_ms"],
+            "twin_in_process_p99_ms": in_process["p99_ms"],
             "lag_ms": round(health["lag_s"] * 1e3, 3),
             "bridged_samples": sum(health["bridged_samples"].values())}
 
@@ -259,7 +336,7 @@ def run(bus_seconds: float = 5.0, sim_seconds: float = 20.0) -> dict:
     return {"raw_zenoh": raw_zenoh_latency(bus_seconds),
             "twin": twin_latency(bus_seconds),
             "capacity": cars_per_core(sim_seconds),
-            "aim": {"p99_ms": 2.0, "cars_per_core": 50},
+            "aim": {"twin_addition_p99_ms": 1.0, "cars_per_core": 50},
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
@@ -268,13 +345,16 @@ def format_report(r: dict) -> str:
     lines = [
         f"data-path latency on this machine ({r['machine']['cpus']} cpus), one-way:",
         f"  {'':34s} {'median':>9s} {'p99':>9s} {'n':>7s}",
-        f"  {'raw zenoh, 32 B at 1 kHz':34s} {raw['median_ms']:7.3f}ms {raw['p99_ms']:7.3f}ms"
-        f" {raw['n']:7d}",
+        f"  {'raw zenoh, 32 B at 1 kHz, idle':34s} {raw['median_ms']:7.3f}ms "
+        f"{raw['p99_ms']:7.3f}ms {raw['n']:7d}",
         f"  {'twin sample-to-residual (bus)':34s} {tw['median_ms']:7.3f}ms {tw['p99_ms']:7.3f}ms"
         f" {tw['n']:7d}",
+        f"  {'raw two hops, same run':34s} {tw['raw_two_hops_median_ms']:7.3f}ms "
+        f"{tw['raw_two_hops_p99_ms']:7.3f}ms {tw['raw_two_hops_n']:7d}",
         f"  {'twin in-process (arrival->publish)':34s} {tw['twin_in_process_median_ms']:7.3f}"
         f"ms {tw['twin_in_process_p99_ms']:7.3f}ms",
-        f"  (aim: p99 under {r['aim']['p99_ms']} ms; raw zenoh received {raw['received']}/"
+        f"  the twin adds {tw['twin_addition_p99_ms']:.3f} ms to the p99 (aim: under "
+        f"{r['aim']['twin_addition_p99_ms']} ms; raw zenoh received {raw['received']}/"
         f"{raw['sent']}; twin lag at the end {tw['lag_ms']} ms, bridged "
         f"{tw['bridged_samples']} samples)",
         f"capacity, one core, {cap['sensor_s']:g} s of one car's 1 kHz data:",
