@@ -135,38 +135,46 @@ from twin.bus.session import load_bus_config, open_session
 hub, car, twin_car, seconds, warm = (sys.argv[1], sys.argv[2], sys.argv[3],
                                      float(sys.argv[4]), int(sys.argv[5]))
 lock = threading.Lock()
-pub_of_block = {}   # sensor t0 -> latest publish time (ns, time.time_ns) of its streams
-echo_of_block = {}  # sensor t0 -> [echoes received, the latest one's arrival]
-lat = []
+pub_of_block = {}   # sensor t0 -> [streams received, their latest publish time (ns)]
+echo_of_block = {}  # sensor t0 -> [echoes received, the latest one's arrival (ns)]
+resid = []  # (arrival, the newest sample it needed) per residual batch
+def latest(blocks, t0, t_ns):
+    seen = blocks.setdefault(t0, [0, 0])
+    seen[0] += 1
+    seen[1] = max(seen[1], t_ns)
 def on_sensor(sample):
-    b = wire.decode(sample.payload.to_bytes())
+    head = wire.peek(sample.payload.to_bytes())
     with lock:
-        pub_of_block[b.t0_ns] = max(pub_of_block.get(b.t0_ns, 0), b.publish_ns)
+        latest(pub_of_block, head.t0_ns, head.publish_ns)
 def on_echo(sample):
     now = time.time_ns()
     head = wire.peek(sample.payload.to_bytes())
     with lock:
-        seen = echo_of_block.setdefault(head.t0_ns, [0, 0])
-        seen[0] += 1
-        seen[1] = max(seen[1], now)
+        latest(echo_of_block, head.t0_ns, now)
 def on_resid(sample):
     now = time.time_ns()
-    b = wire.decode(sample.payload.to_bytes())
-    need = b.t_end_ns + 2 * b.dt_ns   # the look-ahead of the sledge's differentiator
+    head = wire.peek(sample.payload.to_bytes())
+    last = head.t0_ns + head.dt_ns * (head.n - 1)
     with lock:
-        t0s = sorted(pub_of_block)
-        i = bisect.bisect_right(t0s, need) - 1
-        if i >= 0:
-            lat.append(now - pub_of_block[t0s[i]])
+        resid.append((now, last + 2 * head.dt_ns))  # the sledge differentiator's look-ahead
 s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 subs = [s.declare_subscriber(car + "/**", on_sensor),
         s.declare_subscriber("bench/echo/" + car + "/**", on_echo),
         s.declare_subscriber(twin_car + "/residual/imu/cabin", on_resid)]
 time.sleep(seconds)
 with lock:
-    # a block through the twin's process untouched: its five streams' echoes all in
-    echo = [arrival - pub_of_block[t0] for t0, (n, arrival) in sorted(echo_of_block.items())
-            if n == 5 and t0 in pub_of_block]
+    # matched once every batch is in: a residual may overtake the observer's own copy
+    # of the sensor batches it needed, which online would pin it on the block before
+    complete = {t0: pub for t0, (n, pub) in pub_of_block.items() if n == 5}
+    t0s = sorted(pub_of_block)
+    lat = []
+    for arrival, need in resid:
+        t0 = t0s[bisect.bisect_right(t0s, need) - 1]
+        if need >= t0s[0] and t0 in complete:
+            lat.append(arrival - complete[t0])
+    # a block through the relay untouched: its five streams' echoes all in
+    echo = [arrival - complete[t0] for t0, (n, arrival) in sorted(echo_of_block.items())
+            if n == 5 and t0 in complete]
     print(json.dumps({"lat_ns": lat[warm:], "echo_ns": echo[warm:]}))
 s.close()
 """
