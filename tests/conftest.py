@@ -1,6 +1,5 @@
 """Shared fixtures of the model tests: the default parameter set and the two variants."""
 
-import warnings
 
 import pytest
 
@@ -9,9 +8,7 @@ import pytest
 def params():
     from twin import params as params_mod
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding (tested on its own)
-        return params_mod.load()
+    return params_mod.load()
 
 
 @pytest.fixture(scope="session")

@@ -71,13 +71,10 @@ class ServedTwin:
 def scenario_recording(path, scenario: str = "fig6_cabin_mode", seconds: float = 40.0):
     """An interchange CSV of the tower emulator's plant playing ``scenario`` (no bus): the
     cabin and sledge IMUs, forces and travel a gap diagnosis reads."""
-    import warnings
 
     from twin.tower.offline import write_scenario_csv
     from twin.tower.scenario import load_scenario
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding (tested on its own)
-        return write_scenario_csv(load_scenario(scenario), seconds, path)
+    return write_scenario_csv(load_scenario(scenario), seconds, path)
 
 
 RUN_FINAL = {"done", "failed", "aborted"}

@@ -59,13 +59,10 @@ DT_NS, N = 1_000_000, 10  # 1 kHz, 10 samples a batch
 
 @pytest.fixture
 def live():
-    import warnings
 
     from twin import params as params_mod
     from twin.live.runner import LiveTwin
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        twin = LiveTwin(_FakeSession(), params=params_mod.load())
+    twin = LiveTwin(_FakeSession(), params=params_mod.load())
     yield twin
     twin.close(drain_s=0.5)
 

@@ -5,7 +5,6 @@ experiments it finds, and the blind benchmark at its CI size."""
 import json
 import subprocess
 import sys
-import warnings
 
 import numpy as np
 import pytest
@@ -35,9 +34,7 @@ def twin_cli(*args, timeout=600):
 def paper_case(tmp_path_factory):
     """The paper's case (a cabin mode at 23 Hz along y) as the recorder writes it."""
     path = tmp_path_factory.mktemp("gap") / "fig6_cabin_mode.mcap"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        write_scenario_mcap(load_scenario("fig6_cabin_mode"), DURATION_S, path)
+    write_scenario_mcap(load_scenario("fig6_cabin_mode"), DURATION_S, path)
     return path
 
 
@@ -145,9 +142,7 @@ def test_cli_bad_input_exits_2_naming_the_file(tmp_path):
 
 
 def test_effect_free_standstill_is_none(params):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cols = scenario_columns(load_scenario("standstill"), 30.0)
+    cols = scenario_columns(load_scenario("standstill"), 30.0)
     r = diagnose(from_columns(cols, "standstill"), params).to_dict()
     assert r["verdict"] == "none", r["description"]
     assert abs(r["gap"]["excess_before"]) < 0.5
@@ -157,9 +152,7 @@ def test_effect_free_standstill_is_none(params):
 @pytest.fixture(scope="module")
 def bench_run(params):
     """The twin over 20 s of the benchmark scenario, and its linearization."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cols = scenario_columns(load_scenario("gap_bench"), 20.0)
+    cols = scenario_columns(load_scenario("gap_bench"), 20.0)
     data = from_columns(cols, "gap_bench")
     model = CarModel(params, "twin")
     lin = LinearTwin(model, 1.0 / data.fs_hz, LINEAR_OUTPUTS)

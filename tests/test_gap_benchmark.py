@@ -7,7 +7,6 @@ import json
 import subprocess
 import sys
 import tomllib
-import warnings
 
 import numpy as np
 import pytest
@@ -37,9 +36,7 @@ def twin_cli(*args, timeout=600):
 
 @pytest.fixture(autouse=True)
 def _quiet():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's passive-part inertia rounding
-        yield
+    yield
 
 
 def mujoco_scenario(effects=None, drive="ideal"):

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import re
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -47,9 +46,7 @@ GAP_TIMEOUT_S = 600.0
 
 def plant_params():
     from twin import params as params_mod
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return params_mod.load()
+    return params_mod.load()
 
 
 def mujoco_ready() -> str | None:

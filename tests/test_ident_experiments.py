@@ -12,7 +12,6 @@ car that shares no code with the twin: the real proof.
 
 import json
 import re
-import warnings
 
 import numpy as np
 import pytest
@@ -79,9 +78,7 @@ def _record(tmp_path, plant: str = "native", freqs=None) -> str:
 
 
 def _quiet(fn, *a, **k):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return fn(*a, **k)
+    return fn(*a, **k)
 
 
 @pytest.fixture(scope="module")

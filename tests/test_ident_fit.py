@@ -11,7 +11,6 @@ linearization at the fitted c (:func:`twin.ident.fit.fit`).
 
 import subprocess
 import sys
-import warnings
 
 import numpy as np
 import pytest
@@ -39,9 +38,7 @@ def cfg():
 def truth(params):
     c = (np.array(params["bearing.c_Nm_per_rad"]) * C_FACTORS).tolist()
     d = (np.array(params["bearing.d_Nms_per_rad"]) * D_FACTORS).tolist()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return params.replace(**{"bearing.c_Nm_per_rad": c, "bearing.d_Nms_per_rad": d})
+    return params.replace(**{"bearing.c_Nm_per_rad": c, "bearing.d_Nms_per_rad": d})
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,6 @@ import subprocess
 import sys
 import threading
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -87,9 +86,7 @@ class Watch:
 
 def quiet_params():
     from twin import params as params_mod
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return params_mod.load()
+    return params_mod.load()
 
 
 def wait_final(mgr, run_id, timeout_s: float, on_poll=None) -> dict:

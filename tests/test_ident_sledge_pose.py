@@ -8,7 +8,6 @@ MuJoCo-plant recordings left c_alpha 0.02 % low and c_gamma 0.01 to 0.03 % high 
 
 from __future__ import annotations
 
-import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -33,9 +32,7 @@ def _state_space_frf(lin, rows: slice, f_hz, j: int = 0) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def free_case():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = params_mod.load()
+    params = params_mod.load()
     lin = linearize(CarModel(params, "free"))
     f_hz = np.arange(3.0, 16.01, 0.5)
     first, size, _ = OUTPUT_ROWS["cabin_imu6"]

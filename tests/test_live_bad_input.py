@@ -44,9 +44,7 @@ from twin.bus.stream import BatchPublisher
 from twin.tower.emulator import Emulator, block_streams, stream_keys, stream_kind
 from twin.tower.scenario import load_scenario
 hub, out, n_blocks, go = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore")
-    params = pm.load()
+params = pm.load()
 em = Emulator(load_scenario(), params=params)
 blocks = [em.step_block() for _ in range(n_blocks)]
 keys = stream_keys(CarKeys("rottweil", "car2"))

@@ -18,8 +18,6 @@ from twin.model.linear import linearize
 from twin.sim.stepper import Stepper
 from twin.tower.effects import set_bearing_effects
 
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
-
 NO_DAMPING = {"bearing.d_Nms_per_rad": [0.0, 0.0, 0.0], "guide.d_Ns_per_m": 0.0,
               "propulsion.d_z_Ns_per_m": 0.0}
 K3, Q_REF = 0.3, 5e-4  # the scenario file's strength

@@ -10,13 +10,10 @@ the absolute potential energy depends on the arbitrary datum.
 """
 
 import numpy as np
-import pytest
 
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.sim.batch import simulate_adaptive
-
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
 
 NO_DAMPING = {"bearing.d_Nms_per_rad": [0.0, 0.0, 0.0], "guide.d_Ns_per_m": 0.0,
               "propulsion.d_z_Ns_per_m": 0.0}

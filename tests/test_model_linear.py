@@ -16,8 +16,6 @@ from scipy import linalg
 from twin.model.car import CarModel
 from twin.model.linear import linearize
 
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
-
 
 def test_stiffness_is_diag_c_plus_small_gravity_terms(twin_linear, params):
     c = np.asarray(params["bearing.c_Nm_per_rad"])

@@ -14,7 +14,6 @@ import re
 import subprocess
 import sys
 import time
-import warnings
 
 import pytest
 from server_helpers import ServedTwin
@@ -23,8 +22,6 @@ from test_path_helpers import ENV, ROOT
 from twin import params as params_mod
 from twin.errors import InputError
 from twin.params import default_params_path, load_bounds
-
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
 
 TEXT = default_params_path().read_text()
 BOUNDS_TEXT = (ROOT / "config" / "params_bounds.toml").read_text()
@@ -276,9 +273,7 @@ def test_put_refuses_with_422_and_changes_nothing(served, case):
 def test_put_accepts_a_plausible_change(served):
     """Frame mass +5 %: a new version in force, and the twin runs on it."""
     n_before = len(served.anonymous.get("/api/params/versions").json())
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        mass = params_mod.load()[MASS] * 1.05
+    mass = params_mod.load()[MASS] * 1.05
     r = served.client.put("/api/params", json={"values": {MASS: mass}, "note": "+5 %"})
     assert r.status_code == 201, r.text
     assert len(served.anonymous.get("/api/params/versions").json()) == n_before + 1

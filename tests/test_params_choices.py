@@ -17,8 +17,6 @@ from twin.model.car import CarModel
 from twin.model.linear import linearize
 from twin.params import SCHEMA, default_params_path
 
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
-
 TEXT = default_params_path().read_text()
 RAW = tomllib.loads(TEXT)
 

@@ -10,8 +10,6 @@ from twin import params as params_mod
 from twin.errors import InputError
 from twin.params import default_params_path
 
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
-
 TEXT = default_params_path().read_text()
 
 
@@ -28,10 +26,8 @@ def sub(pattern, repl, count=1):
 
 
 def load_error(path):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with pytest.raises(InputError) as exc:
-            params_mod.load(path)
+    with pytest.raises(InputError) as exc:
+        params_mod.load(path)
     msg = str(exc.value)
     assert str(path) in msg and "\n" not in msg
     return msg
@@ -78,18 +74,23 @@ def test_missing_file(tmp_path):
 def test_default_file_loads_and_copy_is_equal(tmp_path):
     """Positive control: the unmodified text loads, so the failures above come from
     the edits."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        a = params_mod.load(write(tmp_path, TEXT, "ok.toml"))
-        b = params_mod.from_tree(a.to_tree())
+    a = params_mod.load(write(tmp_path, TEXT, "ok.toml"))
+    b = params_mod.from_tree(a.to_tree())
     assert a.values == b.values
 
 
-def test_triangle_rounding_is_a_warning():
-    """Table 1's I_eu breaks I_xx + I_yy >= I_zz by 0.001 kg m^2 (a rounding): a warning
-    naming the key, not an error."""
-    with pytest.warns(UserWarning, match="actuator_passive.inertia_kgm2"):
-        params_mod.load()
+def test_triangle_rounding_is_a_note_on_the_set():
+    """Table 1's I_eu breaks I_xx + I_yy >= I_zz by 0.001 kg m^2 (a rounding): a note on
+    the set naming the key, not an error, and no warning from loading it (a notebook that
+    loads the set is not told on every load; the command line tells the note once)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        params = params_mod.load()
+    assert len(params.notes) == 1, params.notes
+    assert "actuator_passive.inertia_kgm2" in params.notes[0]
+    assert "multi_rottweil.toml" in params.notes[0] and "0.001 kg m^2" in params.notes[0]
+    fixed = params.replace(**{"bodies.actuator_passive.inertia_kgm2": [0.2, 0.2, 0.3]})
+    assert fixed.notes == []
 
 
 def test_replace_and_from_tree_validate(params):
@@ -113,9 +114,7 @@ def test_cli_params_show_bad_file(tmp_path, capsys):
     from twin import cli
 
     path = write(tmp_path, sub(r"^mass_kg = 28.5", "mass_kg = -28.5"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        code = cli.main(["params", "show", "--params", str(path)])
+    code = cli.main(["params", "show", "--params", str(path)])
     err = capsys.readouterr().err
     assert code == 2
     lines = err.strip().splitlines()

@@ -17,7 +17,6 @@ from twin.errors import InputError
 from twin.model.pmlsm import CurrentControlledDrive, IdealDrive, MotorConstants, make_drive
 from twin.params import default_params_path
 
-pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality")
 RAW = tomllib.loads(default_params_path().read_text())
 T1 = RAW["pmlsm"]
 

@@ -3,7 +3,6 @@ scene on a real viser server (nodes move, playback, force arrows, residual colou
 
 import socket
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -449,9 +448,7 @@ def test_playback_without_track_stays_live(scene):
 
 
 def test_set_params_redraws_with_the_new_bodies(scene, params):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding (tested on its own)
-        heavier = params.replace(**{"bodies.sledge.inertia_kgm2": [200.0, 170.0, 40.0]})
+    heavier = params.replace(**{"bodies.sledge.inertia_kgm2": [200.0, 170.0, 40.0]})
     before = tuple(scene.nodes["car/sledge"].dimensions)
     scene.set_params(heavier)
     assert tuple(scene.nodes["car/sledge"].dimensions) != before

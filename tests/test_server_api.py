@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -37,9 +36,7 @@ def served(tmp_path_factory):
 
 
 def table1():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return params_mod.load()
+    return params_mod.load()
 
 
 # ---- health, docs -----------------------------------------------------------------------

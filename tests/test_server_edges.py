@@ -11,7 +11,6 @@ import json
 import logging
 import threading
 import time
-import warnings
 from http import HTTPStatus
 from pathlib import Path
 
@@ -113,9 +112,7 @@ def test_an_unexpected_exception_is_a_logged_json_500(tmp_path, caplog):
     def fails():
         raise RuntimeError(secret)
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding (tested on its own)
-        params = params_mod.load()
+    params = params_mod.load()
     app = create_app(build_state(load_config(), TOKEN, tmp_path, params))
     app.add_api_route("/api/fails", fails)
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=free_port(),

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import threading
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -79,10 +78,8 @@ IMU = ("ax", "ay", "az", "gx", "gy", "gz")
 
 
 def test_the_hub_keeps_the_twins_inputs_row_for_row():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = params_mod.load()
-        cols = scenario_columns(load_scenario("demo"), 4.0)
+    params = params_mod.load()
+    cols = scenario_columns(load_scenario("demo"), 4.0)
     hub = LiveHub(buffer_s=60.0)
     twin = CarTwin(params, 1_000_000)
     feed(hub, twin, cols, 0)

@@ -23,7 +23,6 @@ import os
 import re
 import signal
 import time
-import warnings
 from pathlib import Path
 
 import pytest
@@ -71,9 +70,7 @@ def flowing(served, name: str, seconds: float = 1.5) -> bool:
 
 
 def current_damping() -> list[float]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return list(params_mod.load().values[D_KEY])
+    return list(params_mod.load().values[D_KEY])
 
 
 # ---- a failed car ---------------------------------------------------------------------------
@@ -212,9 +209,7 @@ def test_the_twin_restarts_on_a_restarted_emulator(tmp_path):
         em = twin("emulate", "--hub", hub, "--scenario", "standstill")
         em.wait_line("twin emulate:")
         session = open_session(load_bus_config().with_hub(hub), is_hub=False)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            live = LiveTwin(session, params=params_mod.load())
+        live = LiveTwin(session, params=params_mod.load())
         rt = wait_for(lambda: live.cars.get("multi/rottweil/car1"), 60, "the car")
         # 6 s of samples: more than the new emulator sends before this session has found
         # it again (zenoh retries the hub every 1 s, doubling up to 4 s), so the first

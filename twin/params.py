@@ -23,7 +23,6 @@ from __future__ import annotations
 import copy
 import difflib
 import fnmatch
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -187,22 +186,23 @@ def _check_value(where: str, key: str, spec: Spec, value: Any) -> Any:
 
 
 def _check_inertia(where: str, key: str, diag: list[float]) -> None:
-    """Principal moments must be positive; the triangle inequality is only warned about.
-
-    Table 1's passive actuator part breaks I_xx + I_yy >= I_zz by 0.001 kg m^2, a
-    rounding in the paper (model.md): more than 1 % gets an error.
-    """
+    """Principal moments must be positive and keep the triangle inequality, but for a
+    rounding: Table 1's passive actuator part breaks I_xx + I_yy >= I_zz by 0.001
+    kg m^2 (model.md). Up to 1 % is accepted and kept as a note on the set
+    (:attr:`Params.notes`); more is an error."""
     if any(v <= 0 for v in diag):
         raise InputError(f"{where}: key '{key}': inertia must be positive definite "
                          f"(principal moments > 0, got {diag})")
+    excess = _triangle_excess(diag)
+    if excess > 0.01 * max(diag):
+        raise InputError(f"{where}: key '{key}': principal moments {diag} break the "
+                         f"triangle inequality by {excess:.4g} kg m^2: not a rigid body")
+
+
+def _triangle_excess(diag: list[float]) -> float:
+    """How far principal moments break the triangle inequality (kg m^2; <= 0: not)."""
     a, b, c = diag
-    excess = max(a - b - c, b - a - c, c - a - b)
-    if excess > 0:
-        if excess > 0.01 * max(diag):
-            raise InputError(f"{where}: key '{key}': principal moments {diag} break the "
-                             f"triangle inequality by {excess:.4g} kg m^2: not a rigid body")
-        warnings.warn(f"{where}: key '{key}': principal moments {diag} break the triangle "
-                      f"inequality by {excess:.3g} kg m^2 (a rounding; accepted)", stacklevel=3)
+    return max(a - b - c, b - a - c, c - a - b)
 
 
 BOUNDS_SCHEMA_NAME = "multi-twin.params-bounds.v1"
@@ -340,6 +340,17 @@ class Params:
 
     def __getitem__(self, key: str) -> Any:
         return self.values[key]
+
+    @property
+    def notes(self) -> list[str]:
+        """What validation accepted but a reader of the set should know: principal
+        moments that break the triangle inequality by a rounding (:func:`_check_inertia`).
+        The command line tells them once (``twin: warning: ...``), ``twin params show``
+        lists them."""
+        return [f"{self.source}: key '{key}': principal moments {self.values[key]} break "
+                f"the triangle inequality by {excess:.3g} kg m^2 (a rounding; accepted)"
+                for key, spec in SCHEMA.items()
+                if spec.inertia and (excess := _triangle_excess(self.values[key])) > 0]
 
     def replace(self, **updates: Any) -> Params:
         """A copy with some flat keys changed (validated again)."""

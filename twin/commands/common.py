@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import textwrap
+import warnings
 
 from twin import params as params_mod
 
@@ -18,7 +19,16 @@ def add_json_option(p: argparse.ArgumentParser) -> None:
 
 
 def load_params(args: argparse.Namespace) -> params_mod.Params:
-    return params_mod.load(args.params)
+    """The set of ``--params`` (default: config/multi_rottweil.toml), its notes told."""
+    return told(params_mod.load(args.params))
+
+
+def told(params: params_mod.Params) -> params_mod.Params:
+    """``params``, its notes (:attr:`~twin.params.Params.notes`) told to the user of a
+    command: ``twin.cli`` prints each once, as ``twin: warning: NOTE``."""
+    for note in params.notes:
+        warnings.warn(note, UserWarning, stacklevel=2)
+    return params
 
 
 def table(rows: list[list[str]], header: list[str]) -> str:

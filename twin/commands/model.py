@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 
 import numpy as np
 
@@ -51,9 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _linear(args):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the parameter check's rounding note
-        model = CarModel(load_params(args), args.variant)
+    model = CarModel(load_params(args), args.variant)
     return model, linearize(model)
 
 

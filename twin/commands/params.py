@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 
-from twin.commands.common import add_json_option, add_params_option, help_text, load_params, table
+from twin import params as params_mod
+from twin.commands.common import add_json_option, add_params_option, help_text, table
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,10 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        params = load_params(args)
-    notes = [str(w.message) for w in caught]
+    params = params_mod.load(args.params)
+    notes = params.notes
     entries = params.describe()
     if args.json:
         from twin.cli import print_json

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -40,9 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     exp = load_experiment(args.experiment)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = load_params(args)
+    params = load_params(args)
     result = run_experiment(exp, params)
     written = {"twin_csv": str(write_csv(args.out or DEFAULT_OUT, result.columns))}
     if result.plant_columns is not None:

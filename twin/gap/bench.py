@@ -92,7 +92,6 @@ def report(args: argparse.Namespace) -> int:
 if __name__ == "__main__":
     import json
     import sys
-    import warnings
-    warnings.simplefilter("ignore")
+
     from twin.jsonsafe import json_safe
     print(json.dumps(json_safe(run(int(sys.argv[1]), float(sys.argv[2])))))

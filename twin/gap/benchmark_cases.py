@@ -18,7 +18,6 @@ Each case is an emulator recording with hidden effects of three kinds
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -134,9 +133,7 @@ def plant_params(change: dict | None) -> params_mod.Params:
     base = params_mod.load()
     if change is None:
         return base
-    with warnings.catch_warnings():  # the base set's warnings, given when it was loaded
-        warnings.simplefilter("ignore")
-        plant = base.shifted({change["name"]: change["change"]}, validate_set=True)
+    plant = base.shifted({change["name"]: change["change"]}, validate_set=True)
     plant.source = f"{base.source} with {change['name']} {change['change']:+.6g}"
     params_mod.check_admissible(plant)
     return plant

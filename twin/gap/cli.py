@@ -7,7 +7,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from twin.commands.common import help_text
+from twin.commands.common import help_text, told
 from twin.errors import InputError
 from twin.jsonsafe import json_safe
 
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(args.settings)
     data = read_gap_data(args.file, args.car)
     with Progress(f"twin gap {args.file}"):  # a status line while a long one runs
-        result = json_safe(diagnose(data, params_mod.load(args.params), settings).to_dict())
+        result = json_safe(diagnose(data, told(params_mod.load(args.params)), settings).to_dict())
     if args.out:
         import json
         Path(args.out).write_text(json.dumps(result, indent=1))

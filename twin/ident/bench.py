@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-import warnings
 
 import numpy as np
 
@@ -45,18 +44,14 @@ def run(repeats: int = 5) -> dict:
     from twin.ident.records import from_columns
 
     cfg = load_config()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = params_mod.load()
+    params = params_mod.load()
     t0 = time.perf_counter()
     data = from_columns(_record(cfg, params), "<synthetic>")
     sim_s = time.perf_counter() - t0
     c = np.array(params["bearing.c_Nm_per_rad"]) * [1.2, 0.8, 1.15]
     d = np.array(params["bearing.d_Nms_per_rad"]) * [0.8, 1.25, 1.1]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        start = params.replace(**{"bearing.c_Nm_per_rad": c.tolist(),
-                                  "bearing.d_Nms_per_rad": d.tolist()})
+    start = params.replace(**{"bearing.c_Nm_per_rad": c.tolist(),
+                              "bearing.d_Nms_per_rad": d.tolist()})
     t0 = time.perf_counter()
     model = ResponseModel(start)
     linearize_s = time.perf_counter() - t0

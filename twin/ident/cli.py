@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 
-from twin.commands.common import help_text
+from twin.commands.common import help_text, told
 from twin.errors import InputError
 
 
@@ -86,9 +85,7 @@ def _responses(args):
 
 def _params(path):
     from twin import params as params_mod
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
-        return params_mod.load(path)
+    return told(params_mod.load(path))
 
 
 def _warn(notes) -> None:
@@ -169,9 +166,7 @@ def run_synth(args: argparse.Namespace) -> int:
     from twin.model.linear import linearize
 
     cfg = load_config(args.config)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = params_mod.load(args.params)
+    params = told(params_mod.load(args.params))
     noise = cfg["noise"]
     imu = noise["imu_rms_mps2"] if args.noise is None else args.noise
     fn = noise["force_rms_N"] if args.force_noise is None else args.force_noise

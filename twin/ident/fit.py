@@ -42,7 +42,6 @@ log parameters, so they stay positive.
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -156,9 +155,7 @@ def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
     for _ in range(cfg["relinearize"]):
         upd = {C_KEY: res.c.tolist(), D_KEY: res.d.tolist(), **res.extra}
         upd = {k: v for k, v in upd.items() if k in params_mod.SCHEMA}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the set's own notes, reported when it was loaded
-            at = params.replace(**upd)
+        at = params.replace(**upd)
         new = ResponseModel(at, sledge_free=model.sledge_free)
         moved = max(float(np.max(np.abs(getattr(new, nm) - getattr(model, nm)))
                           / np.max(np.abs(getattr(model, nm))))
@@ -454,10 +451,8 @@ def _match(modes: list[Mode], ref_shapes: list[np.ndarray]) -> list[Mode | None]
 
 def _verify_gravity(params, c, d, model: ResponseModel) -> list[str]:
     """Linearize once more at the result; warn if the gravity terms moved noticeably."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        other = ResponseModel(params.replace(**{C_KEY: c.tolist(), D_KEY: d.tolist()}),
-                              sledge_free=model.sledge_free)
+    other = ResponseModel(params.replace(**{C_KEY: c.tolist(), D_KEY: d.tolist()}),
+                          sledge_free=model.sledge_free)
     change = float(np.max(np.abs(other.K_g - model.K_g)) / np.min(c))
     if change > 1e-4:
         return [f"the gravity stiffness moved by {change:.2g} of c at the result: "

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import warnings
 
 from twin.ident.plan import slowest_time_constant_s
 
@@ -27,9 +26,7 @@ def target_settle_s(params=None, plan_cfg: dict | None = None) -> float:
     from twin.model.linear import linearize
 
     if params is None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported elsewhere
-            params = params_mod.load()
+        params = params_mod.load()
     plan_cfg = load_config()["plan"] if plan_cfg is None else plan_cfg
     tau = slowest_time_constant_s(linearize(CarModel(params, "twin")).modes())
     return plan_cfg["settle_time_constants"] * tau

@@ -44,7 +44,6 @@ import os
 import statistics
 import sys
 import time
-import warnings
 
 import numpy as np
 
@@ -94,9 +93,7 @@ from twin import params as params_mod
 from twin.bus.session import load_bus_config, open_session
 from twin.live.runner import LiveTwin
 hub, car, seconds, warm = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore")
-    params = params_mod.load()
+params = params_mod.load()
 s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 twin = LiveTwin(s, car, params)  # what twin live runs
 time.sleep(seconds)
@@ -253,9 +250,7 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     from twin.tower.emulator import Emulator, block_streams, stream_kind
     from twin.tower.scenario import load_scenario
     if params is None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            params = params_mod.load()
+        params = params_mod.load()
     em = Emulator(load_scenario(), params=params)
     n_blocks = int(round(sim_seconds * em.plant.fs_hz / em.batch))
     blocks = [em.step_block() for _ in range(n_blocks)]

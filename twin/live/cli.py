@@ -6,11 +6,10 @@ import argparse
 import logging
 import sys
 import time
-import warnings
 
 from twin.bus.cli_common import add_bus_options, bus_config, print_summary, stop_event
 from twin.bus.session import open_session
-from twin.commands.common import help_text
+from twin.commands.common import help_text, told
 from twin.errors import InputError
 
 
@@ -58,9 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from twin.live.runner import LiveTwin
     from twin.progress import nothing_received, watch_bus
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = params_mod.load(args.params)
+    params = told(params_mod.load(args.params))
     cfg = bus_config(args)
     if args.worker_id is not None and not args.worker:
         raise InputError("--worker-id: only with --worker")

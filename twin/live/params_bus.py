@@ -23,7 +23,6 @@ import json
 import logging
 import threading
 import time
-import warnings
 
 from twin import params as params_mod
 from twin.bus.keys import PARAMS_KEY
@@ -65,9 +64,7 @@ def decode(payload: bytes) -> tuple[params_mod.Params, int, int]:
         raise InputError(f"{PARAMS_KEY}: 'version' and 'announced_ns' must be integers")
     if not isinstance(doc.get("tree"), dict):
         raise InputError(f"{PARAMS_KEY}: 'tree' must be the parameter tree")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
-        params = params_mod.from_tree(doc["tree"], f"{PARAMS_KEY} version {version}")
+    params = params_mod.from_tree(doc["tree"], f"{PARAMS_KEY} version {version}")
     if doc.get("digest") != digest(params):
         raise InputError(f"{PARAMS_KEY}: version {version}: the digest does not match "
                          "the values")

@@ -583,12 +583,9 @@ def case_server(settings: dict) -> CaseResult:
 
 
 def _damping() -> list[float]:
-    import warnings
 
     from twin import params as params_mod
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding (`twin params` says it)
-        return list(params_mod.load().values[D_KEY])
+    return list(params_mod.load().values[D_KEY])
 
 
 def _emulators_of_dead(srv: Server) -> list[int]:

@@ -165,7 +165,6 @@ import tempfile
 import threading
 import time
 import traceback
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -511,9 +510,7 @@ class IdentRunManager:
                             and other.status in ACTIVE):
                         raise RunConflict(f"car {req.car}: run {other.id} is {other.status}; "
                                           "abort it or wait until it ends")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                params = self.params_provider()
+            params = self.params_provider()
             run = Run(f"r{next(self._ids)}", req)
             n = len(req.frequencies_hz) * len(req.actuators) if req.source == "live" else 3
             run.progress = {"step": 0, "of": n, "f_hz": None}
@@ -656,9 +653,7 @@ class IdentRunManager:
         if run.request.source == "recording":
             run.progress = {"step": 3, "of": 3, "f_hz": None, "stage": "fitting"}
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                result = fit(responses, params, self.ident_cfg["fit"])
+            result = fit(responses, params, self.ident_cfg["fit"])
         except Exception as exc:
             # keep what was measured: a fit can be tried again on it (twin ident fit)
             run.result = json_safe({"responses": [r.to_dict() for r in responses],

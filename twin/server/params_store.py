@@ -16,7 +16,6 @@ import json
 import logging
 import re
 import threading
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,9 +47,7 @@ class Version:
 
 
 def _quiet_validate(tree: dict, where: str) -> params_mod.Params:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
-        return params_mod.from_tree(tree, where)
+    return params_mod.from_tree(tree, where)
 
 
 class ParamsStore:
@@ -126,9 +123,7 @@ class ParamsStore:
         if unknown:
             raise InputError(f"values: unknown parameter key(s) {', '.join(unknown)} "
                              f"(GET /api/params lists them)")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            new = base.replace(**values)
+        new = base.replace(**values)
         params_mod.check_admissible(new, "values")  # bounds, equilibrium, modes: 422
         changed = [k for k in values if base.values[k] != new.values[k]]
         with self.lock:

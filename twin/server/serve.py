@@ -26,11 +26,10 @@ import subprocess
 import sys
 import threading
 import time
-import warnings
 from pathlib import Path
 
 from twin.bus.session import load_bus_config, open_session
-from twin.commands.common import help_text
+from twin.commands.common import help_text, told
 from twin.errors import InputError
 from twin.server.shutdown import Shutdown, uvicorn_server
 
@@ -157,9 +156,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
     cfg = settings(args)
     token, fresh = resolve_token(cfg["http"]["token"], os.environ.get("TWIN_TOKEN"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding, reported by `twin params`
-        initial = params_mod.load(args.params)
+    initial = told(params_mod.load(args.params))
     # without --params the set in force before a restart stays in force
     state = build_state(cfg, token, Path(cfg["storage"]["data_dir"]), initial,
                         keep_active=args.params is None)

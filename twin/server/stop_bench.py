@@ -290,13 +290,10 @@ def report(args: argparse.Namespace) -> int:
 
 
 def scenario_csv(path: Path, seconds: float) -> Path:
-    import warnings
 
     from twin.tower.offline import write_scenario_csv
     from twin.tower.scenario import load_scenario
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # Table 1's I_eu rounding (`twin params` says it)
-        return write_scenario_csv(load_scenario("standstill"), seconds, path)
+    return write_scenario_csv(load_scenario("standstill"), seconds, path)
 
 
 def _s(v: float | None) -> str:

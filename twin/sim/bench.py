@@ -13,7 +13,6 @@ import argparse
 import os
 import platform
 import time
-import warnings
 
 import numpy as np
 
@@ -61,9 +60,7 @@ def _median_rate(fn, sim_s: float, repeats: int) -> float:
 
 def run(seconds: float = 20.0, repeats: int = 5, fs_hz: float = 1000.0,
         reference_s: float = 2.0) -> dict:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = CarModel(variant="twin")
+    model = CarModel(variant="twin")
     t, U = bench_inputs(model, seconds, fs_hz)
     dt = 1.0 / fs_hz
     x0 = model.equilibrium(U[0])

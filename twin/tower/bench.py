@@ -10,7 +10,6 @@ wall second (the ratio to real time), the median of several runs; building the p
 from __future__ import annotations
 
 import argparse
-import warnings
 
 import numpy as np
 
@@ -23,9 +22,7 @@ def run(seconds: float = 10.0, repeats: int = 5, scenario_name: str = "demo") ->
     from twin import params as params_mod
     from twin.tower.emulator import Emulator
     from twin.tower.scenario import load_scenario
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        params = params_mod.load()
+    params = params_mod.load()
     out = {"scenario": scenario_name, "seconds": seconds, "repeats": repeats,
            "machine": machine(), "realtime_factor": {}}
     for plant in PLANTS:

@@ -6,12 +6,11 @@ import argparse
 import logging
 import sys
 import threading
-import warnings
 
 from twin.bus.cli_common import add_bus_options, bus_config, print_summary, stop_event
 from twin.bus.keys import CarKeys
 from twin.bus.session import open_session
-from twin.commands.common import help_text
+from twin.commands.common import help_text, told
 from twin.errors import InputError
 
 
@@ -72,9 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _quiet_params(path):
     from twin import params as params_mod
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return params_mod.load(path)
+    return told(params_mod.load(path))
 
 
 def run_emulate(args: argparse.Namespace) -> int:
