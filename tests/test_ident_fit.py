@@ -93,6 +93,8 @@ def test_tied_fit_keeps_one_law(record, params, cfg, start_model):
              for a in ("alpha", "beta", "gamma")]
     assert np.ptp(ratio) < 1e-9 * ratio[0]
     assert res.extra["kappa"] == pytest.approx(ratio[0])
+    lo, hi = res.to_dict()["extra_ci95"]["kappa"]  # the tied law's interval is reported
+    assert 0 < lo < res.extra["kappa"] < hi
 
 
 def test_cli_fit_json_and_bad_file(tmp_path, record, truth):

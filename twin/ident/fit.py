@@ -96,6 +96,7 @@ class FitResult:
     warnings: list[str]
     tied: str | None
     extra: dict[str, float] = field(default_factory=dict)
+    extra_ci95: dict[str, list[float]] = field(default_factory=dict)
     wall_s: float = 0.0
     model: ResponseModel | None = None
     c: np.ndarray | None = None
@@ -111,7 +112,8 @@ class FitResult:
                 "covariance_scaled": self.covariance_scaled,
                 "correlation": {"names": self.names, "matrix": self.correlation.tolist()},
                 "peaks": self.peaks, "residuals": self.residuals, "extra": self.extra,
-                "linearity": self.linearity, "experiments": self.experiments}
+                "extra_ci95": self.extra_ci95, "linearity": self.linearity,
+                "experiments": self.experiments}
 
 
 def fit(responses: list[Response], params: params_mod.Params, cfg: dict,
@@ -390,8 +392,7 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         s3 = np.sqrt(max(cov[3, 3], 0))
         extra_ci[names[3]] = [float(tv * np.exp(-z * s3)), float(tv * np.exp(z * s3))]
     res = FitResult(values, ci, names, corr, modes, chi2, dof, scaled, peaks_out, residuals,
-                    notes, tied, extra_vals, 0.0, fmodel, c, d)
-    res.extra_ci = extra_ci
+                    notes, tied, extra_vals, extra_ci, 0.0, fmodel, c, d)
     res.wall_s = time.perf_counter() - t_start
     return res
 

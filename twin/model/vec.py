@@ -106,13 +106,3 @@ def inertia_apply(R, d, w):
     """R diag(d) R^T w: a body's principal inertia d (body axes) applied to w (outer axes)."""
     b = matTvec(R, w)
     return matvec(R, (d[0] * b[0], d[1] * b[1], d[2] * b[2]))
-
-
-@njit(**JIT)
-def solve3(c0, c1, c2, b):
-    """Solve [c0 c1 c2] x = b (columns given) by Cramer's rule."""
-    det = dot(c0, cross(c1, c2))
-    x0 = dot(b, cross(c1, c2)) / det
-    x1 = dot(c0, cross(b, c2)) / det
-    x2 = dot(c0, cross(c1, b)) / det
-    return (x0, x1, x2)
