@@ -28,8 +28,8 @@ from test_path_helpers import Proc, cleanup, hub_endpoint, series, twin
 
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
-from twin.live.sledge_motion import LOOKAHEAD
 from twin.record import mcap_io
+from twin.sim.sledge_motion import LOOKAHEAD
 
 CAR2 = "multi/rottweil/car2"
 

@@ -36,7 +36,7 @@ from test_path_helpers import (
 )
 
 from twin.bus.wire import KIND_BY_NAME
-from twin.live.sledge_motion import LOOKAHEAD
+from twin.sim.sledge_motion import LOOKAHEAD
 
 AXES = KIND_BY_NAME["residual"].channels
 SECONDS, SKIP_S = 30, 5.0

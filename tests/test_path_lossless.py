@@ -26,7 +26,7 @@ from test_path_helpers import (
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys
-from twin.live.sledge_motion import LOOKAHEAD
+from twin.sim.sledge_motion import LOOKAHEAD
 from twin.tower.scenario import load_scenario
 
 

@@ -19,7 +19,7 @@ __version__ = "0.1.0"
 # all of them cannot go stale.
 _COMPILED_SOURCES = ("model/layout.py", "model/multibody.py", "model/pmlsm.py",
                      "model/vec.py", "sim/rk4.py", "sim/exponential.py",
-                     "live/sledge_motion.py", "gap/linear_twin.py")
+                     "sim/sledge_motion.py", "gap/linear_twin.py")
 
 
 def _numba_cache_dir() -> str:

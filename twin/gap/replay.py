@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.gap.data import GapData
-from twin.live.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.params import Params
 from twin.sim.exponential import ExponentialStepper
+from twin.sim.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
 
 
 @dataclass

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from twin.gap.problem import Problem
 from twin.gap.replay import TwinReplay
-from twin.live.sledge_motion import LOOKAHEAD
+from twin.sim.sledge_motion import LOOKAHEAD
 
 
 def fit_span(prob: Problem) -> tuple[int, int] | None:

@@ -11,11 +11,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.live.align import COLUMNS, Aligner
-from twin.live.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.params import Params
 from twin.sim.exponential import ExponentialStepper
+from twin.sim.sledge_motion import LOOKAHEAD, SledgeMotionEstimator
 
 N_INPUTS = 11  # columns of TwinOutput.inputs
 # the measured force (N) is the first column of each actuator's state

@@ -436,7 +436,7 @@ def verdict(proc: dict, settings: dict) -> str:
 
 
 def car_figures(streams: list[StreamCount], end: dict, samples: list[dict]) -> dict:
-    from twin.live.sledge_motion import LOOKAHEAD
+    from twin.sim.sledge_motion import LOOKAHEAD
     made = end["emulator"].get("samples")
     out = {}
     for st in streams:

@@ -11,8 +11,8 @@ import pytest
 from scipy import signal
 
 from twin import params as params_mod
-from twin.live.sledge_motion import DIFF_TAPS, LOOKAHEAD, SledgeMotionEstimator
 from twin.model.layout import rpy_matrix
+from twin.sim.sledge_motion import DIFF_TAPS, LOOKAHEAD, SledgeMotionEstimator
 
 FS = 1000.0
 
