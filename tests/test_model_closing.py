@@ -105,7 +105,7 @@ def random_state(model, rng):
 
 
 def test_rail_point_is_table1_reading():
-    """S_e1 at rest is O + [0.171, -0.499, -1.430] m (model.md); S_e2 its mirror in y."""
+    """S_e1 at rest is O + [0.171, -0.499, -1.430] m (docs/model.md); S_e2 its mirror in y."""
     np.testing.assert_allclose(CHAIN.rail(0), [0.171, -0.499, -1.430], atol=1e-12)
     np.testing.assert_allclose(CHAIN.rail(1), [0.171, 0.499, -1.430], atol=1e-12)
 

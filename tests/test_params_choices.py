@@ -75,7 +75,7 @@ def test_actuator_one_at_negative_y(params, twin_linear):
 
 
 def test_rail_point_at_rest(params, twin_model):
-    """S_e1 at rest is [0.171, -0.499, -1.430] m (model.md), and at rest (q = 0, sledge
+    """S_e1 at rest is [0.171, -0.499, -1.430] m (docs/model.md), and at rest (q = 0, sledge
     at its nominal pose) the model's actuators are undeflected: l = beta = gamma = 0."""
     np.testing.assert_allclose(params.points["Se1_O"], [0.171, -0.499, -1.430], atol=1e-12)
     _, y = twin_model.evaluate(twin_model.state())

@@ -107,7 +107,7 @@ def test_rest_pose_puts_every_point_where_params_says(geometry, params):
                       ("Be2", "Be2_O"), ("Se1", "Se1_O"), ("Se2", "Se2_O")]:
         np.testing.assert_allclose(drawing.points[name], pts[key], atol=1e-12, err_msg=name)
     np.testing.assert_allclose(drawing.sledge.position_m, pts["Cs_O"], atol=1e-15)
-    # model.md: S_e1 = O + [0.171, -0.499, -1.430] at rest, P0 = B_s + [0.915, 0, -0.900]
+    # docs/model.md: S_e1 = O + [0.171, -0.499, -1.430] at rest, P0 = B_s + [0.915, 0, -0.900]
     np.testing.assert_allclose(drawing.points["Se1"], [0.171, -0.499, -1.430], atol=1e-12)
     np.testing.assert_allclose(drawing.points["P0"] - pts["Bs_O"], [0.915, 0, -0.900],
                                atol=1e-12)

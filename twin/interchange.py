@@ -1,4 +1,4 @@
-"""The CSV interchange format for recordings made elsewhere (architecture.md).
+"""The CSV interchange format for recordings made elsewhere (docs/architecture.md).
 
 One header row, comma separated, time in seconds in column ``t``, then any of:
 

@@ -15,7 +15,7 @@ model says of the set (:mod:`twin.params_admissible`). :meth:`Params.replace` an
 and the identification's trial sets go through them.
 
 The loaded :class:`Params` holds the raw values and the derived points of the mechanism
-(model.md, "Points"), so no part of the code retypes a number from Table 1.
+(docs/model.md, "Points"), so no part of the code retypes a number from Table 1.
 """
 
 from __future__ import annotations
@@ -188,7 +188,7 @@ def _check_value(where: str, key: str, spec: Spec, value: Any) -> Any:
 def _check_inertia(where: str, key: str, diag: list[float]) -> None:
     """Principal moments must be positive and keep the triangle inequality, but for a
     rounding: Table 1's passive actuator part breaks I_xx + I_yy >= I_zz by 0.001
-    kg m^2 (model.md). Up to 1 % is accepted and kept as a note on the set
+    kg m^2 (docs/model.md). Up to 1 % is accepted and kept as a note on the set
     (:attr:`Params.notes`); more is an error."""
     if any(v <= 0 for v in diag):
         raise InputError(f"{where}: key '{key}': inertia must be positive definite "
@@ -417,7 +417,7 @@ def parse_entry(name: str) -> tuple[str, int | None]:
 
 
 def derive_points(v: dict[str, Any]) -> dict[str, np.ndarray]:
-    """The mechanism's points in O at rest (model.md "Points"), and body-frame offsets.
+    """The mechanism's points in O at rest (docs/model.md "Points"), and body-frame offsets.
 
     Keys ending in ``_O`` are positions in O; the others are vectors in the axes of the
     body named, with all bodies undeflected (so the axes coincide with O's).

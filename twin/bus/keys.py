@@ -1,4 +1,4 @@
-"""Key expressions of the data path (architecture.md).
+"""Key expressions of the data path (docs/architecture.md).
 
 The tower side publishes under ``multi/<tower>/<car>/...``; the twin publishes what it
 predicts under ``twin/<tower>/<car>/...``. One twin process follows every car matched by

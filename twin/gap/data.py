@@ -3,7 +3,7 @@ predicts, aligned on one regular sample clock.
 
 Sources are the project's MCAP recordings (the tower streams of one car, aligned as
 :func:`twin.record.csv_io.aligned_columns` does) and the CSV interchange format of
-architecture.md. Plain numpy; the MCAP reading is :mod:`twin.record`.
+docs/architecture.md. Plain numpy; the MCAP reading is :mod:`twin.record`.
 """
 
 from __future__ import annotations

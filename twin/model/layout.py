@@ -88,7 +88,7 @@ _BODY_KEYS = ("sledge", "frame_cabin", "actuator_passive", "actuator_active")
 
 
 def rpy_matrix(rpy) -> np.ndarray:
-    """Cardan x-y-z rotation R = Rx(a) Ry(b) Rz(c) (model.md "Frames")."""
+    """Cardan x-y-z rotation R = Rx(a) Ry(b) Rz(c) (docs/model.md "Frames")."""
     a, b, c = rpy
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
     rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])

@@ -3,13 +3,13 @@
 Plain numpy (no viser), so tests and notebooks can use it; :mod:`twin.server.scene`
 puts the result on a viser server.
 
-The drawing is in frame O (model.md "Frames": x to the door, z up, translating with the
+The drawing is in frame O (docs/model.md "Frames": x to the door, z up, translating with the
 car's nominal travel position s): the car stays at the origin and the shaft's features
 (rail brackets, landing marks) are drawn at their height minus s, so the car moves up
 the shaft while the camera stays on it.
 
 Deflections are exaggerated: every coordinate of the open chain is zero at rest
-(undeflected, model.md "Points"), and the drawn pose multiplies the sledge's six and the
+(undeflected, docs/model.md "Points"), and the drawn pose multiplies the sledge's six and the
 frame's three coordinates by the deflection scale. The frame's may instead be scaled
 about its static equilibrium under gravity (``deflection_about = "equilibrium"``): at
 scale 200 the gravity sag alone (beta_b = 0.8 mrad) draws the cabin 9 degrees nose
@@ -471,7 +471,7 @@ class SceneGeometry:
         """The car at a pose, deflections times ``deflection_scale`` about the reference
         ``about`` ("rest" or "equilibrium", see the module).
 
-        The chain is the model's (model.md "Points", eq. 1): C_s = C_s^0 + r_s,
+        The chain is the model's (docs/model.md "Points", eq. 1): C_s = C_s^0 + r_s,
         R_s = Rx Ry Rz(alpha_s, beta_s, gamma_s); B_s = C_s + R_s (C_s -> B_s);
         R_b = R_s Rx Ry Rz(alpha_b, beta_b, gamma_b); B_ei = B_s + R_b (B_s -> B_ei);
         R_eui = R_b Ry(beta_i) Rz(gamma_i); a point p of el_i at stroke 0 is at
@@ -562,7 +562,7 @@ class SceneGeometry:
     # ---- forces and residual -----------------------------------------------------------
     def force_arrows(self, car: CarDrawing, forces_N) -> list[Arrow]:
         """One arrow per actuator along its x axis, on the frame: f > 0 pushes the frame to
-        +x (model.md "Forces"; the parameter set's force_sign applies), length
+        +x (docs/model.md "Forces"; the parameter set's force_sign applies), length
         proportional to |f| (``force_arrow_m_per_N``), drawn below the active part."""
         forces_N = _vector(forces_N, 2, "forces_N")
         sign = self.params["actuator.force_sign"]

@@ -2,7 +2,7 @@
 
 An experiment file (``config/experiments/*.toml``) names the excitation and the run;
 :func:`run_experiment` simulates it and returns columns in the CSV interchange format
-of architecture.md, so the result can be replayed, compared or rated like a recording.
+of docs/architecture.md, so the result can be replayed, compared or rated like a recording.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ def stepped_sine(frequencies_hz, amplitude_N: float, step_duration_s: float, ram
 
 def interchange_columns(t: np.ndarray, U: np.ndarray, Y: np.ndarray,
                         prefix_cabin: str = "cabin", prefix_sledge: str = "sledge") -> dict:
-    """Model inputs and outputs as CSV interchange columns (architecture.md)."""
+    """Model inputs and outputs as CSV interchange columns (docs/architecture.md)."""
     cols = {"t": t, "f1": U[:, L.U_F], "f2": U[:, L.U_F + 1], "a": U[:, L.U_TRAVEL_ACC]}
     for k, c in enumerate(("ax", "ay", "az", "gx", "gy", "gz")):
         cols[f"{prefix_cabin}_{c}"] = Y[:, L.Y_CABIN_F + k]

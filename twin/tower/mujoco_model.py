@@ -1,6 +1,6 @@
 """The MULTI car as a MuJoCo model (MJCF), built from the parameter file alone.
 
-This is the mechanism of the paper's section 3.1 (``../shared/design/model.md``) written
+This is the mechanism of the paper's section 3.1 (``docs/model.md``) written
 in MuJoCo's own terms, sharing no equations with :mod:`twin.model.multibody`:
 
 * frame O is MuJoCo's world; its travel acceleration enters as gravity
