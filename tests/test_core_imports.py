@@ -3,9 +3,10 @@ without the bus, the server or the 3D view.
 
 Two checks: every library module of the core imported in a fresh interpreter leaves
 zenoh, fastapi, uvicorn, viser and the runtime packages unloaded; and no import
-statement in those modules, also inside a function, names them. A module's command line
-(``cli.py``) and its benchmarks (``bench*.py``) stand around the core: they may drive a
-plant of ``twin.tower`` and print, but they too must not need the bus or the server.
+statement in those modules, also inside a function, names them. A package's command
+line (``cli.py``, ``accuracy_cli.py``) and its speed bench (``bench.py``) stand around
+the core and are left out of the first check: they may drive a plant of ``twin.tower``
+and print, but the second holds them too.
 """
 
 import ast
@@ -26,7 +27,7 @@ def _modules(package: str) -> list[Path]:
 
 
 def _library(path: Path) -> bool:
-    return path.name != "cli.py" and not path.name.startswith(("bench", "benchmark_cli"))
+    return not path.name.endswith("cli.py") and path.name != "bench.py"
 
 
 def _imported_names(path: Path) -> list[tuple[int, str]]:

@@ -13,8 +13,8 @@ import pytest
 
 from twin import params as params_mod
 from twin.errors import InputError
-from twin.gap.benchmark import parameter_change_error, place_check
-from twin.gap.benchmark_cases import (
+from twin.gap.accuracy import parameter_change_error, place_check
+from twin.gap.accuracy_cases import (
     draw_bearing_error,
     draw_inertial_error,
     load_benchmark_config,
@@ -158,7 +158,7 @@ def test_bearing_draw_and_its_score():
 
 
 def test_a_failed_diagnosis_is_a_wrong_row_not_the_end_of_the_run(tmp_path):
-    from twin.gap.benchmark import _diagnose, score
+    from twin.gap.accuracy import _diagnose, score
     bad = tmp_path / "case_000.mcap"
     bad.write_bytes(b"not an mcap file")
     result = _diagnose(str(bad))
@@ -208,7 +208,7 @@ def test_out_of_library_effect_changes_the_cabin_at_its_frequency(name):
     low = (_cabin_amplitude(eff, f_hz / 10, actuator)
            / _cabin_amplitude({}, f_hz / 10, actuator))
     assert at_mode.min() > 3.0, at_mode  # the mount's mode, driven by its actuator
-    from twin.gap.benchmark_cases import mount_mode_hz
+    from twin.gap.accuracy_cases import mount_mode_hz
     mode = mount_mode_hz(mujoco_scenario(eff), params_mod.load())
     assert abs(mode / f_hz - 1) < 0.05, mode  # near the drawn f_hz, shifted by the coupling
     assert np.abs(low - 1).max() < 0.05, low  # a tenth of it: quasi-static, as before

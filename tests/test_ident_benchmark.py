@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from twin.ident.benchmark import Case, draw_cases, load_benchmark_config, score
+from twin.ident.accuracy import Case, draw_cases, load_benchmark_config, score
 from twin.ident.fit import PARAM_NAMES
 
 pytest.importorskip("mujoco")
@@ -66,7 +66,7 @@ def test_cases_are_drawn_within_the_range():
 
 
 def test_benchmark_ci_size(tmp_path):
-    from twin.ident.benchmark import run_benchmark
+    from twin.ident.accuracy import run_benchmark
     summary = run_benchmark("ci", tmp_path, jobs=2, log=print)
     labels_mtime = (tmp_path / "labels" / "labels.json").stat().st_mtime
     fits = list((tmp_path / "fits").glob("*.json"))

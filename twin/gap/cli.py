@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_benchmark(args: argparse.Namespace) -> int:
     from twin.cli import print_json
-    from twin.gap.benchmark import run_benchmark as bench
+    from twin.gap.accuracy import run_benchmark as bench
     from twin.progress import Progress
 
     if args.jobs is not None and args.jobs < 1:

@@ -55,8 +55,8 @@ def register(subparsers) -> None:
     sy.add_argument("--config", help="ident TOML (default config/ident.toml)")
     sy.add_argument("--json", action="store_true", help="print one JSON object")
     sy.set_defaults(func=run_synth)
-    from twin.ident import benchmark_cli
-    benchmark_cli.register(sub)
+    from twin.ident import accuracy_cli
+    accuracy_cli.register(sub)
 
 
 def _common(p) -> None:

@@ -33,7 +33,7 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from twin.errors import InputError
-    from twin.ident.benchmark import run_benchmark
+    from twin.ident.accuracy import run_benchmark
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {args.jobs}")

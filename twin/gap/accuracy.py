@@ -3,7 +3,7 @@
 Emulator recordings of one scenario on the chosen plant (``--plant mujoco``, the
 default: :mod:`twin.tower.mujoco_plant`, which shares no code with the twin's
 equations; or ``native``), each with hidden effects drawn by
-:mod:`twin.gap.benchmark_cases`, are written as MCAP files; their labels go to a file
+:mod:`twin.gap.accuracy_cases`, are written as MCAP files; their labels go to a file
 apart. The diagnosis then runs on the recordings alone, in worker processes that get
 nothing but the path; only after every diagnosis is written are the labels read and
 compared: confusion matrix, top-1 accuracy, ``none`` claimed where an effect is
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from twin import params as params_mod
-from twin.gap.benchmark_cases import (
+from twin.gap.accuracy_cases import (
     BEARING_KEYS,
     UNEXPLAINED,
     Case,
