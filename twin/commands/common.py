@@ -19,13 +19,10 @@ def add_json_option(p: argparse.ArgumentParser) -> None:
 
 
 def load_params(args: argparse.Namespace) -> params_mod.Params:
-    """The set of ``--params`` (default: config/multi_rottweil.toml), its notes told."""
-    return told(params_mod.load(args.params))
-
-
-def told(params: params_mod.Params) -> params_mod.Params:
-    """``params``, its notes (:attr:`~twin.params.Params.notes`) told to the user of a
-    command: ``twin.cli`` prints each once, as ``twin: warning: NOTE``."""
+    """The set of ``--params`` (default: config/multi_rottweil.toml), its notes
+    (:attr:`~twin.params.Params.notes`) told to the user of the command: ``twin.cli``
+    prints each once, as ``twin: warning: NOTE``."""
+    params = params_mod.load(getattr(args, "params", None))
     for note in params.notes:
         warnings.warn(note, UserWarning, stacklevel=2)
     return params

@@ -7,7 +7,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from twin.commands.common import help_text, told
+from twin.commands.common import help_text, load_params
 from twin.errors import InputError
 from twin.jsonsafe import json_safe
 
@@ -56,14 +56,13 @@ def run(args: argparse.Namespace) -> int:
     from twin.cli import print_json
     if args.file == BENCHMARK and not Path(BENCHMARK).exists():
         return run_benchmark(args)
-    from twin import params as params_mod
     from twin.gap import diagnose, read_gap_data
     from twin.gap.settings import load_settings
     from twin.progress import Progress
     settings = load_settings(args.settings)
     data = read_gap_data(args.file, args.car)
     with Progress(f"twin gap {args.file}"):  # a status line while a long one runs
-        result = json_safe(diagnose(data, told(params_mod.load(args.params)), settings).to_dict())
+        result = json_safe(diagnose(data, load_params(args), settings).to_dict())
     if args.out:
         import json
         Path(args.out).write_text(json.dumps(result, indent=1))

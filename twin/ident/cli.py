@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from twin.commands.common import help_text, told
+from twin.commands.common import help_text, load_params
 from twin.errors import InputError
 
 
@@ -79,13 +79,9 @@ def _responses(args):
         if args.settle_s < 0:
             raise InputError(f"--settle-s must be >= 0, got {args.settle_s}")
         cfg["detect"]["settle_s"] = args.settle_s
-    responses, notes = estimate_file(args.file, cfg, _params(getattr(args, "params", None)))
+    responses, notes = estimate_file(args.file, cfg, load_params(args))
     return cfg, responses, notes
 
-
-def _params(path):
-    from twin import params as params_mod
-    return told(params_mod.load(path))
 
 
 def _warn(notes) -> None:
@@ -128,7 +124,7 @@ def run_fit(args: argparse.Namespace) -> int:
     from twin.ident.pipeline import fit_and_judge
 
     cfg, responses, _ = _responses(args)  # the estimate's notes come with the fit's
-    params = _params(args.params)
+    params = load_params(args)
     result, verdict = fit_and_judge(responses, params, cfg,
                                     tied=cfg["fit"]["tied_form"] if args.tied else None)
     if args.plot:
@@ -157,7 +153,6 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 def run_synth(args: argparse.Namespace) -> int:
-    from twin import params as params_mod
     from twin.ident import synth
     from twin.ident.config import load_config
     from twin.ident.plan import plan_for_model
@@ -166,7 +161,7 @@ def run_synth(args: argparse.Namespace) -> int:
     from twin.model.linear import linearize
 
     cfg = load_config(args.config)
-    params = told(params_mod.load(args.params))
+    params = load_params(args)
     noise = cfg["noise"]
     imu = noise["imu_rms_mps2"] if args.noise is None else args.noise
     fn = noise["force_rms_N"] if args.force_noise is None else args.force_noise

@@ -9,7 +9,7 @@ import time
 
 from twin.bus.cli_common import add_bus_options, bus_config, print_summary, stop_event
 from twin.bus.session import open_session
-from twin.commands.common import help_text, told
+from twin.commands.common import help_text, load_params
 from twin.errors import InputError
 
 
@@ -53,11 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from twin import params as params_mod
     from twin.live.runner import LiveTwin
     from twin.progress import nothing_received, watch_bus
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
-    params = told(params_mod.load(args.params))
+    params = load_params(args)
     cfg = bus_config(args)
     if args.worker_id is not None and not args.worker:
         raise InputError("--worker-id: only with --worker")

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 from twin.bus.session import load_bus_config, open_session
-from twin.commands.common import help_text, told
+from twin.commands.common import help_text, load_params
 from twin.errors import InputError
 from twin.server.shutdown import Shutdown, uvicorn_server
 
@@ -148,7 +148,6 @@ def start_viser(state, cfg: dict, no_viser: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from twin import params as params_mod
     from twin.ident.config import load_config as load_ident_config
     from twin.server.app import create_app
     from twin.server.state import build_state, resolve_token
@@ -156,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(name)s: %(message)s")
     cfg = settings(args)
     token, fresh = resolve_token(cfg["http"]["token"], os.environ.get("TWIN_TOKEN"))
-    initial = told(params_mod.load(args.params))
+    initial = load_params(args)
     # without --params the set in force before a restart stays in force
     state = build_state(cfg, token, Path(cfg["storage"]["data_dir"]), initial,
                         keep_active=args.params is None)

@@ -10,7 +10,7 @@ import threading
 from twin.bus.cli_common import add_bus_options, bus_config, print_summary, stop_event
 from twin.bus.keys import CarKeys
 from twin.bus.session import open_session
-from twin.commands.common import help_text, told
+from twin.commands.common import help_text, load_params
 from twin.errors import InputError
 
 
@@ -69,11 +69,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.set_defaults(func=run_bridge)
 
 
-def _quiet_params(path):
-    from twin import params as params_mod
-    return told(params_mod.load(path))
-
-
 def run_emulate(args: argparse.Namespace) -> int:
     from twin.tower.emulator import Emulator
     from twin.tower.offline import write_scenario_csv
@@ -82,7 +77,7 @@ def run_emulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.plant is not None:
         scenario.values["plant"]["model"] = args.plant
-    params = _quiet_params(args.params)
+    params = load_params(args)
     if args.to_file:
         if not args.duration:
             raise InputError("--to-file needs --duration S")
