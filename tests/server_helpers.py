@@ -8,7 +8,7 @@ import re
 import time
 
 import httpx
-from test_path_helpers import cleanup, free_port, hub_endpoint, twin
+from path_helpers import cleanup, free_port, hub_endpoint, twin
 
 TOKEN = "test-token-0123456789"
 

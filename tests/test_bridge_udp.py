@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from test_path_helpers import CAR, ENV, ROOT, cleanup, free_udp_port, hub_endpoint, twin
+from path_helpers import CAR, ENV, ROOT, cleanup, free_udp_port, hub_endpoint, twin
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys

@@ -2,7 +2,7 @@
 
 import time
 
-from test_path_helpers import TWIN, batches, cleanup, free_port, twin
+from path_helpers import TWIN, batches, cleanup, free_port, twin
 
 
 def test_emulator_twin_and_recorder_as_clients_of_a_router(tmp_path):

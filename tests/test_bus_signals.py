@@ -7,7 +7,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from test_path_helpers import ENV, ROOT
+from path_helpers import ENV, ROOT
 
 REENTRANT_SIGNAL = """
 import os, signal, threading, time

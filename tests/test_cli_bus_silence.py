@@ -3,7 +3,7 @@
 processes on loopback, multicast scouting off (config/bus.toml)."""
 
 import pytest
-from test_path_helpers import cleanup, hub_endpoint, live_run, twin
+from path_helpers import cleanup, hub_endpoint, live_run, twin
 
 from twin.progress import no_data_after_s
 

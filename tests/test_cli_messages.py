@@ -6,7 +6,7 @@ import sys
 import warnings
 
 import pytest
-from test_path_helpers import ENV, ROOT
+from path_helpers import ENV, ROOT
 
 from twin.cli import _warning_printer, main
 

@@ -15,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_path_helpers import ENV, ROOT
+from path_helpers import ENV, ROOT
 
 CORE = ("model", "sim", "comfort", "ident", "gap")
 FORBIDDEN = ("zenoh", "fastapi", "uvicorn", "viser", "starlette", "twin.bus", "twin.live",

@@ -25,7 +25,7 @@ import pytest
 import yaml
 from packaging.specifiers import SpecifierSet
 from packaging.version import Version
-from test_path_helpers import cleanup, free_port, twin
+from path_helpers import cleanup, free_port, twin
 
 from twin.bus.session import load_bus_config, open_session
 from twin.cli import build_parser

@@ -4,7 +4,7 @@ package of the tree (a package added without a line there fails here)."""
 
 import re
 
-from test_path_helpers import ROOT
+from path_helpers import ROOT
 
 CITATION = re.compile(r'docs/(\w+)\.md\W{0,3}"([A-Za-z ]+)"')
 

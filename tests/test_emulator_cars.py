@@ -13,7 +13,7 @@ from collections import defaultdict
 
 import numpy as np
 import pytest
-from test_path_helpers import cleanup, hub_endpoint, twin
+from path_helpers import cleanup, hub_endpoint, twin
 
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session

@@ -14,8 +14,8 @@ import sys
 
 import numpy as np
 import pytest
+from path_helpers import ENV, ROOT
 from server_helpers import ServedTwin, wait_run
-from test_path_helpers import ENV, ROOT
 
 from twin.ident.config import load_config
 from twin.ident.usability import judge

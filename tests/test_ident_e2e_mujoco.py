@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 import pytest
+from path_helpers import ROOT
 from server_helpers import ServedTwin, wait_run
-from test_path_helpers import ROOT
 
 pytestmark = pytest.mark.integration
 

@@ -1,7 +1,7 @@
 """Identification runs of the server (twin.server.ident_runs) against the real emulator.
 
 A ``twin emulate --scenario standstill --speed 5`` process is the hub on a free loopback
-port (test_path_helpers); the test process opens its own zenoh session, runs an
+port (path_helpers); the test process opens its own zenoh session, runs an
 :class:`IdentRunManager` on it and watches the car's streams itself. The demo scenario
 (whose car rides) serves the travelling-car case. Figures print with ``pytest -s``.
 
@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 import pytest
-from test_path_helpers import DEMO, ENV, ROOT, cleanup, hub_endpoint, twin
+from path_helpers import DEMO, ENV, ROOT, cleanup, hub_endpoint, twin
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys

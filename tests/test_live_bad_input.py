@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 from browser_helpers import wait_until
-from test_path_helpers import Proc, cleanup, hub_endpoint, series, twin
+from path_helpers import Proc, cleanup, hub_endpoint, series, twin
 
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session

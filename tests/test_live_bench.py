@@ -7,7 +7,7 @@ import math
 import subprocess
 import sys
 
-from test_path_helpers import ENV, ROOT
+from path_helpers import ENV, ROOT
 
 
 def test_bench_live_tiny_prints_side_by_side():

@@ -24,8 +24,7 @@ result is the one of real time.
 
 
 import numpy as np
-from scipy import signal
-from test_path_helpers import (
+from path_helpers import (
     DEMO,
     STRUCTURAL,
     TWIN,
@@ -34,6 +33,7 @@ from test_path_helpers import (
     noise_only_scenario,
     series,
 )
+from scipy import signal
 
 from twin.bus.wire import KIND_BY_NAME
 from twin.sim.sledge_motion import LOOKAHEAD

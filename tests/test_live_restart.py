@@ -13,7 +13,7 @@ stderr, read here a few ms late at most) to its first residual. Asserted: (b) < 
 import signal
 import time
 
-from test_path_helpers import CAR, Proc, cleanup, hub_endpoint, twin
+from path_helpers import CAR, Proc, cleanup, hub_endpoint, twin
 
 OBSERVER = r"""
 import sys, time

@@ -10,7 +10,7 @@ client of the router too, watches with :class:`twin.live.fleet.FleetWatch`.
 import time
 
 import pytest
-from test_path_helpers import ROOT, cleanup, free_port, free_udp_port, hub_endpoint, twin
+from path_helpers import ROOT, cleanup, free_port, free_udp_port, hub_endpoint, twin
 
 from twin.bus.session import load_bus_config, open_session
 from twin.live.fleet import FleetWatch

@@ -16,8 +16,8 @@ import sys
 import time
 
 import pytest
+from path_helpers import ENV, ROOT
 from server_helpers import ServedTwin
-from test_path_helpers import ENV, ROOT
 
 from twin import params as params_mod
 from twin.errors import InputError

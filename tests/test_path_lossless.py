@@ -1,7 +1,7 @@
 """Nothing lost or reordered at 1 kHz: emulator -> zenoh -> recorder, and through the
 hardware path (emulator -> UDP frames -> bridge -> zenoh -> live twin -> recorder).
 
-Separate processes over real zenoh sessions on loopback (see test_path_helpers).
+Separate processes over real zenoh sessions on loopback (see path_helpers).
 """
 
 import json
@@ -11,8 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from scipy import signal
-from test_path_helpers import (
+from path_helpers import (
     CAR,
     SENSOR_KEYS,
     TWIN,
@@ -23,6 +22,7 @@ from test_path_helpers import (
     series,
     twin,
 )
+from scipy import signal
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys

@@ -12,7 +12,7 @@ too (both twins start at 0 and publish every output) but are not what is compare
 import time
 
 import numpy as np
-from test_path_helpers import (
+from path_helpers import (
     CAR,
     SENSOR_KEYS,
     TWIN,

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from test_path_helpers import ENV, ROOT, Proc, cleanup, hub_endpoint, twin
+from path_helpers import ENV, ROOT, Proc, cleanup, hub_endpoint, twin
 
 from twin.bus import wire
 from twin.bus.stream import DropLog, StreamGuard

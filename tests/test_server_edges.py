@@ -17,8 +17,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from path_helpers import free_port
 from server_helpers import TOKEN, ServedTwin
-from test_path_helpers import free_port
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 

@@ -25,10 +25,10 @@ import signal
 import time
 from pathlib import Path
 
+import path_helpers
 import pytest
-import test_path_helpers
+from path_helpers import ROOT
 from server_helpers import ServedTwin, wait_run
-from test_path_helpers import ROOT
 
 from twin import params as params_mod
 from twin.live.faults import ENV as FAULT_ENV
@@ -79,7 +79,7 @@ def fault_trigger(tmp_path, monkeypatch):
     """The server started with TWIN_FAULT_INJECT=car_step:<file>: a car named in the
     file fails at its next step."""
     trigger = tmp_path / "fault"
-    monkeypatch.setitem(test_path_helpers.ENV, FAULT_ENV, f"car_step:{trigger}")
+    monkeypatch.setitem(path_helpers.ENV, FAULT_ENV, f"car_step:{trigger}")
     return trigger
 
 
@@ -199,7 +199,7 @@ def test_the_twin_restarts_on_a_restarted_emulator(tmp_path):
     streams start again at sequence 0 on a clock that starts again, and the twin starts
     again on them instead of refusing them as time running backwards until the new clock
     passes the old one."""
-    from test_path_helpers import cleanup, hub_endpoint, twin
+    from path_helpers import cleanup, hub_endpoint, twin
 
     from twin.bus.session import load_bus_config, open_session
     from twin.live.runner import LiveTwin
