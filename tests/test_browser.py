@@ -174,6 +174,18 @@ def test_live_plot_moves(page, server):
     # a resting cabin IMU reads about +9.81 m/s^2 on z
     az = page.evaluate("window.twinLive.plots.mp.az.data[1].filter(v => v !== null)")
     assert 9.0 < sum(az) / len(az) < 10.6
+    # "remove g" takes g from the set in force, not a number of the page's own
+    from twin import params as params_mod
+    g = params_mod.load()["gravity.g_m_per_s2"]
+    page.wait_for_function(f"document.querySelector('#live-gravity-g').textContent"
+                           f".includes('{g:g}')", timeout=10_000)
+    page.check("#live-gravity")
+    page.wait_for_function("""() => { const d = window.twinLive.plots.mp.az.data;
+        const m = d[1].filter(v => v !== null), p = d[2].filter(v => v !== null);
+        const mean = xs => xs.reduce((a, b) => a + b, 0) / xs.length;
+        return m.length > 10 && Math.abs(mean(m)) < 0.8 && Math.abs(mean(p)) < 0.8; }""",
+                           timeout=10_000)
+    page.uncheck("#live-gravity")
     assert page.get_attribute("#live-stream-status", "data-state") == "ok"
     page.screenshot(path=str(artifact("live-plot.png")))
     page.console.assert_clean()

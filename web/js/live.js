@@ -1,13 +1,12 @@
 // Live plots: measured vs predicted cabin acceleration and the residual per axis, from
 // the WebSocket /api/stream?car=..; a rolling window that moves with the newest sample.
 
-import { on } from "./api.js";
+import { get, on } from "./api.js";
 import { selectedCar } from "./cars.js";
 import { $, el, cssVar, fmtNum, isNum, axisSize } from "./util.js";
 
 const AXES = ["ax", "ay", "az"];
 const KEEP_S = 65; // longest window plus a margin
-const G = 9.81;
 
 const buf = { t: [], meas: { ax: [], ay: [], az: [] }, pred: { ax: [], ay: [], az: [] }, res: { ax: [], ay: [], az: [] } };
 const plots = { mp: {}, res: {} }; // uPlot instances by axis
@@ -15,6 +14,7 @@ const stats = { messages: 0, lastMsgAt: 0, rateWindow: [], dropped: 0, decimatio
 let windowS = 10;
 let paused = false;
 let removeGravity = false;
+let gravity = null; // g of the set in force (m/s², gravity.g_m_per_s2), from GET /api/params
 let ws = null;
 let wsCar = null;
 let reconnectTimer = null;
@@ -143,9 +143,9 @@ function draw() {
   for (const a of AXES) {
     let m = buf.meas[a].slice(i0);
     let p = buf.pred[a].slice(i0);
-    if (removeGravity && a === "az") {
-      m = m.map((v) => (v === null ? null : v - G));
-      p = p.map((v) => (v === null ? null : v - G));
+    if (removeGravity && gravity !== null && a === "az") {
+      m = m.map((v) => (v === null ? null : v - gravity));
+      p = p.map((v) => (v === null ? null : v - gravity));
     }
     plots.mp[a].setData([tt, m, p]);
     plots.res[a].setData([tt, buf.res[a].slice(i0)]);
@@ -242,6 +242,20 @@ function connect() {
   };
 }
 
+/** g of the parameter set in force, what a resting IMU reads on z; unknown: nothing removed. */
+async function loadGravity() {
+  try {
+    const set = await get("/api/params");
+    const g = (set.values || []).find((x) => x.key === "gravity.g_m_per_s2");
+    gravity = g && isNum(g.value) ? Number(g.value) : null;
+  } catch (e) {
+    gravity = null;
+  }
+  $("#live-gravity-g").textContent = gravity === null ? "g (unknown)" : `g = ${fmtNum(gravity, 4)} m/s²`;
+  $("#live-gravity").disabled = gravity === null;
+  queueDraw();
+}
+
 export function initLive() {
   buildPlots();
   $("#live-window").addEventListener("change", (ev) => { windowS = Number(ev.target.value); queueDraw(); });
@@ -255,7 +269,9 @@ export function initLive() {
     if (!paused) queueDraw();
   });
   on("car", () => connect());
-  on("tab", (tab) => { if (tab === "live") queueDraw(); });
+  on("tab", (tab) => { if (tab === "live") { queueDraw(); loadGravity(); } });
+  on("params-changed", () => loadGravity());
+  loadGravity();
   setInterval(updateStats, 1000);
   if (selectedCar()) connect(); else setStatus("idle", "waiting for a car");
 }
