@@ -7,11 +7,13 @@ carry the emulator's twelve plants and the workers). This test's own zenoh sessi
 client of the router too, watches with :class:`twin.live.fleet.FleetWatch`.
 """
 
+import json
 import time
 
 import pytest
 from path_helpers import ROOT, cleanup, free_port, free_udp_port, hub_endpoint, twin
 
+from twin.bus.keys import worker_health
 from twin.bus.session import load_bus_config, open_session
 from twin.live.fleet import FleetWatch
 from twin.live.sharding import owner_of
@@ -215,8 +217,19 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
             assert len(digests) == 1 and None not in digests, digests
             # a malformed set from anyone on the bus: refused, counted, v2 stays
             session = open_session(load_bus_config().with_hub(served.hub))
-            session.put("twin/@params", b'{"schema": "multi-twin.params.v1", "version": 99}')
-            time.sleep(2.0)  # the other worker's twins produce outputs; the put arrives
+            refused = {}
+            health_sub = session.declare_subscriber(  # noqa: F841 (held while it listens)
+                worker_health("other"),
+                lambda s: refused.update(n=json.loads(s.payload.to_bytes())["params_refused"]))
+            wait_for("the other worker's health", lambda: "n" in refused, 30)
+            assert refused["n"] == 0, refused
+            # a put before the session's routes exist is dropped: wait for them
+            pub = session.declare_publisher("twin/@params")
+            wait_for("a route to the workers' parameter subscribers",
+                     lambda: pub.matching_status.matching, 30)
+            pub.put(b'{"schema": "multi-twin.params.v1", "version": 99}')
+            wait_for("the refusal counted in the other worker's health",
+                     lambda: refused["n"] >= 1, 30)
             assert every_car_runs(served, v2) == digests
             other.interrupt()
             summary = other.json()
