@@ -146,3 +146,28 @@ def test_second_order_frf_matches_state_space(twin_linear):
             H1 = lin.frf(f, name, point)
             assert np.max(np.abs(H2[:, :, j] - H1)) < 1e-9 * np.max(np.abs(H1))
     assert abs(abs(lin.output_second_order("cabin_imu")[0]).max() - lin.model.params.g) < 0.1
+
+
+def test_one_linearization_serves_the_integrator_the_gap_and_the_fit(twin_model, twin_linear):
+    """The exponential integrator, the gap diagnosis' linear twin and the fit's
+    linearization hold the same A, B, C, D (one function and one set of steps), and its
+    B is the second-order form's M^-1 B on the force columns."""
+    from twin.gap.linear_twin import LinearTwin
+    from twin.model import layout as L
+    from twin.model.linear import TWIN_INPUTS, state_space
+    from twin.sim.exponential import ExponentialStepper
+
+    ss = state_space(twin_model)
+    stepper = ExponentialStepper(twin_model, 1e-3)
+    outputs = np.arange(L.Y_CABIN_F, L.Y_CABIN_F + 3)
+    gap = LinearTwin(twin_model, 1e-3, outputs)
+    for a, b in ((stepper.A, ss.A), (stepper.B, ss.B), (gap.A, ss.A), (gap.B, ss.B),
+                 (gap.C, ss.C[outputs]), (gap.D, ss.D[outputs]),
+                 (twin_linear.A_ss, ss.A), (twin_linear.C_ss, ss.C)):
+        np.testing.assert_array_equal(a, b)
+    forces = [list(TWIN_INPUTS).index(j) for j in (L.U_F, L.U_F + 1)]
+    np.testing.assert_array_equal(twin_linear.B_ss, ss.B[:, forces])
+    np.testing.assert_array_equal(twin_linear.D_ss, ss.D[:, forces])
+    n = twin_model.n
+    np.testing.assert_allclose(ss.B[n:, forces], linalg.solve(twin_linear.M, twin_linear.B),
+                               rtol=1e-6)

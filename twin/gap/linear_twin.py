@@ -22,8 +22,9 @@ from numba import njit
 
 from twin.model import layout as L
 from twin.model.car import CarModel
+from twin.model.linear import TWIN_INPUTS, state_space
 from twin.model.vec import JIT
-from twin.sim.exponential import TWIN_INPUTS, discretize, input_jacobian
+from twin.sim.exponential import discretize
 
 N_BEARING = 3
 
@@ -117,7 +118,7 @@ class LinearTwin:
     """The linearized twin at sample interval ``dt_s`` (FOH, exact for linear inputs).
 
     ``outputs`` are rows of the model's output layout (``Y_*``); ``A, B, C, D`` the
-    continuous model over :data:`~twin.sim.exponential.TWIN_INPUTS`, ``B_tau, D_tau``
+    continuous model over :data:`~twin.model.linear.TWIN_INPUTS`, ``B_tau, D_tau``
     the torque input's.
     """
 
@@ -125,40 +126,17 @@ class LinearTwin:
         self.model = model
         self.dt_s = dt_s
         self.outputs = np.asarray(outputs, dtype=np.int64)
-        self.U_eq = model.inputs()
-        self.x_eq = model.equilibrium(self.U_eq)
+        ss = state_space(model, TWIN_INPUTS)
+        self.U_eq, self.x_eq, self.cols = ss.U_eq, ss.x_eq, ss.columns
         self.q_eq = self.x_eq[:N_BEARING].copy()
-        self.cols = TWIN_INPUTS.astype(np.int64)
-        nx = model.nx
-        h = 1e-7
-
-        def fx(x):
-            return model.evaluate(x, self.U_eq)
-
-        E = np.eye(nx) * h
-        self.A = np.column_stack([(fx(self.x_eq + e)[0] - fx(self.x_eq - e)[0]) / (2 * h)
-                                  for e in E])
-        self.C = np.column_stack([(fx(self.x_eq + e)[1] - fx(self.x_eq - e)[1]) / (2 * h)
-                                  for e in E])[self.outputs]
-        self.B = input_jacobian(model, self.x_eq, self.U_eq, self.cols)
-        self.D = self._output_input_jacobian()
+        self.A, self.B = ss.A, ss.B
+        self.C, self.D = ss.C[self.outputs], ss.D[self.outputs]
         self.B_tau, self.D_tau = self._torque_input()
         Phi, G0, G1, _ = discretize(self.A, np.hstack([self.B, self.B_tau]), dt_s)
         m = self.B.shape[1]
         self.Phi = Phi
         self.G0, self.G1 = np.ascontiguousarray(G0[:, :m]), np.ascontiguousarray(G1[:, :m])
         self.G_tau = np.ascontiguousarray(G0[:, m:])  # the torque held over a step
-
-    def _output_input_jacobian(self) -> np.ndarray:
-        cols = []
-        for j in self.cols:
-            h = 1.0 if j in (L.U_F, L.U_F + 1) else 1e-6
-            Up, Um = self.U_eq.copy(), self.U_eq.copy()
-            Up[j] += h
-            Um[j] -= h
-            cols.append((self.model.evaluate(self.x_eq, Up)[1]
-                         - self.model.evaluate(self.x_eq, Um)[1]) / (2 * h))
-        return np.column_stack(cols)[self.outputs]
 
     def _torque_input(self):
         P = self.model.P

@@ -10,6 +10,11 @@ The paper approximates K_lin by diag(c) (eq. 6) and drops the gravity terms;
 :attr:`LinearModel.K_gravity` holds exactly what it drops. The outputs (eq. 4) are
 linearized the same way into a state-space model (A, B, C, D) for frequency responses.
 
+:func:`state_space` is the one first-order linearization (x' = A dx + B du,
+y = C dx + D du over any input entries) that the twin's exponential integrator
+(:mod:`twin.sim.exponential`), the gap diagnosis' linear twin
+(:mod:`twin.gap.linear_twin`) and :func:`linearize` all take, with one set of steps.
+
 For the twin variant the prescribed sledge motion (pose, rate and acceleration, inputs
 ``U_SQ``, ``U_SQD``, ``U_SQDD``) is an input too, the base excitation of the bearing:
 :attr:`LinearModel.B_sledge` holds dQ/dU of the three and :attr:`LinearModel.D_sledge`
@@ -42,6 +47,29 @@ OUTPUT_ROWS = {**{k: (v[0], 3, k) for k, v in OUTPUT_POINTS.items()},
                "cabin_imu6": (L.Y_CABIN_F, 6, "cabin_imu")}
 
 
+# the inputs that move the twin: actuator forces, travel acceleration, sledge motion
+TWIN_INPUTS = np.array([L.U_F, L.U_F + 1, L.U_TRAVEL_ACC, *range(L.U_SQ, L.U_SQ + 18)])
+FORCE_INPUTS = np.array([L.U_F, L.U_F + 1])
+_ACCELERATION_INPUTS = frozenset([L.U_TRAVEL_ACC, *range(L.U_SQDD, L.U_SQDD + 6)])
+
+
+def state_steps(model: CarModel) -> np.ndarray:
+    """Difference steps over the state x = [q, q']: 1e-6 (rad, rad/s), and 1e-7 m and
+    m/s for the free variant's sledge translations (its guide rollers are stiff)."""
+    h_q = np.full(model.n, 1e-6)
+    if model.free:
+        h_q[:3] = 1e-7
+    return np.concatenate([h_q, h_q])
+
+
+def input_steps(columns) -> np.ndarray:
+    """Difference steps over input entries: 1 N for an actuator force, 1e-4 m/s^2 or
+    rad/s^2 for an acceleration (both enter linearly: a large step loses least to
+    rounding), 1e-6 m, rad or their rates for the sledge's pose and velocity."""
+    return np.array([1.0 if j in (L.U_F, L.U_F + 1)
+                     else 1e-4 if j in _ACCELERATION_INPUTS else 1e-6 for j in columns])
+
+
 def _central_difference(fun, x0: np.ndarray, steps: np.ndarray) -> np.ndarray:
     """Jacobian d fun / d x by fourth-order central differences (columns per x)."""
     cols = []
@@ -52,6 +80,50 @@ def _central_difference(fun, x0: np.ndarray, steps: np.ndarray) -> np.ndarray:
         f2, f_2 = fun(x0 + 2 * e), fun(x0 - 2 * e)
         cols.append((8 * (f1 - f_1) - (f2 - f_2)) / (12 * h))
     return np.column_stack(cols)
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    """The continuous linear model about a static equilibrium (eq. 5 in first-order
+    form, outputs of eq. 4): dx' = A dx + B du, dy = C dx + D du.
+
+    ``du`` are deviations of the input entries ``columns`` from ``U_eq``; ``C`` and ``D``
+    hold every output of the layout (``Y_*``).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    x_eq: np.ndarray
+    U_eq: np.ndarray
+    columns: np.ndarray
+
+
+def state_space(model: CarModel, columns=TWIN_INPUTS, U0: np.ndarray | None = None,
+                x_eq: np.ndarray | None = None) -> StateSpace:
+    """Linearize the state equation and the outputs of ``model`` about its static
+    equilibrium under inputs ``U0`` (default: none), over the input entries ``columns``
+    (default :data:`TWIN_INPUTS`), by fourth-order central differences of the compiled
+    model with the steps of :func:`state_steps` and :func:`input_steps`."""
+    U0 = model.inputs() if U0 is None else U0
+    x_eq = model.equilibrium(U0) if x_eq is None else x_eq
+    columns = np.asarray(columns, dtype=np.int64)
+    nx = model.nx
+
+    def stacked(x, U):
+        f, y = model.evaluate(x, U)
+        return np.concatenate([f, y])
+
+    def with_inputs(v):
+        U = U0.copy()
+        U[columns] = v
+        return U
+
+    AC = _central_difference(lambda x: stacked(x, U0), x_eq, state_steps(model))
+    BD = _central_difference(lambda v: stacked(x_eq, with_inputs(v)), U0[columns],
+                             input_steps(columns))
+    return StateSpace(AC[:nx], BD[:nx], AC[nx:], BD[nx:], x_eq, U0, columns)
 
 
 @dataclass
@@ -224,50 +296,29 @@ def linearize(model: CarModel, U0: np.ndarray | None = None,
     x_eq = model.equilibrium(U0) if x_eq is None else x_eq
     n = model.n
     q0 = x_eq[:n]
-    h_q = np.full(n, 1e-6)
-    if model.free:
-        h_q[:3] = 1e-7  # metres: the guide rollers are stiff
+    h_q = state_steps(model)[:n]
     M = model.mass_matrix(q0, U0)
     K = -_central_difference(lambda q: model.generalized_forces(q, None, U0), q0, h_q)
     D = -_central_difference(lambda qd: model.generalized_forces(q0, qd, U0), np.zeros(n),
                              h_q)
-    u_idx = [L.U_F, L.U_F + 1]
 
-    def forces_u(fu):
-        U = U0.copy()
-        U[u_idx] = fu
-        return U
+    def forces_at(columns):
+        def forces(v):
+            U = U0.copy()
+            U[columns] = v
+            return model.generalized_forces(q0, None, U)
+        return forces
 
-    B = _central_difference(lambda fu: model.generalized_forces(q0, None, forces_u(fu)),
-                            U0[u_idx], np.array([1.0, 1.0]))
+    B = _central_difference(forces_at(FORCE_INPUTS), U0[FORCE_INPUTS],
+                            input_steps(FORCE_INPUTS))
     K = 0.5 * (K + K.T) if np.allclose(K, K.T, rtol=1e-6, atol=1e-6 * np.abs(K).max()) else K
-
-    def f_x(x):
-        return model.evaluate(x, U0)[0]
-
-    def y_x(x):
-        return model.evaluate(x, U0)[1]
-
-    hx = np.concatenate([h_q, h_q])
-    A_ss = _central_difference(f_x, x_eq, hx)
-    C_ss = _central_difference(y_x, x_eq, hx)
-    B_ss = _central_difference(lambda fu: model.evaluate(x_eq, forces_u(fu))[0],
-                               U0[u_idx], np.array([1.0, 1.0]))
-    D_ss = _central_difference(lambda fu: model.evaluate(x_eq, forces_u(fu))[1],
-                               U0[u_idx], np.array([1.0, 1.0]))
+    s_idx = np.concatenate([np.arange(o, o + 6) for o in SLEDGE_INPUTS])
+    columns = FORCE_INPUTS if model.free else np.concatenate([FORCE_INPUTS, s_idx])
+    ss = state_space(model, columns, U0, x_eq)
+    nf = len(FORCE_INPUTS)
     B_s = D_s = None
     if not model.free:
-        s_idx = np.concatenate([np.arange(o, o + 6) for o in SLEDGE_INPUTS])
-
-        def sledge_u(v):
-            U = U0.copy()
-            U[s_idx] = v
-            return U
-
-        # metres and radians as for q; the accelerations enter linearly (inertia)
-        h_s = np.concatenate([np.full(12, 1e-6), np.full(6, 1e-4)])
-        B_s = _central_difference(lambda v: model.generalized_forces(q0, None, sledge_u(v)),
-                                  U0[s_idx], h_s)
-        D_s = _central_difference(lambda v: model.evaluate(x_eq, sledge_u(v))[1],
-                                  U0[s_idx], h_s)
-    return LinearModel(model, x_eq, M, K, D, B, A_ss, B_ss, C_ss, D_ss, B_s, D_s)
+        B_s = _central_difference(forces_at(s_idx), U0[s_idx], input_steps(s_idx))
+        D_s = ss.D[:, nf:]
+    return LinearModel(model, x_eq, M, K, D, B, ss.A, ss.B[:, :nf], ss.C, ss.D[:, :nf],
+                       B_s, D_s)

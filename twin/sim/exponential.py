@@ -6,7 +6,8 @@ nonlinear model (eq. 3) is its linearization (eq. 5) plus a remainder that is ab
 
     x' = A (x - x_eq) + B (u - u_eq) + r(x, u)
 
-with A, B taken from the nonlinear model at the equilibrium. Over a step with the
+with A, B taken from the nonlinear model at the equilibrium
+(:func:`twin.model.linear.state_space`). Over a step with the
 inputs held linearly (first-order hold, as :class:`~twin.sim.stepper.Stepper` does with
 ``sledge_hold="linear"``) the linear part is integrated exactly by the matrix
 exponential, and the remainder r, evaluated once at the start of the step from the
@@ -26,14 +27,11 @@ from numba import njit
 from scipy import linalg
 
 from twin.errors import InputError
-from twin.model import layout as L
 from twin.model.car import CarModel
+from twin.model.linear import TWIN_INPUTS, state_space
 from twin.model.multibody import evaluate
 from twin.model.vec import JIT
 from twin.sim.stepper import Stepper
-
-# the inputs that move the twin (actuator forces, travel acceleration, sledge motion)
-TWIN_INPUTS = np.array([L.U_F, L.U_F + 1, L.U_TRAVEL_ACC] + list(range(L.U_SQ, L.U_SQ + 18)))
 
 
 def discretize(A: np.ndarray, B: np.ndarray, h: float):
@@ -54,18 +52,6 @@ def discretize(A: np.ndarray, B: np.ndarray, h: float):
     G0x = E[:n, n:n + mm]
     G1x = E[:n, n + mm:]
     return tuple(np.ascontiguousarray(a) for a in (Phi, G0x[:, :m], G1x[:, :m], G0x[:, m:]))
-
-
-def input_jacobian(model: CarModel, x_eq: np.ndarray, U_eq: np.ndarray, columns: np.ndarray):
-    """d x' / d U for the given input entries, by central differences of the model."""
-    cols = []
-    for j in columns:
-        h = 1.0 if j in (L.U_F, L.U_F + 1) else 1e-6
-        Up, Um = U_eq.copy(), U_eq.copy()
-        Up[j] += h
-        Um[j] -= h
-        cols.append((model.evaluate(x_eq, Up)[0] - model.evaluate(x_eq, Um)[0]) / (2 * h))
-    return np.column_stack(cols)
 
 
 @njit(**JIT)
@@ -114,15 +100,9 @@ class ExponentialStepper(Stepper):
         if model.free:
             raise InputError("the exponential stepper is for the 3-DOF twin variant")
         super().__init__(model, dt_s, x0, u0, t0_s, sledge_hold="linear")
-        U_eq = model.inputs()
-        self.x_eq = model.equilibrium(U_eq)
-        self.U_eq = U_eq
-        self.cols = TWIN_INPUTS.astype(np.int64)
-        h = 1e-7
-        self.A = np.column_stack([
-            (model.evaluate(self.x_eq + e, U_eq)[0] - model.evaluate(self.x_eq - e, U_eq)[0])
-            / (2 * h) for e in np.eye(model.nx) * h])
-        self.B = input_jacobian(model, self.x_eq, U_eq, self.cols)
+        ss = state_space(model, TWIN_INPUTS)
+        self.x_eq, self.U_eq, self.cols = ss.x_eq, ss.U_eq, ss.columns
+        self.A, self.B = ss.A, ss.B
         Phi, G0, G1, Gr = discretize(self.A, self.B, self.dt_s)
         self.D = np.ascontiguousarray(np.hstack([Phi - Gr @ self.A, Gr, G0 - Gr @ self.B, G1]))
 
