@@ -346,8 +346,11 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
     lp_all = np.concatenate([lp, theta[k:]])
     out_names = list(PARAM_NAMES) + list(extra)
     values = dict(zip(out_names, np.exp(lp_all).tolist(), strict=True))
-    ci = {nm: [float(np.exp(v - z * s)), float(np.exp(v + z * s))]
-          for nm, v, s in zip(out_names, lp_all, sd, strict=True)}
+    # a log-interval wider than the float range is unbounded: its bound is inf, and
+    # interval_warnings reports the parameter as not identified
+    with np.errstate(over="ignore"):
+        ci = {nm: [float(np.exp(v - z * s)), float(np.exp(v + z * s))]
+              for nm, v, s in zip(out_names, lp_all, sd, strict=True)}
     sdt = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     corr = cov / np.outer(sdt, sdt)
     fmodel = model_for(theta)
