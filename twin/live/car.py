@@ -39,6 +39,11 @@ class TwinOutput:
     # the gap diagnosis needs them. Empty when a caller builds an output by hand.
     inputs: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUTS)))
 
+    @property
+    def t_end_ns(self) -> int:
+        """Time of the block's last sample (ns)."""
+        return self.t0_ns + self.dt_ns * (len(self.residual) - 1)
+
 
 @dataclass
 class Health:

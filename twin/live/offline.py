@@ -84,7 +84,7 @@ def run_recording(path: str | Path, params: Params, car: str | None = None,
 
 
 def _collect(car: str, outputs: list[TwinOutput]) -> OfflineRun:
-    t = np.array([(o.t0_ns + o.dt_ns * (len(o.residual) - 1)) * 1e-9 for o in outputs])
+    t = np.array([o.t_end_ns * 1e-9 for o in outputs])
     rms = np.array([np.sqrt(np.mean(o.residual[:, :3] ** 2, axis=0)) for o in outputs])
     return OfflineRun(car, t, np.array([o.x_end for o in outputs]),
                       np.array([o.sledge_q_end for o in outputs]),

@@ -295,7 +295,7 @@ class LiveTwin:
             rt.pub_pred.publish(out.t0_ns, out.dt_ns, out.predicted)
             rt.pub_resid.publish(out.t0_ns, out.dt_ns, out.residual)
             rt.latencies_s.append(time.perf_counter() - arrival_s)
-            rt.processed_ns = out.t0_ns + out.dt_ns * (len(out.residual) - 1)
+            rt.processed_ns = out.t_end_ns
             rt.outputs += 1
             if self.on_output is not None:
                 self.on_output(base, out)

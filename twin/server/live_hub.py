@@ -89,8 +89,7 @@ class CarBuffer:
         self.lock = threading.Lock()
 
     def append(self, out: TwinOutput) -> None:
-        t_end_s = (out.t0_ns + out.dt_ns * (len(out.residual) - 1)) * 1e-9
-        pose = CarPose(t_end_s, out.x_end, out.sledge_q_end, out.forces_end_N,
+        pose = CarPose(out.t_end_ns * 1e-9, out.x_end, out.sledge_q_end, out.forces_end_N,
                        out.stroke_end_m, out.travel_end, out.residual[-1, :3])
         self.append_rows(out.t0_ns, out.dt_ns, out.predicted, out.measured, out.inputs, pose)
         self.remote = False
