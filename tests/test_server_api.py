@@ -177,9 +177,11 @@ def test_stream_moves_and_carries_all_three_signals(served):
     m = msgs[-1]
     for part in ("measured_mps2", "predicted_mps2", "residual_mps2"):
         assert set(m[part]) == {"ax", "ay", "az"}
+    # the twin's residual against measured minus predicted as the hub keeps them: float32
+    # at 9.81 (1 ulp 9.5e-7) and three values rounded to 1e-6
     np.testing.assert_allclose(np.array(m["measured_mps2"]["az"])
                                - np.array(m["predicted_mps2"]["az"]),
-                               m["residual_mps2"]["az"], atol=2e-6)
+                               m["residual_mps2"]["az"], atol=2.5e-6)
     assert np.mean(m["measured_mps2"]["az"]) == pytest.approx(9.81, abs=0.1)
 
 

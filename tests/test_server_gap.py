@@ -60,18 +60,22 @@ def served(tmp_path_factory, recording):
 
 
 # ---- the live window, from the real twin core ----------------------------------------------
-def feed(hub: LiveHub, twin: CarTwin, cols: dict, t0_ns: int, batch: int = 10) -> None:
-    """The emulator's columns through the twin in bus-sized batches, outputs to the hub."""
+def feed(hub: LiveHub, twin: CarTwin, cols: dict, t0_ns: int, batch: int = 10) -> list:
+    """The emulator's columns through the twin in bus-sized batches, outputs to the hub;
+    the outputs."""
     streams = {"cabin": np.column_stack([cols[f"cabin_{c}"] for c in IMU]),
                "sledge": np.column_stack([cols[f"sledge_{c}"] for c in IMU]),
                "actuator1": np.column_stack([cols["f1"], cols["i1"], *[cols["f1"] * 0] * 3]),
                "actuator2": np.column_stack([cols["f2"], cols["i2"], *[cols["f2"] * 0] * 3]),
                "travel": np.column_stack([cols["s"], cols["v"], cols["a"]])}
+    outs = []
     for k in range(0, len(cols["t"]), batch):
         for name, data in streams.items():
             twin.add(name, t0_ns + k * twin.dt_ns, data[k:k + batch])
         while (out := twin.process()) is not None:
             hub.on_output(f"multi/{CAR}", out)
+            outs.append(out)
+    return outs
 
 
 IMU = ("ax", "ay", "az", "gx", "gy", "gz")
@@ -82,7 +86,7 @@ def test_the_hub_keeps_the_twins_inputs_row_for_row():
     cols = scenario_columns(load_scenario("demo"), 4.0)
     hub = LiveHub(buffer_s=60.0)
     twin = CarTwin(params, 1_000_000)
-    feed(hub, twin, cols, 0)
+    outs = feed(hub, twin, cols, 0)
     buf = hub.car(CAR)
     data = buf.gap_data(3.0)
     n = len(data)
@@ -101,9 +105,12 @@ def test_the_hub_keeps_the_twins_inputs_row_for_row():
         np.testing.assert_allclose(got, np.column_stack(columns), rtol=2e-7, atol=1e-6,
                                    err_msg=name)
     # the hub's measured ring and the gap window agree on the cabin accelerations
-    t, measured, _ = buf.last_seconds(3.0)
+    t, measured, _, residual = buf.last_seconds(3.0)
     np.testing.assert_array_equal(t, data.t_s)
     np.testing.assert_allclose(measured, data.cabin[:, :3], rtol=0, atol=0)
+    # the residual is the twin's own, not measured minus predicted again
+    twins = np.concatenate([o.residual[:, :3] for o in outs])[-len(t):]
+    np.testing.assert_array_equal(residual, twins.astype(np.float32))
 
     # a twin restarted on the same car (new parameters) 10 s later in sensor time: the
     # window does not reach back over the jump

@@ -1,6 +1,7 @@
 """What the server keeps of the live twin: per car, the recent cabin acceleration
-(measured and predicted), the raw inputs a gap diagnosis needs (the full cabin IMU, the
-sledge IMU, forces, travel), the newest pose for the 3D view, and the browser streams.
+(measured, predicted and the twin's residual), the raw inputs a gap diagnosis needs (the
+full cabin IMU, the sledge IMU, forces, travel), the newest pose for the 3D view, and the
+browser streams.
 
 The twin's worker thread appends (:meth:`LiveHub.on_output`); HTTP handlers and
 WebSocket loops read. Each car's samples go into a ring of ``buffer_s`` seconds; a
@@ -71,8 +72,9 @@ class CarPose:
 
 
 class CarBuffer:
-    """One car: time, measured and predicted cabin specific force (ax, ay, az), and the
-    rows a gap diagnosis reads (:meth:`gap_data`)."""
+    """One car: time, measured and predicted cabin specific force (ax, ay, az), the
+    residual as the twin computed it, and the rows a gap diagnosis reads
+    (:meth:`gap_data`)."""
 
     def __init__(self, capacity: int, fs_hz: float, name: str = ""):
         self.fs_hz = fs_hz
@@ -80,6 +82,7 @@ class CarBuffer:
         self.t_s = SampleRing(capacity, 1, np.float64)
         self.measured = SampleRing(capacity, 3)
         self.predicted = SampleRing(capacity, 3)
+        self.residual = SampleRing(capacity, 3)
         # float32 is ample: IMU noise is far above its 1e-6 m/s^2 step at 9.81, and a travel
         # position of 500 m keeps 3e-5 m (force ripple's pole pitch is 24 mm)
         self.gap_rows = SampleRing(capacity, GAP_WIDTH)
@@ -91,15 +94,16 @@ class CarBuffer:
     def append(self, out: TwinOutput) -> None:
         pose = CarPose(out.t_end_ns * 1e-9, out.x_end, out.sledge_q_end, out.forces_end_N,
                        out.stroke_end_m, out.travel_end, out.residual[-1, :3])
-        self.append_rows(out.t0_ns, out.dt_ns, out.predicted, out.measured, out.inputs, pose)
+        self.append_rows(out.t0_ns, out.dt_ns, out.predicted, out.residual, out.measured,
+                         out.inputs, pose)
         self.remote = False
 
     def append_rows(self, t0_ns: int, dt_ns: int, predicted: np.ndarray,
-                    measured: np.ndarray, inputs: np.ndarray | None = None,
-                    pose: CarPose | None = None) -> None:
-        """One block: predicted and measured cabin IMU (n, 6), the twin's inputs (n, 11;
-        None: not known here, nothing to diagnose from) and the pose at its end (None: the
-        one before stays)."""
+                    residual: np.ndarray, measured: np.ndarray,
+                    inputs: np.ndarray | None = None, pose: CarPose | None = None) -> None:
+        """One block: predicted, residual and measured cabin IMU (n, 6), the twin's inputs
+        (n, 11; None: not known here, nothing to diagnose from) and the pose at its end
+        (None: the one before stays)."""
         n = len(measured)
         t = (t0_ns + dt_ns * np.arange(n)) * 1e-9
         rows = np.empty((n, GAP_WIDTH), np.float32)
@@ -112,6 +116,7 @@ class CarBuffer:
             self.t_s.append(t[:, None])
             self.measured.append(measured[:, :3])
             self.predicted.append(predicted[:, :3])
+            self.residual.append(residual[:, :3])
             self.gap_rows.append(rows)
             if pose is not None:
                 self.pose = pose
@@ -121,14 +126,16 @@ class CarBuffer:
         return self.t_s.total
 
     def window(self, begin: int, end: int | None = None):
-        """(t_s, measured, predicted) from running count ``begin``; and where it began."""
+        """(begin, t_s, measured, predicted, residual) from running count ``begin``,
+        clipped to what the rings hold (``begin`` says where it began)."""
         with self.lock:
             begin = max(begin, self.t_s.oldest)
             end = self.total if end is None else end
             return (begin, self.t_s.read(begin, end)[:, 0], self.measured.read(begin, end),
-                    self.predicted.read(begin, end))
+                    self.predicted.read(begin, end), self.residual.read(begin, end))
 
     def last_seconds(self, window_s: float):
+        """(t_s, measured, predicted, residual) of the last ``window_s`` seconds."""
         n = int(round(window_s * self.fs_hz))
         return self.window(self.total - n)[1:]
 
@@ -171,11 +178,12 @@ class LiveHub:
         self._buffer(car, out.dt_ns).append(out)
 
     def append_outputs(self, car: str, t0_ns: int, dt_ns: int, predicted: np.ndarray,
-                       measured: np.ndarray) -> None:
-        """A block of a car another worker follows: its outputs from the bus, without
-        the twin's inputs or pose (:mod:`twin.server.remote_outputs`)."""
+                       residual: np.ndarray) -> None:
+        """A block of a car another worker follows: its outputs from the bus (measured
+        is their sum), without the twin's inputs or pose
+        (:mod:`twin.server.remote_outputs`)."""
         buf = self._buffer(car, dt_ns)
-        buf.append_rows(t0_ns, dt_ns, predicted, measured)
+        buf.append_rows(t0_ns, dt_ns, predicted, residual, predicted + residual)
         buf.remote = True
 
     def _buffer(self, car: str, dt_ns: int) -> CarBuffer:

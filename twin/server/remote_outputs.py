@@ -5,7 +5,7 @@ of the cars; the others' twins publish their prediction and residual on
 ``twin/<tower>/<car>/{predicted,residual}/imu/cabin``. :class:`RemoteOutputs` subscribes
 to both, pairs each car's two batches of one block (the same first sample and length:
 a twin publishes the prediction just before the residual), and appends them to the
-car's buffer in the hub, measured as predicted plus residual: the dashboard's plots,
+car's buffer in the hub (measured as predicted plus residual): the dashboard's plots,
 streams and comfort figures then cover every car.
 What the outputs do not carry stays with the worker: the twin's inputs (a live gap
 diagnosis of such a car needs a recording of it) and its pose (the 3D view shows the
@@ -77,5 +77,4 @@ class RemoteOutputs:
             self.drops.add(str(sample.key_expr), "unpaired",
                            "a residual without the prediction of its block")
             return
-        self.hub.append_outputs(base, resid.t0_ns, resid.dt_ns, pred.data,
-                                pred.data + resid.data)
+        self.hub.append_outputs(base, resid.t0_ns, resid.dt_ns, pred.data, resid.data)

@@ -59,7 +59,7 @@ def live_signals(state, car: str, window_s: float) -> CabinSignals:
         buf = state.hub.car(car)
     except KeyError:
         raise not_found("car", car) from None
-    t, measured, _ = buf.last_seconds(window_s)
+    t, measured, _, _ = buf.last_seconds(window_s)
     need = _CONFIG["input"]["min_samples"]
     if len(t) < need:
         raise InputError(f"car {car}: {len(t)} sample(s) so far, need {need}")

@@ -245,13 +245,13 @@ async def stream(ws: WebSocket, car: str = Query(...),
     dropped = 0
     try:
         while True:
-            begin, t, measured, predicted = buf.window(cursor)
+            begin, t, measured, predicted, residual = buf.window(cursor)
             dropped += begin - cursor  # the ring moved past what this browser had read
             n = len(t) // decimation * decimation
             cursor = begin + n
             if n:
                 await ws.send_json(stream_message(car, t[:n], measured[:n], predicted[:n],
-                                                  decimation, dropped))
+                                                  residual[:n], decimation, dropped))
             await asyncio.sleep(period_s)
     except (WebSocketDisconnect, RuntimeError):
         return
@@ -271,10 +271,10 @@ def _car_form_ok(car: str) -> bool:
     return True
 
 
-def stream_message(car: str, t, measured, predicted, decimation: int, dropped: int) -> dict:
-    m = block_means(measured.astype(float), decimation)
-    p = block_means(predicted.astype(float), decimation)
-    r = m - p
+def stream_message(car: str, t, measured, predicted, residual, decimation: int,
+                   dropped: int) -> dict:
+    m, p, r = (block_means(x.astype(float), decimation)
+               for x in (measured, predicted, residual))
     return {"car": car.removeprefix("multi/"),
             "t_s": np.round(block_means(t, decimation), 6).tolist(),
             "measured_mps2": _axes(m), "predicted_mps2": _axes(p), "residual_mps2": _axes(r),
