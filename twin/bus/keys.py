@@ -49,6 +49,23 @@ class CarKeys:
     def twin_base(self) -> str:
         return f"{TWIN_ROOT}/{self.tower}/{self.car}"
 
+    @property
+    def name(self) -> str:
+        """``tower/car``: the car's name in the API, the dashboard and the logs."""
+        return f"{self.tower}/{self.car}"
+
+    @classmethod
+    def parse(cls, text: str) -> CarKeys:
+        """A car from its name ``tower/car`` or a key base (``multi/tower/car``,
+        ``twin/tower/car``); an :class:`~twin.errors.InputError` says what is wrong. A
+        leading ``multi`` or ``twin`` is always a key's root, never a tower."""
+        parts = text.split("/")
+        if parts[0] in (TOWER_ROOT, TWIN_ROOT):
+            parts = parts[1:]
+        if len(parts) != 2:
+            raise InputError(f"car {text[:60]!r}: a car is 'tower/car'")
+        return cls(*parts)
+
     def imu(self, where: str) -> str:
         if where not in ("cabin", "sledge"):
             raise InputError(f"IMU {where!r}: 'cabin' or 'sledge'")

@@ -171,7 +171,7 @@ class LiveTwin:
         rt.fail(exc, where)
         log.error("%s: the twin failed (%s); the other cars go on; a new parameter set "
                   "or POST /api/cars/%s/restart starts it again", rt.keys.base, rt.reason,
-                  rt.keys.base.removeprefix("multi/"))
+                  rt.keys.name)
 
     def _work(self) -> None:
         next_health = time.perf_counter() + self.health_period_s

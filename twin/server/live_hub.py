@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.bus.keys import CarKeys
+from twin.errors import InputError
 from twin.live.car import N_INPUTS, TwinOutput
 
 # what a gap diagnosis of a live window needs besides time: cabin IMU (6) and the twin's
@@ -122,6 +124,11 @@ class CarBuffer:
                 self.pose = pose
 
     @property
+    def car(self) -> str:
+        """``tower/car`` of the key base this buffer was made for ("" if none)."""
+        return CarKeys.parse(self.name).name if self.name else ""
+
+    @property
     def total(self) -> int:
         return self.t_s.total
 
@@ -159,7 +166,7 @@ class CarBuffer:
             last = int(np.flatnonzero(bad)[-1])
             keep = last + 1 if not np.isfinite(rows[last]).all() else last
             t, rows = t[keep:], rows[keep:]
-        name = car_name(self.name)
+        name = self.car
         return GapData(t_s=t, fs_hz=self.fs_hz, cabin=rows[:, :6], sledge=rows[:, 6:12],
                        forces_N=rows[:, 12:14], travel=rows[:, 14:17], source=f"live {name}",
                        car=name or None)
@@ -196,8 +203,11 @@ class LiveHub:
         return buf
 
     def car(self, name: str) -> CarBuffer:
-        """The buffer of ``tower/car`` (or the key base ``multi/tower/car``)."""
-        key = name if name.startswith("multi/") else f"multi/{name}"
+        """The buffer of ``tower/car`` (or a key base of it); KeyError if there is none."""
+        try:
+            key = CarKeys.parse(name).base
+        except InputError:
+            raise KeyError(name) from None
         if key not in self.cars:
             raise KeyError(name)
         return self.cars[key]
@@ -207,8 +217,3 @@ def block_means(x: np.ndarray, m: int) -> np.ndarray:
     """Means of consecutive blocks of ``m`` rows (a cheap anti-alias for the browser)."""
     n = len(x) // m
     return x[:n * m].reshape(n, m, *x.shape[1:]).mean(axis=1)
-
-
-def car_name(key_base: str) -> str:
-    """``multi/rottweil/car1`` -> ``rottweil/car1`` (the name the API uses)."""
-    return key_base.removeprefix("multi/")

@@ -28,7 +28,7 @@ class SceneDriver:
     def _chosen_buffer(self):
         hub, state = self.state.hub, self.state
         if state.scene_car is None and hub.cars:
-            state.scene_car = next(iter(hub.cars)).removeprefix("multi/")
+            state.scene_car = hub.car(next(iter(hub.cars))).car
         if state.scene_car is None:
             return None
         try:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from twin import params as params_mod
+from twin.bus.keys import CarKeys
 from twin.server.live_hub import LiveHub
 from twin.server.params_store import ParamsStore
 from twin.server.recordings import RecordingStore
@@ -90,13 +91,13 @@ class ServerState:
                                "yet")
         failed = {base: c["reason"] for base, c in cars.items() if c["status"] == "failed"}
         for base, c in cars.items():
-            name = base.removeprefix("multi/")
+            name = CarKeys.parse(base).name
             if base in failed:
                 reasons.append(f"car {name}: failed ({c['reason']})")
             elif c["stale_s"] > stale_limit_s:
                 reasons.append(f"car {name}: no data for {c['stale_s']:.0f} s")
         return {"status": "degraded" if reasons else "ok", "reasons": reasons,
-                "cars_failed": sorted(b.removeprefix("multi/") for b in failed)}
+                "cars_failed": sorted(CarKeys.parse(b).name for b in failed)}
 
 
 def bus_problem(session) -> str | None:

@@ -11,7 +11,6 @@ from twin.comfort.config import load_config
 from twin.comfort.report import analyse
 from twin.comfort.sources import CabinSignals, read_cabin
 from twin.errors import InputError
-from twin.server.live_hub import car_name
 from twin.server.models import ComfortReport
 from twin.server.recordings import (
     UploadTooLargeError,
@@ -66,7 +65,7 @@ def live_signals(state, car: str, window_s: float) -> CabinSignals:
     a = measured.astype(float)
     g = _CONFIG["input"]["standard_gravity_mps2"]
     return CabinSignals(a[:, 0], a[:, 1], a[:, 2] - g, buf.fs_hz, float(t[0]),
-                        f"live {car_name(car)}", "live")
+                        f"live {buf.car}", "live")
 
 
 def report(signals: CabinSignals) -> dict:

@@ -20,7 +20,6 @@ from starlette.concurrency import run_in_threadpool
 
 from twin.errors import InputError
 from twin.jsonsafe import json_safe
-from twin.server.live_hub import car_name
 from twin.server.models import GapResult, GapStatus
 from twin.server.persist import read_json, write_json
 from twin.server.request_limits import RequestLimits
@@ -241,7 +240,7 @@ def diagnose_source(source: tuple, params) -> dict:
     else:
         data = where.gap_data(arg)
         if len(data.t_s) < 2:
-            raise InputError(f"car {car_name(where.name)}: {len(data.t_s)} sample(s) "
+            raise InputError(f"car {where.car}: {len(data.t_s)} sample(s) "
                              f"buffered so far")
     started = time.monotonic()
     out = json_safe(diagnose(data, params).to_dict())

@@ -8,7 +8,9 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query, WebSocket, WebSocketDisconnect
 from pydantic import BaseModel, Field
 
-from twin.server.live_hub import block_means, car_name
+from twin.bus.keys import CarKeys
+from twin.errors import InputError
+from twin.server.live_hub import block_means
 from twin.server.models import CarEntry, Health, Scene
 from twin.server.request_limits import RequestLimits
 from twin.server.routes.common import (
@@ -47,7 +49,7 @@ def health(state: StateDep) -> Health:
 
 def car_entry(state, base: str, rt) -> dict:
     h = state.live.health(rt)
-    return {"car": car_name(base), "status": h["status"], "reason": h["reason"],
+    return {"car": CarKeys.parse(base).name, "status": h["status"], "reason": h["reason"],
             "health": h, "stale_s": h["stale_s"], **buffered(state, base),
             "worker": h.get("worker"),
             "params_version": params_version(h), "followed_here": True}
@@ -81,12 +83,16 @@ def others_cars(state, here: set[str]) -> dict[str, dict]:
 
     out = {}
     for twin_base, (h, age_s) in state.fleet.healths().items():
-        base = twin_base.replace("twin/", "multi/", 1)
+        try:
+            keys = CarKeys.parse(twin_base)
+        except InputError:  # a health under a name no car can have: not a car
+            continue
+        base = keys.base
         worker = text(h.get("worker"))
         if base in here or worker is None or worker == me:
             continue  # ours (or our last word on a car just handed on), or no worker's
         stale = h.get("stale_s")
-        out[base] = {"car": car_name(base), "status": text(h.get("status")) or "running",
+        out[base] = {"car": keys.name, "status": text(h.get("status")) or "running",
                      "reason": text(h.get("reason")), "health": h,
                      "stale_s": (stale if isinstance(stale, (int, float)) else 0.0) + age_s,
                      **buffered(state, base), "worker": worker,
@@ -177,7 +183,7 @@ def choose_scene(state, choice) -> dict:
             state.hub.car(choice.car)
         except KeyError:
             raise HTTPException(404, f"no car {choice.car!r} on the bus") from None
-        state.scene_car = choice.car.removeprefix("multi/")
+        state.scene_car = CarKeys.parse(choice.car).name
     if choice.deflection_scale is not None:
         state.deflection_scale = choice.deflection_scale
     if choice.mode is not None:
@@ -258,14 +264,9 @@ async def stream(ws: WebSocket, car: str = Query(...),
 
 
 def _car_form_ok(car: str) -> bool:
-    """``tower/car`` (or ``multi/tower/car``) with names the bus allows."""
-    from twin.bus.keys import CarKeys
-    from twin.errors import InputError
-    parts = car.removeprefix("multi/").split("/")
-    if len(parts) != 2:
-        return False
+    """``tower/car`` (or a key base of it) with names the bus allows."""
     try:
-        CarKeys(*parts)
+        CarKeys.parse(car)
     except InputError:
         return False
     return True
@@ -275,7 +276,7 @@ def stream_message(car: str, t, measured, predicted, residual, decimation: int,
                    dropped: int) -> dict:
     m, p, r = (block_means(x.astype(float), decimation)
                for x in (measured, predicted, residual))
-    return {"car": car.removeprefix("multi/"),
+    return {"car": CarKeys.parse(car).name,
             "t_s": np.round(block_means(t, decimation), 6).tolist(),
             "measured_mps2": _axes(m), "predicted_mps2": _axes(p), "residual_mps2": _axes(r),
             "decimation": decimation, "dropped": dropped}
