@@ -1,7 +1,40 @@
-"""Shared fixtures of the model tests: the default parameter set and the two variants."""
+"""Shared fixtures of the model tests (the default parameter set and the two variants),
+and the rule that keeps the fast set fast: a test that starts a process is marked
+``integration`` (or ``browser``), or it fails saying so.
 
+The fast set is ``pytest -m "not integration and not browser and not slow"``.
+"""
+
+import subprocess
 
 import pytest
+
+_ORIGINAL_POPEN_INIT = subprocess.Popen.__init__
+_unmarked: list[str] = []  # the node id of the test being set up or run without a mark
+
+
+def _guarded_popen_init(self, *args, **kwargs):
+    if _unmarked:
+        command = args[0] if args else kwargs.get("args")
+        raise RuntimeError(f"{_unmarked[0]} starts a process ({str(command)[:120]}): mark "
+                           f"it integration (or browser), so the fast set stays fast")
+    _ORIGINAL_POPEN_INIT(self, *args, **kwargs)
+
+
+subprocess.Popen.__init__ = _guarded_popen_init
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Before any fixture of ``item`` is set up (module-scoped servers included)."""
+    _unmarked.clear()
+    if not any(item.get_closest_marker(m) for m in ("integration", "browser")):
+        _unmarked.append(item.nodeid)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item, nextitem):
+    _unmarked.clear()
 
 
 @pytest.fixture(scope="session")

@@ -45,7 +45,8 @@ def register(subparsers) -> None:
         "twin ident synth /tmp/sine.csv", "twin ident synth /tmp/sine1.csv --actuator 1 "
         "--seed 3 --json"))
     sy.add_argument("out", help="output CSV (interchange format)")
-    sy.add_argument("--actuator", choices=("1", "2", "both"), default="both")
+    sy.add_argument("--actuator", choices=("1", "2", "both"),
+                    help="the actuator(s) excited (default config plan.actuator)")
     sy.add_argument("--noise", type=float, metavar="M/S2",
                     help="IMU noise RMS (default config noise.imu_rms_mps2)")
     sy.add_argument("--force-noise", type=float, metavar="N",
@@ -168,7 +169,8 @@ def run_synth(args: argparse.Namespace) -> int:
     if imu < 0 or fn < 0:
         raise InputError("--noise and --force-noise must be >= 0")
     plan = plan_for_model(cfg["plan"], linearize(CarModel(params)), cfg["detect"]["settle_s"])
-    acts = (1, 2) if args.actuator == "both" else (int(args.actuator),)
+    actuator = args.actuator or cfg["plan"]["actuator"]
+    acts = (1, 2) if actuator == "both" else (int(actuator),)
     cols = synth.simulate(plan, params, acts, cfg["plan"]["fs_hz"], cfg["synth"]["oversample"])
     cols = synth.add_noise(cols, imu, fn, noise["seed"] if args.seed is None else args.seed)
     path = write_csv(args.out, cols)

@@ -16,8 +16,9 @@ from twin.tomlconfig import read_toml, validate_sections
 
 SCHEMA: dict[str, dict[str, type]] = {
     "plan": {"f_start_hz": float, "f_stop_hz": float, "f_step_hz": float,
-             "amplitude_N": float, "settle_time_constants": float, "min_periods": int,
-             "min_window_s": float, "guard_periods": int, "ramp_s": float, "fs_hz": float},
+             "amplitude_N": float, "actuator": str, "settle_time_constants": float,
+             "min_periods": int, "min_window_s": float, "guard_periods": int,
+             "ramp_s": float, "fs_hz": float},
     "detect": {"min_force_N": float, "hysteresis": float, "period_rtol": float,
                "amplitude_rtol": float, "other_actuator_max_ratio": float,
                "idle_fundamental_max_ratio": float, "idle_input_significance": float,
@@ -39,6 +40,7 @@ NONNEGATIVE = {("plan", "guard_periods"), ("detect", "guard_periods"),
                ("plan", "ramp_s"), ("fit", "constraint_weight"), ("fit", "relinearize"),
                ("fit", "clock_rate_ppm")}
 TIED_FORMS = ("sqrt", "zeta")
+ACTUATOR_CHOICES = ("1", "2", "both")
 
 
 def default_path() -> Path:
@@ -63,6 +65,9 @@ def validate_config(raw: dict, where: str) -> dict:
     if out["fit"]["tied_form"] not in TIED_FORMS:
         raise InputError(f"{where}: key 'fit.tied_form': {out['fit']['tied_form']!r}, "
                          f"expected one of {', '.join(TIED_FORMS)}")
+    if out["plan"]["actuator"] not in ACTUATOR_CHOICES:
+        raise InputError(f"{where}: key 'plan.actuator': {out['plan']['actuator']!r}, "
+                         f"expected one of {', '.join(ACTUATOR_CHOICES)}")
     if not 0 < out["fit"]["ci_level"] < 1 or not 0 < out["fit"]["chi2_quantile"] < 1:
         raise InputError(f"{where}: keys 'fit.ci_level' and 'fit.chi2_quantile' must lie "
                          "in (0, 1)")

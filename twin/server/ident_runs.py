@@ -263,8 +263,8 @@ def _utc_now() -> str:
 
 # ---- requests ----------------------------------------------------------------------------
 @dataclass(frozen=True)
-class RunRequest:
-    """A checked request."""
+class RunSpec:
+    """A checked request (:func:`parse_request`): what a run does."""
 
     source: str                          # "live" | "recording"
     car: str | None                      # "tower/car"
@@ -289,8 +289,10 @@ def _number(value, name: str) -> float:
 
 
 def parse_request(request, ident_cfg: dict, recordings_dir: Path | None, settings: dict,
-                  live_ok: bool = True) -> RunRequest:
-    """Check a request body; an :class:`InputError` names the field that is wrong."""
+                  live_ok: bool = True) -> RunSpec:
+    """Check a request body; an :class:`InputError` names the field that is wrong. A
+    field left out takes its default from the ident config's ``[plan]`` (``actuator``,
+    ``amplitude_N``), as the API's request model states it."""
     if not isinstance(request, dict):
         raise InputError(f"request: must be a JSON object, got {type(request).__name__}")
     unknown = [k for k in request if k not in REQUEST_FIELDS]
@@ -299,7 +301,8 @@ def parse_request(request, ident_cfg: dict, recordings_dir: Path | None, setting
     source = request.get("source", "live")
     if source not in ("live", "recording"):
         raise InputError(f"source: 'live' or 'recording', got {source!r}")
-    actuator = request.get("actuator", "both")
+    plan_cfg = ident_cfg["plan"]
+    actuator = request.get("actuator", plan_cfg["actuator"])
     if isinstance(actuator, int) and not isinstance(actuator, bool):
         actuator = str(actuator)
     if actuator not in ("1", "2", "both"):
@@ -313,7 +316,6 @@ def parse_request(request, ident_cfg: dict, recordings_dir: Path | None, setting
             CarKeys(*car.split("/"))
         except InputError as exc:
             raise InputError(f"car: {exc}") from None
-    plan_cfg = ident_cfg["plan"]
     amplitude = request.get("amplitude_N", plan_cfg["amplitude_N"])
     amplitude = _number(amplitude, "amplitude_N")
     if amplitude <= 0:
@@ -336,14 +338,14 @@ def parse_request(request, ident_cfg: dict, recordings_dir: Path | None, setting
         path = Path(recordings_dir) / name
         if not path.is_file():
             raise InputError(f"recording: no recording {name!r}")
-        return RunRequest("recording", car, actuators, actuator, (), amplitude, name, path)
+        return RunSpec("recording", car, actuators, actuator, (), amplitude, name, path)
     if request.get("recording") is not None:
         raise InputError("recording: only for source 'recording'")
     if not live_ok:
         raise InputError("source: 'live' needs the bus, and this server runs without a "
                          "bus session (use source 'recording')")
     freqs = _frequencies(request, plan_cfg, settings)
-    return RunRequest("live", car, actuators, actuator, freqs, amplitude)
+    return RunSpec("live", car, actuators, actuator, freqs, amplitude)
 
 
 def _frequencies(request: dict, plan_cfg: dict, settings: dict) -> tuple[float, ...]:
@@ -396,7 +398,7 @@ class Run:
     """One identification run; :meth:`to_dict` is the API's run object."""
 
     id: str
-    request: RunRequest
+    request: RunSpec
     status: str = "queued"
     progress: dict = field(default_factory=dict)
     created_utc: str = field(default_factory=_utc_now)
@@ -770,7 +772,7 @@ class IdentRunManager:
             run.note(drops={f"{k}: {r}": n for (k, r), n in drops.counts.items()})
         self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}", windows, S)
 
-    def _plan(self, req: RunRequest, params):
+    def _plan(self, req: RunSpec, params):
         from twin.ident.plan import Plan, make_plan, slowest_time_constant_s
         from twin.model.car import CarModel
         from twin.model.linear import linearize

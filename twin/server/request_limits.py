@@ -19,6 +19,8 @@ class RequestLimits:
     amplitude_max_N: float      # [ident_runs] max_amplitude_N: the tower's force limit
     steps_max: int              # [ident_runs] max_steps: steps a run may ask for
     frequency_below_hz: float   # ident [plan] fs_hz / 4: every step's frequency under it
+    amplitude_default_N: float  # ident [plan] amplitude_N: a run's force unless it says
+    actuator_default: str       # ident [plan] actuator: "1", "2" or "both"
     deflection_scale_min: float  # [scene] deflection_scale_min
     deflection_scale_max: float  # [scene] deflection_scale_max
 
@@ -39,5 +41,7 @@ def request_limits(state) -> RequestLimits:
         amplitude_max_N=runs["max_amplitude_N"], steps_max=runs["max_steps"],
         # twin.server.ident_runs refuses a step at or above a quarter of the plan's rate
         frequency_below_hz=ident_cfg["plan"]["fs_hz"] / 4,
+        amplitude_default_N=ident_cfg["plan"]["amplitude_N"],
+        actuator_default=ident_cfg["plan"]["actuator"],
         deflection_scale_min=scene["deflection_scale_min"],
         deflection_scale_max=scene["deflection_scale_max"])

@@ -73,7 +73,7 @@ class RunStore:
 
 def restore(doc: dict):
     """A finished :class:`~twin.server.ident_runs.Run` from a stored document."""
-    from twin.server.ident_runs import FINAL, Run, RunRequest
+    from twin.server.ident_runs import FINAL, Run, RunSpec
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise ValueError(f"schema is not {SCHEMA!r}")
     r, q = doc["run"], doc["run"]["request"]
@@ -83,7 +83,7 @@ def restore(doc: dict):
         raise ValueError(f"id {r['id']!r}")
     actuator = str(q["actuator"])
     actuators = (1, 2) if actuator == "both" else (int(actuator),)
-    request = RunRequest(q["source"], q["car"], actuators, actuator,
+    request = RunSpec(q["source"], q["car"], actuators, actuator,
                          tuple(float(f) for f in q["frequencies_hz"]),
                          float(q["amplitude_N"]), q.get("recording"))
     adoptable = doc.get("adoptable")

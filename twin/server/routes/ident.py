@@ -38,15 +38,19 @@ def run_request(limits: RequestLimits) -> type[BaseModel]:
         """A stepped sine on the actuator(s) of a car, or the analysis of a recording."""
 
         car: str = Field("rottweil/car1", description="tower/car")
-        actuator: Literal["1", "2", "both"] = "1"
+        actuator: Literal["1", "2", "both"] = Field(
+            limits.actuator_default, description="the actuator(s) excited, in turn for "
+                                                 "both (default: ident config plan.actuator)")
         frequencies_hz: list[step_hz] | None = Field(
             None, min_length=1, max_length=limits.steps_max,
             description=f"the steps (Hz), each below {below:g} Hz (fs/4 of the plan), at "
                         f"most [ident_runs] max_steps (or give plan)")
         plan: PlanRange | None = None
-        amplitude_N: float = Field(200.0, gt=0, le=limits.amplitude_max_N,
+        amplitude_N: float = Field(limits.amplitude_default_N, gt=0,
+                                   le=limits.amplitude_max_N,
                                    description="force amplitude (N), at most the tower's "
-                                               "force limit ([ident_runs] max_amplitude_N)")
+                                               "force limit ([ident_runs] max_amplitude_N); "
+                                               "default: ident config plan.amplitude_N")
         source: Literal["live", "recording"] = "live"
         recording: str | None = Field(None, max_length=limits.name_chars,
                                       description="stored recording (source recording)")
