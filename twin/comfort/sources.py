@@ -103,10 +103,20 @@ def read_cabin(path: str | Path, config: dict, fmt: str | None = None,
 
 def read_interchange(path, config: dict, resample_hz: float | None = None) -> CabinSignals:
     """Cabin columns of an interchange CSV (IMU specific force: gravity removed from z)."""
-    rec = interchange.read_csv(path, min_rows=config["min_samples"])
+    return interchange_cabin(interchange.read_csv(path, min_rows=config["min_samples"]),
+                             config, resample_hz)
+
+
+def interchange_cabin(rec: interchange.Recording, config: dict,
+                      resample_hz: float | None = None) -> CabinSignals:
+    """Cabin columns of interchange columns in memory (a CSV read, or a recording's
+    aligned streams), gravity removed from z as for an interchange file."""
+    if len(rec) < config["min_samples"]:
+        raise InputError(f"{rec.source}: {len(rec)} sample(s), need at least "
+                         f"{config['min_samples']}")
     cols = [rec[c] for c in ("cabin_ax", "cabin_ay", "cabin_az")]
     cols[2] = cols[2] - config["standard_gravity_mps2"]
-    return _regular(rec.t, cols, str(path), "csv", config, resample_hz)
+    return _regular(rec.t, cols, rec.source, "csv", config, resample_hz)
 
 
 def read_plain(path, config: dict, units: str = "m/s2", remove_gravity: bool = False,

@@ -62,8 +62,9 @@ runs are accepted again.
 
 Recording runs
 --------------
-A stored recording in ``recordings_dir`` (an MCAP of this project, exported through
-:func:`twin.record.csv_io.export_csv`, or a CSV interchange file) goes through the same
+A stored recording in ``recordings_dir`` (an MCAP of this project, its car's streams
+aligned in memory by :func:`twin.record.csv_io.aligned_columns`, or a CSV interchange
+file) goes through the same
 estimate and fit in the run's thread.
 
 Results
@@ -161,7 +162,6 @@ import copy
 import itertools
 import logging
 import math
-import tempfile
 import threading
 import time
 import traceback
@@ -699,10 +699,8 @@ class IdentRunManager:
         run.progress = {"step": 1, "of": 3, "f_hz": None, "stage": "reading"}
         path = req.recording_path
         if path.suffix.lower() == ".mcap":
-            from twin.record.csv_io import export_csv
-            with tempfile.TemporaryDirectory(prefix="twin-ident-") as tmp:
-                export_csv(path, Path(tmp) / "export.csv", req.car)
-                columns = read_csv(Path(tmp) / "export.csv").columns
+            from twin.record.csv_io import aligned_columns
+            columns = aligned_columns(path, req.car).columns
         else:
             columns = read_csv(path).columns
         data = from_columns(columns, str(path))

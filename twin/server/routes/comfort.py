@@ -137,10 +137,14 @@ async def file_comfort(request: Request, state: StateDep) -> ComfortReport:
 def file_report(path: Path, name: str, limits: dict) -> dict:
     """The report of a file at ``path`` that the user knows as ``name`` (errors say
     ``name``), after the checks of a stored recording (sampling rate, duration)."""
+    return _checked_report(lambda: read_cabin(path, _CONFIG["input"]), path, name, limits)
+
+
+def _checked_report(read, path: Path, name: str, limits: dict) -> dict:
     try:
-        signals = read_cabin(path, _CONFIG["input"])
+        signals = read()
         check_signals(signals, limits, name)
-    except InputError as exc:  # say the name the user knows, not our temporary path
+    except InputError as exc:  # say the name the user knows, not our stored path
         raise user_error(exc, path, name) from None
     out = report(signals)
     out["source"] = name
@@ -155,12 +159,12 @@ def recording_report(path: Path, name: str, limits: dict) -> dict:
         raise user_error(exc, path, name) from None
     if fmt != "mcap":
         return file_report(path, name, limits)
-    from twin.record.csv_io import export_csv
-    with tempfile.TemporaryDirectory() as tmp:
-        csv = Path(tmp) / "export.csv"
-        try:
-            export_csv(path, csv)
-        except InputError as exc:
-            raise user_error(exc, path, name) from None
-        return file_report(csv, name, limits)
+    from twin.comfort.sources import interchange_cabin
+    from twin.interchange import Recording
+    from twin.record.csv_io import aligned_columns
+
+    def read():
+        aligned = aligned_columns(path)
+        return interchange_cabin(Recording(aligned.columns, str(path)), _CONFIG["input"])
+    return _checked_report(read, path, name, limits)
 
