@@ -15,6 +15,7 @@ _unmarked: list[str] = []  # the node id of the test being set up or run without
 
 def _guarded_popen_init(self, *args, **kwargs):
     if _unmarked:
+        self._child_created = False  # for Popen.__del__ of this half-made object
         command = args[0] if args else kwargs.get("args")
         raise RuntimeError(f"{_unmarked[0]} starts a process ({str(command)[:120]}): mark "
                            f"it integration (or browser), so the fast set stays fast")

@@ -69,6 +69,7 @@ def test_bad_datagrams_are_counted_and_logged_never_a_crash(caplog):
     assert "(malformed)" in logged[1] and "127.0.0.1" in logged[1]
 
 
+@pytest.mark.integration
 def test_bridge_process_publishes_what_the_unit_sends_on_the_bind_address():
     """`twin bridge --bind 127.0.0.1:PORT`: a datagram sent there arrives on the cabin
     IMU's key, as a batch with the unit's sequence number, times and samples."""
@@ -108,6 +109,7 @@ def test_bridge_process_publishes_what_the_unit_sends_on_the_bind_address():
     assert summary["published"] >= 1 and summary["malformed"] == 0
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("args, bus_extra, says", [
     (["--bind", "127.0.0.1"], "", "--bind: '127.0.0.1' is not HOST:PORT"),
     (["--bind", "no-such-host.invalid:9870"], "", "--bind: cannot resolve host"),

@@ -44,7 +44,8 @@ from browser_helpers import (
 from server_helpers import ServedTwin, scenario_recording
 
 _missing = chromium_available()
-pytestmark = pytest.mark.skipif(_missing is not None, reason=_missing or "")
+pytestmark = [pytest.mark.skipif(_missing is not None, reason=_missing or ""),
+              pytest.mark.browser, pytest.mark.integration]
 
 VIEWPORT = {"width": 1440, "height": 960}
 

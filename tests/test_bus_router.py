@@ -2,7 +2,10 @@
 
 import time
 
+import pytest
 from path_helpers import TWIN, batches, cleanup, free_port, twin
+
+pytestmark = pytest.mark.integration
 
 
 def test_emulator_twin_and_recorder_as_clients_of_a_router(tmp_path):

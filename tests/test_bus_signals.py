@@ -7,7 +7,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 from path_helpers import ENV, ROOT
+
+pytestmark = pytest.mark.integration
 
 REENTRANT_SIGNAL = """
 import os, signal, threading, time

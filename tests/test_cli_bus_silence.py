@@ -7,6 +7,8 @@ from path_helpers import cleanup, hub_endpoint, live_run, twin
 
 from twin.progress import no_data_after_s
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.mark.parametrize("command, what", [("record", "multi/** twin/**"),
                                            ("live", "multi/*/*")])

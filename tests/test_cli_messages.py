@@ -18,6 +18,7 @@ def twin_run(*args, timeout_s=300):
                           env=ENV, capture_output=True, text=True, timeout=timeout_s)
 
 
+@pytest.mark.integration
 def test_gap_states_the_parameter_files_note_once_like_an_error(tmp_path):
     csv = tmp_path / "cabin.csv"
     r = twin_run("emulate", "--scenario", "fig6_cabin_mode", "--to-file", csv,
@@ -68,6 +69,7 @@ def test_an_output_in_a_missing_folder_is_refused(tmp_path, capsys, argv):
     assert not (tmp_path / "no").exists(), "a missing folder must not be made"
 
 
+@pytest.mark.integration
 def test_the_refusal_as_a_process(tmp_path):
     r = twin_run("recording", "export", "in.mcap", tmp_path / "nope" / "out.csv")
     assert r.returncode == 2 and r.stderr.strip() == \

@@ -62,6 +62,7 @@ def test_interchange_csv_removes_gravity(tmp_path, capsys):
     assert out["motion"] is None  # gravity removed: no "travel" from the 9.81 offset
 
 
+@pytest.mark.slow
 def test_table_and_plot(tmp_path, capsys):
     png = tmp_path / "p.png"
     assert run_cli([str(EVA), "--plot", str(png)]) == 0
@@ -122,6 +123,7 @@ def test_irregular_time_resampled_only_when_asked(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["resampled"] is True
 
 
+@pytest.mark.integration
 def test_real_subprocess_exit_code_and_stdout(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text("EVIMP1\n256\n1 2\n")
@@ -136,6 +138,7 @@ def test_real_subprocess_exit_code_and_stdout(tmp_path):
     assert json.loads(p.stdout)["fs_hz"] == 256.0
 
 
+@pytest.mark.integration
 def test_subprocess_through_comfort_cli_module(tmp_path):
     """A real process even before the model's command modules exist."""
     bad = tmp_path / "bad.txt"

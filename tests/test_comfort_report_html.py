@@ -9,6 +9,10 @@ import sys
 from html.parser import HTMLParser
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.integration
+
 ROOT = Path(__file__).resolve().parents[1]
 EVA = ROOT / "tests" / "data" / "eva625" / "2024F1447R01.txt"
 

@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from path_helpers import ENV, ROOT
 
 CORE = ("model", "sim", "comfort", "ident", "gap")
@@ -52,6 +53,7 @@ def test_no_core_module_names_the_bus_the_server_or_the_3d_view():
     assert not found, "\n".join(found)
 
 
+@pytest.mark.integration
 def test_importing_the_core_loads_none_of_them():
     modules = [f"twin.{package}" + ("" if p.stem == "__init__" else f".{p.stem}")
                for package in CORE for p in _modules(package) if _library(p)]

@@ -320,6 +320,7 @@ def test_dockerignore_keeps_local_state_out_of_the_build_context():
 
 # ---- the emulator service's command, for real ---------------------------------------------
 
+@pytest.mark.integration
 def test_emulator_command_runs_as_a_client_of_a_router():
     """The compose emulator command, with the router's endpoint swapped for a loopback
     `twin router`: its five streams reach another client of that router."""

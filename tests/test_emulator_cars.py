@@ -62,6 +62,7 @@ def run_three_cars():
     return summary, batches
 
 
+@pytest.mark.integration
 def test_every_stream_of_every_car_arrives(run_three_cars):
     summary, batches = run_three_cars
     expected = {f"multi/rottweil/{car}/{s}" for car in car_names(CARS) for s in STREAMS}
@@ -74,6 +75,7 @@ def test_every_stream_of_every_car_arrives(run_three_cars):
         assert len(bs) == n_blocks, key
 
 
+@pytest.mark.integration
 def test_sequence_numbers_and_sensor_time_are_contiguous(run_three_cars):
     _, batches = run_three_cars
     for key, bs in batches.items():
@@ -84,6 +86,7 @@ def test_sequence_numbers_and_sensor_time_are_contiguous(run_three_cars):
         assert np.all(np.abs(step - expected) <= 1), key
 
 
+@pytest.mark.integration
 def test_each_car_is_its_own_plant(run_three_cars):
     _, batches = run_three_cars
     cabin = [np.vstack([b.data for b in batches[f"multi/rottweil/{car}/imu/cabin"]])
@@ -94,6 +97,7 @@ def test_each_car_is_its_own_plant(run_three_cars):
         assert abs(np.mean(a[:, 2]) - np.mean(b[:, 2])) < 0.05  # the same car at rest
 
 
+@pytest.mark.slow
 def test_larger_plant_steps_give_the_same_batches(params):
     """--step-batches 10: the same sensor times and noise-free motion, batch by batch."""
     scenario = load_scenario()

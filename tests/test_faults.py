@@ -123,6 +123,7 @@ def _report(r: fb.CaseResult) -> None:
           f"kept {r.kept}; {r.details}")
 
 
+@pytest.mark.integration
 def test_kill_9_of_the_embedded_emulator_soon_after_its_start():
     r = fb.case_emulator(S)
     _report(r)
@@ -145,6 +146,7 @@ def cluster(tmp_path_factory):
     cl.close()
 
 
+@pytest.mark.integration
 def test_kill_9_of_a_live_worker(cluster):
     r = fb.case_live(cluster)
     _report(r)
@@ -156,6 +158,7 @@ def test_kill_9_of_a_live_worker(cluster):
     assert r.kept
 
 
+@pytest.mark.integration
 def test_kill_9_of_the_recorder(cluster):
     r = fb.case_record(cluster)
     _report(r)
@@ -168,6 +171,7 @@ def test_kill_9_of_the_recorder(cluster):
     assert r.kept
 
 
+@pytest.mark.integration
 def test_a_router_restart_with_every_part_a_client(cluster):
     r = fb.case_router(cluster)
     _report(r)
@@ -185,6 +189,7 @@ def test_a_router_restart_with_every_part_a_client(cluster):
     assert r.details["recording_after_router_up_s"] is not None
 
 
+@pytest.mark.integration
 def test_kill_9_of_the_server_and_a_restart_on_its_data():
     r = fb.case_server(S)
     _report(r)

@@ -43,6 +43,7 @@ def paper_result(paper_case, params):
     return diagnose(read_gap_data(paper_case), params).to_dict()
 
 
+@pytest.mark.slow
 def test_paper_case_names_the_cabin_mode_and_fixes_a95(paper_result):
     r = paper_result
     assert r["verdict"] == "structural_mode", r["description"]
@@ -63,6 +64,7 @@ def test_paper_case_names_the_cabin_mode_and_fixes_a95(paper_result):
     assert abs(shares.sum() - 1.0) < 1e-9 and shares.shape == (6, len(r["map"]["bands_hz"]))
 
 
+@pytest.mark.slow
 def test_paper_case_locates_by_experiment_step_and_condition(paper_result):
     r = paper_result
     kinds = {s["kind"] for s in r["segments"]}
@@ -81,6 +83,7 @@ def test_paper_case_locates_by_experiment_step_and_condition(paper_result):
     assert np.std(m - f) < 0.5 * np.std(m - t)
 
 
+@pytest.mark.slow
 def test_dropped_batches_are_filled_and_the_verdict_holds(paper_case, paper_result, params):
     """Batches lost on the bus (10 ms each, at random places) are put back and the
     settling after each is left out of the score: the paper's verdict stands."""
@@ -102,6 +105,7 @@ def test_dropped_batches_are_filled_and_the_verdict_holds(paper_case, paper_resu
     assert paper_result["filled"] == {"gaps": 0, "samples": 0, "left_out_s": 0.0}
 
 
+@pytest.mark.integration
 def test_cli_json_on_csv_and_mcap_agree(paper_case, tmp_path):
     csv = tmp_path / "fig6.csv"
     export = twin_cli("recording", "export", str(paper_case), str(csv))
@@ -122,6 +126,7 @@ def test_cli_json_on_csv_and_mcap_agree(paper_case, tmp_path):
     assert abs(f_mcap - f_csv) < 1e-3 * f_mcap
 
 
+@pytest.mark.integration
 def test_cli_bad_input_exits_2_naming_the_file(tmp_path):
     res = twin_cli("gap", str(tmp_path / "missing.mcap"))
     assert res.returncode == 2 and "missing.mcap" in res.stderr
@@ -141,6 +146,7 @@ def test_cli_bad_input_exits_2_naming_the_file(tmp_path):
     assert res.returncode == 2 and "short.csv" in res.stderr and "needs" in res.stderr
 
 
+@pytest.mark.slow
 def test_effect_free_standstill_is_none(params):
     cols = scenario_columns(load_scenario("standstill"), 30.0)
     r = diagnose(from_columns(cols, "standstill"), params).to_dict()
@@ -176,6 +182,7 @@ def _nonlinear_change(data, params, set_p):
         rp.CarModel = original
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("effect", ["stiffness", "cubic", "friction"])
 def test_linear_twin_changes_match_the_nonlinear_twin(bench_run, params, effect):
     """The diagnosis tries effects as changes of the linearized twin; they must be the
@@ -241,6 +248,7 @@ def test_excitation_program_plays_its_blocks():
     assert not f[t >= exc["stop_s"]].any()
 
 
+@pytest.mark.slow
 def test_long_recording_is_fitted_on_a_span_and_holds_on_the_rest(tmp_path, params):
     """A 200 s recording (the experiments twice) is fitted on the 120 s holding the most
     experiments; the mode found there closes the gap on the whole, most of which the

@@ -56,6 +56,8 @@ def ci_run(tmp_path_factory):
     return out, json.loads(res.stdout), res.stderr
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_ci_run_is_blind_and_complete(ci_run):
     out, s, log = ci_run
     assert s["plant"] == "mujoco"
@@ -74,20 +76,28 @@ def test_ci_run_is_blind_and_complete(ci_run):
         assert c["truth"]["unexplained"]["mode_f_hz"] > 0  # the mount's mode, linearized
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_ci_top1(ci_run):
     s = ci_run[1]
     assert s["top1_accuracy"] >= 0.9, s["confusion"]
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_ci_none_never_claimed_with_an_effect(ci_run):
     assert ci_run[1]["none_claimed_when_present"] == 0
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_ci_parameters_within_10_percent(ci_run):
     s = ci_run[1]
     assert s["params_within_10pct"] >= 0.9, [r for r in s["rows"] if r["param_errors"]]
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_ci_median_shrink(ci_run):
     assert ci_run[1]["median_shrink_present"] >= 0.7
 
@@ -97,6 +107,7 @@ def _changed(base, plant):
     return {k for k in base.values if base.values[k] != plant.values[k]}
 
 
+@pytest.mark.slow
 def test_drawn_parameter_sets_change_exactly_the_drawn_parameter():
     from twin.tower.mujoco_plant import MujocoPlant
     cfg = load_benchmark_config()
@@ -200,6 +211,7 @@ def _cabin_amplitude(effects, f_hz, actuator, amplitude_N=200.0):
     return np.abs(phasor @ (cabin - cabin.mean(axis=0))) * 2 / (n // 2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(MOUNT))
 def test_out_of_library_effect_changes_the_cabin_at_its_frequency(name):
     eff = {name: MOUNT[name]}
@@ -228,6 +240,8 @@ def test_native_plant_refuses_out_of_library_effects():
         mujoco_scenario({"mount_compliance": bad})
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_native_plant_benchmark_through_the_cli(tmp_path):
     """--plant native on a small size of the default settings: no out-of-library case."""
     cfg = tomllib.loads((config_dir() / "gap_benchmark.toml").read_text())

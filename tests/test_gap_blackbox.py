@@ -100,6 +100,7 @@ def mode_31(u):
     return [(1, AY, 31.0, 0.02, 1e-4), (1, GZ, 31.0, 0.02, 1.4e-5)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(INPUTS))
 def test_a_31_hz_mode_driven_by_f2_seen_on_ay(case):
     """31 Hz lies between the steps at 27 and 34 Hz; with smooth steps only their steady
@@ -121,6 +122,7 @@ def test_a_31_hz_mode_driven_by_f2_seen_on_ay(case):
     assert d["poles"][0]["input"] == "f2" and d["sentence"] == text
 
 
+@pytest.mark.slow
 def test_a_12_hz_mode_driven_by_f1():
     u, mask = stepped_inputs()
     res = run(u, residual_of(u, [(0, AX, 12.0, 0.05, 1e-4)]), mask)
@@ -132,6 +134,7 @@ def test_a_12_hz_mode_driven_by_f1():
     assert res.input == "f1"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["stepped", "broadband"])
 def test_pure_noise_claims_nothing(case):
     u, mask = INPUTS[case]()
@@ -155,6 +158,7 @@ def test_ringing_that_no_input_drives_claims_nothing():
     assert res.order == 0 and res.poles == []
 
 
+@pytest.mark.slow
 def test_a_mode_outside_the_band_is_not_reported():
     band = (0.5, 20.0)
     u, mask = broadband_inputs()

@@ -133,6 +133,7 @@ def cli_fit(path, cfg) -> dict:
     return json.loads(cli.stdout)
 
 
+@pytest.mark.integration
 def test_an_unusable_fit_is_refused_and_adopted_only_when_forced(served, recordings):
     """A recording whose cabin IMU is 5 ms late: the fit converges, but its chi2/dof says
     the model does not describe the data; 409 with the reasons, 201 only with force,
@@ -176,6 +177,7 @@ def test_an_unusable_fit_is_refused_and_adopted_only_when_forced(served, recordi
     assert out["usable"] is False and out["unusable_reasons"] == res["unusable_reasons"]
 
 
+@pytest.mark.integration
 def test_a_usable_fit_is_adopted_without_force(served, recordings):
     """The same recording with its IMU on time: usable, adopted with no body, not forced;
     `twin ident fit --json` of the file says usable too."""

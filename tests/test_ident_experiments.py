@@ -128,6 +128,7 @@ def _identify(path, start, cfg, sledge=True):
     return responses, _quiet(fit, responses, start, cfg["fit"]), notes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("plant", ["native", "mujoco"])
 def test_two_amplitudes_and_two_actuators_with_a_moving_sledge(plant, request, tmp_path,
                                                                truth, start, cfg):
@@ -160,6 +161,7 @@ def test_two_amplitudes_and_two_actuators_with_a_moving_sledge(plant, request, t
     assert not any("nonlinear" in w for w in res.warnings)
 
 
+@pytest.mark.slow
 def test_five_second_steps_every_step_used_or_named(native_csv, truth, cfg, capsys):
     """(b) 5 s steps fit with the defaults (``twin ident fit --json``): every step of the
     program is in a response or named in the warnings with its actuator."""
@@ -186,6 +188,7 @@ def test_five_second_steps_every_step_used_or_named(native_csv, truth, cfg, caps
     assert text == 0 and "warning: actuator 1:" in captured.err
 
 
+@pytest.mark.slow
 def test_free_sledge_as_input_and_without_it(native_csv, truth, start, cfg):
     """(c) The sledge IMU makes the sledge's motion an input: recovered; without the
     sledge columns the fit holds the sledge at rest: biased, and warned."""
@@ -204,6 +207,7 @@ def test_free_sledge_as_input_and_without_it(native_csv, truth, start, cfg):
     assert not any("sledge is assumed at rest" in w for w in with_s.warnings)
 
 
+@pytest.mark.slow
 def test_idle_actuator_answers_but_a_second_excitation_is_refused(native_csv, cfg):
     """(d) The idle drive's answer to its neighbour (back-EMF) is modelled, not refused;
     a force on the idle actuator at another frequency, or comparable at the same one, is

@@ -63,6 +63,7 @@ def _fit(cols, params, cfg, model, tied=None):
     return fit(resp, params, cfg["fit"], tied=tied, model=model, verify=False)
 
 
+@pytest.mark.slow
 def test_noise_free_recovery(record, truth, params, cfg, start_model):
     res = _fit(record, params, cfg, start_model)
     got = np.array([res.params[k] for k in PARAM_NAMES])
@@ -72,6 +73,7 @@ def test_noise_free_recovery(record, truth, params, cfg, start_model):
     assert [m.f_hz for m in res.modes] == pytest.approx(sorted(m.f_hz for m in modes), rel=1e-3)
 
 
+@pytest.mark.slow
 def test_confidence_intervals_cover_the_truth(record, truth, params, cfg, start_model):
     true = _true_vector(truth)
     covered = []
@@ -87,6 +89,7 @@ def test_confidence_intervals_cover_the_truth(record, truth, params, cfg, start_
     assert rate >= 0.9, f"coverage {rate:.2f}, per parameter {np.mean(covered, axis=0)}"
 
 
+@pytest.mark.slow
 def test_tied_fit_keeps_one_law(record, params, cfg, start_model):
     res = _fit(record, params, cfg, start_model, tied="sqrt")
     ratio = [res.params[f"d_{a}"] / np.sqrt(res.params[f"c_{a}"])
@@ -97,6 +100,7 @@ def test_tied_fit_keeps_one_law(record, params, cfg, start_model):
     assert 0 < lo < res.extra["kappa"] < hi
 
 
+@pytest.mark.integration
 def test_cli_fit_json_and_bad_file(tmp_path, record, truth):
     import json
 

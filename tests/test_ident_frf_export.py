@@ -91,6 +91,7 @@ def _twin(*args):
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.integration
 def test_frf_json_and_mat_file(recording, tmp_path):
     mat = tmp_path / "frf.mat"
     png = tmp_path / "bode.png"
@@ -139,6 +140,7 @@ def test_frf_json_and_mat_file(recording, tmp_path):
     assert png.stat().st_size > 10_000
 
 
+@pytest.mark.integration
 def test_mat_into_a_missing_folder_is_exit_2(recording, tmp_path):
     p = _twin("ident", "frf", str(recording), "--settle-s", "1.0",
               "--mat", str(tmp_path / "nowhere" / "frf.mat"))

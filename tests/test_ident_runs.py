@@ -127,6 +127,7 @@ def standstill():
         cleanup(em)
 
 
+@pytest.mark.integration
 def test_a_run_on_a_travelling_car_fails_with_a_clear_error():
     em = session = mgr = watch = None
     try:
@@ -212,6 +213,7 @@ def test_requests_that_need_what_the_server_lacks(tmp_path):
 SYNTH_PLAN = {"f_start_hz": 4.0, "f_stop_hz": 13.0, "f_step_hz": 0.5}
 
 
+@pytest.mark.integration
 def test_recording_runs_on_a_synth_csv_and_its_mcap(tmp_path, params):
     """`twin ident synth` (4 to 13 Hz, actuator 1, default noise) as a stored CSV and as
     the MCAP `twin recording import` makes of it: both done, c and d of Table 1."""
@@ -262,6 +264,7 @@ def test_recording_runs_on_a_synth_csv_and_its_mcap(tmp_path, params):
     assert np.allclose(csv_c, mcap_c, rtol=1e-6)
 
 
+@pytest.mark.integration
 def test_live_run_fits_the_first_mode(standstill):
     """Three steps around the emulator's first mode on actuator 1: done, every step seen,
     the fitted first mode at the plant's, c_alpha where the plant puts it."""
@@ -338,6 +341,7 @@ def measured_steps(r) -> list[float]:
     return [round(f, 3) for x in (r["result"] or {}).get("responses", []) for f in x["f_hz"]]
 
 
+@pytest.mark.integration
 def test_live_run_with_frequency_jumps_measures_every_step(standstill):
     """Steps far apart in frequency: every one in the responses. The emulator's drive
     rings after the ramp in of the 9.5 Hz and 12 Hz steps (measured force 1 to 3 % above
@@ -390,6 +394,7 @@ class Staller:
             os.kill(os.getpid(), signal.SIGCONT)  # (a no-op unless it died mid-stall)
 
 
+@pytest.mark.integration
 def test_a_live_run_survives_stalls_of_its_process(standstill):
     """The server's process stalled 0.8 s (the longest gap measured on the shared test
     machine) four times during the run, with the default 0.5 s of wall time ahead: the
@@ -429,6 +434,7 @@ def force_watch_run(session, mgr, actuator: int, freqs):
     return watch, run
 
 
+@pytest.mark.integration
 def test_abort_ramps_to_zero_and_a_later_run_is_accepted(standstill):
     session, mgr, _, em = standstill
     watch, run = force_watch_run(session, mgr, 2, [5.0, 6.0])
@@ -466,6 +472,7 @@ def test_abort_ramps_to_zero_and_a_later_run_is_accepted(standstill):
     assert all(v < 5.0 for v in r["info"]["abort"]["force_at_reset_N"].values())
 
 
+@pytest.mark.integration
 def test_an_abort_by_someone_else_fails_the_run_clearly(standstill):
     """The tower refuses commands after an operator's abort: the run fails, no hang."""
     session, mgr, _, _ = standstill
@@ -484,6 +491,7 @@ def test_an_abort_by_someone_else_fails_the_run_clearly(standstill):
     assert took < 10
 
 
+@pytest.mark.integration
 def test_commands_beyond_the_force_limit_fail_the_run(standstill):
     """900 N against the tower's 800 N limit (the manager's own check of it lifted): the
     tower refuses the batches above it, the run fails saying so instead of hanging."""
@@ -502,6 +510,7 @@ def test_commands_beyond_the_force_limit_fail_the_run(standstill):
     assert took < 20
 
 
+@pytest.mark.integration
 def test_live_run_near_the_upper_modes_takes_the_idle_loop_for_what_it_is(standstill):
     """Actuator 1 at 11 and 11.5 Hz, near the second and third modes: the idle drive 2,
     commanded zero, answers the stroke by back-EMF with 5 % of the driven force at the

@@ -23,6 +23,7 @@ import pickle
 import time
 
 import numpy as np
+import pytest
 from browser_helpers import wait_until
 from path_helpers import Proc, cleanup, hub_endpoint, series, twin
 
@@ -30,6 +31,8 @@ from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
 from twin.record import mcap_io
 from twin.sim.sledge_motion import LOOKAHEAD
+
+pytestmark = pytest.mark.integration
 
 CAR2 = "multi/rottweil/car2"
 

@@ -7,7 +7,10 @@ import math
 import subprocess
 import sys
 
+import pytest
 from path_helpers import ENV, ROOT
+
+pytestmark = pytest.mark.integration
 
 
 def test_bench_live_tiny_prints_side_by_side():

@@ -24,6 +24,7 @@ result is the one of real time.
 
 
 import numpy as np
+import pytest
 from path_helpers import (
     DEMO,
     STRUCTURAL,
@@ -37,6 +38,8 @@ from scipy import signal
 
 from twin.bus.wire import KIND_BY_NAME
 from twin.sim.sledge_motion import LOOKAHEAD
+
+pytestmark = pytest.mark.integration
 
 AXES = KIND_BY_NAME["residual"].channels
 SECONDS, SKIP_S = 30, 5.0

@@ -13,7 +13,10 @@ stderr, read here a few ms late at most) to its first residual. Asserted: (b) < 
 import signal
 import time
 
+import pytest
 from path_helpers import CAR, Proc, cleanup, hub_endpoint, twin
+
+pytestmark = pytest.mark.integration
 
 OBSERVER = r"""
 import sys, time

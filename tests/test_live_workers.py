@@ -18,6 +18,8 @@ from twin.bus.session import load_bus_config, open_session
 from twin.live.fleet import FleetWatch
 from twin.live.sharding import owner_of
 
+pytestmark = pytest.mark.integration
+
 CARS = 12
 SPEED = 0.5  # of real time: the emulator's 12 plants and 3 workers on 2 cores
 HANDOVER_LIMIT_S = 2.0

@@ -147,6 +147,7 @@ def test_cubic_stiffness_at_a_static_offset(params):
     assert np.all(np.diff(freqs) > 0)
 
 
+@pytest.mark.slow
 def test_cubic_free_decay_hardens_as_the_backbone_predicts(undamped):
     """Free, undamped decays along the first mode: at 1 urad the frequency is the linear
     mode's; with amplitude A it rises as the Duffing backbone of the mode,

@@ -178,6 +178,7 @@ def test_closing_condition_velocity_level(twin_model):
     assert worst < 1e-8 * max(scale, 1.0), (worst, scale)
 
 
+@pytest.mark.slow
 def test_closing_condition_acceleration_level(free_model):
     """Acceleration level, along a trajectory the free model integrates itself: the
     independently chained S_ei stays on its rail (second differences of S_e vanish), and

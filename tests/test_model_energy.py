@@ -10,6 +10,7 @@ the absolute potential energy depends on the arbitrary datum.
 """
 
 import numpy as np
+import pytest
 
 from twin.model import layout as L
 from twin.model.car import CarModel
@@ -38,6 +39,7 @@ def run(model, x0, T, n=51):
     return Y[:, L.Y_E_KIN] + Y[:, L.Y_E_POT]
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_damping(params):
     """Undamped free sledge over 10 s: |E(t) - E(0)| / (E(0) - E_eq) < 1e-6."""
     model = CarModel(params.replace(**NO_DAMPING), variant="free")

@@ -189,6 +189,7 @@ def test_bad_plant_model_names_file_and_key(tmp_path):
         load_scenario(bad)
 
 
+@pytest.mark.integration
 def test_emulate_cli_writes_a_mujoco_scenario(tmp_path):
     out = tmp_path / "mj.csv"
     run = subprocess.run([sys.executable, "-m", "twin.cli", "emulate", "--plant", "mujoco",

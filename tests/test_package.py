@@ -67,6 +67,7 @@ def resolve_in(site: Path, cwd: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60)
 
 
+@pytest.mark.integration
 def test_an_installed_package_reads_its_packaged_copies(tmp_path):
     site = installed_copy(tmp_path, with_resources=True)
     p = resolve_in(site, tmp_path)
@@ -76,6 +77,7 @@ def test_an_installed_package_reads_its_packaged_copies(tmp_path):
                                      "config/server.toml"]
 
 
+@pytest.mark.integration
 def test_an_installed_package_without_its_copies_says_what_is_missing(tmp_path):
     p = resolve_in(installed_copy(tmp_path, with_resources=False), tmp_path)
     assert p.returncode == 1

@@ -113,6 +113,7 @@ def test_load_refuses_a_hostile_set_naming_key_and_bound(case, tmp_path):
         assert w in msg, (case, msg)
 
 
+@pytest.mark.integration
 def test_a_silly_magnitude_is_refused_before_any_model_is_built(tmp_path):
     """The per-key bounds come first: a process that loads a hostile set never imports
     the model (nor numba, whose first compilation takes about 20 s)."""
@@ -169,6 +170,7 @@ def test_every_numeric_key_has_exactly_one_bound(tmp_path):
 
 
 # ---- the command line: --params FILE -------------------------------------------------------
+@pytest.mark.integration
 def test_cli_refuses_with_exit_2_naming_file_key_and_bound(tmp_path):
     """`twin params show --params FILE` (every `--params` reads through twin.params.load):
     exit code 2 and one line on stderr naming the file, the key and the bound."""
@@ -255,6 +257,7 @@ def assert_twin_running(served, timeout_s: float = 30.0) -> None:
                          f"{served.log_tail()}")
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("case", list(HOSTILE))
 def test_put_refuses_with_422_and_changes_nothing(served, case):
     values, _, words = HOSTILE[case]
@@ -270,6 +273,7 @@ def test_put_refuses_with_422_and_changes_nothing(served, case):
     assert_twin_running(served)
 
 
+@pytest.mark.integration
 def test_put_accepts_a_plausible_change(served):
     """Frame mass +5 %: a new version in force, and the twin runs on it."""
     n_before = len(served.anonymous.get("/api/params/versions").json())

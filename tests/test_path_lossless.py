@@ -55,6 +55,7 @@ def check_contiguous(by_key, n_batches, n_samples=10):
     return worst
 
 
+@pytest.mark.integration
 def test_nothing_lost_or_reordered_60s_at_1khz_5_streams(tmp_path):
     """60 s of sensor data (5 streams x 6000 batches x 10 samples) at --speed 3, about
     20 s wall, recorded to MCAP: every batch there, in order, no gap in sensor time."""
@@ -80,6 +81,7 @@ def test_nothing_lost_or_reordered_60s_at_1khz_5_streams(tmp_path):
           f"boundary rounding {worst} ns)")
 
 
+@pytest.mark.integration
 def test_whole_hardware_path_with_the_live_twin(tmp_path):
     """emulator --udp -> twin bridge (the hub) -> zenoh -> twin live -> zenoh -> recorder,
     10 s of data at --speed 2: the bridge reports 0 lost and 0 reordered datagrams on

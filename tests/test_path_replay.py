@@ -12,6 +12,7 @@ too (both twins start at 0 and publish every output) but are not what is compare
 import time
 
 import numpy as np
+import pytest
 from path_helpers import (
     CAR,
     SENSOR_KEYS,
@@ -22,6 +23,8 @@ from path_helpers import (
     live_run,
     twin,
 )
+
+pytestmark = pytest.mark.integration
 
 OUT_KEYS = [f"{TWIN}/predicted/imu/cabin", f"{TWIN}/residual/imu/cabin"]
 

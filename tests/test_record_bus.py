@@ -19,6 +19,8 @@ from twin.bus import wire
 from twin.bus.stream import DropLog, StreamGuard
 from twin.record import mcap_io
 
+pytestmark = pytest.mark.integration
+
 CAR = "multi/rottweil/car1"
 STREAMS = {f"{CAR}/imu/cabin": "imu", f"{CAR}/imu/sledge": "imu",
            f"{CAR}/actuator/1/state": "actuator_state",

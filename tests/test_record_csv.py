@@ -54,6 +54,7 @@ def test_import_layout(tmp_path):
     assert len(offsets) == 1  # every stream on the same offset
 
 
+@pytest.mark.integration
 def test_csv_round_trip_values(tmp_path):
     cols = write_csv(tmp_path / "in.csv")
     csv_io.import_csv(tmp_path / "in.csv", tmp_path / "r.mcap", CAR)
@@ -91,6 +92,7 @@ def test_export_aligns_offset_clocks(tmp_path):
     np.testing.assert_array_equal(back["cabin_ax"], np.repeat(np.arange(1, 5), 10))
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("content, match", [
     ("x,cabin_ax\n0,1\n1,2\n", "no time column"),
     ("t,cabin_ax\n0,1\n0.001,abc\n", "not a number"),
@@ -187,6 +189,7 @@ def test_export_twin_outputs_and_health(tmp_path):
     assert abs(rows["t"][0] - time.time()) < 60
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("opts", [[], ["--twin"], ["--health"]])
 def test_export_refuses_a_missing_folder_exit_2(tmp_path, opts):
     twin_recording(tmp_path / "r.mcap")

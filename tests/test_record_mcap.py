@@ -228,6 +228,7 @@ def test_bad_files_are_input_errors(tmp_path):
         mcap_io.read_recording(bad)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("which", ["text", "short"])
 def test_cli_bad_file_exit_2_one_line(tmp_path, which):
     bad = tmp_path / "bad.mcap"
@@ -245,6 +246,7 @@ def test_cli_bad_file_exit_2_one_line(tmp_path, which):
         assert r.stderr.startswith("twin: error: ")
 
 
+@pytest.mark.integration
 def test_cli_info_json(tmp_path):
     path = tmp_path / "r.mcap"
     synthetic(path, batches=20)
@@ -285,6 +287,7 @@ def test_v1_recording_still_reads():
     assert rec.channel("multi/rottweil/car1/imu/cabin").kind.name == "imu"
 
 
+@pytest.mark.integration
 def test_v1_recording_through_every_command(tmp_path):
     from twin.record import replayer
     plan = replayer.plan(mcap_io.read_recording(V1_FILE), ["multi/**"])

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from server_helpers import ServedTwin
 
+pytestmark = pytest.mark.integration
+
 CAR = "rottweil/car1"
 SENSORS = [f"multi/{CAR}/imu/cabin", f"multi/{CAR}/imu/sledge",
            f"multi/{CAR}/actuator/1/state", f"multi/{CAR}/actuator/2/state",

@@ -41,6 +41,7 @@ def run_standalone(code: str, path: Path, *args) -> str:
     return p.stdout
 
 
+@pytest.mark.integration
 def test_committed_code_is_what_protoc_generates(tmp_path):
     """Regenerated from the schema, byte for byte: the .proto and the _pb2.py cannot
     drift apart."""
@@ -89,6 +90,7 @@ def expected(hex_path: Path) -> dict:
     return json.loads(hex_path.with_suffix(".json").read_text())
 
 
+@pytest.mark.integration
 def test_vectors_read_by_a_decoder_protoc_builds_from_the_schema(tmp_path):
     gen = tmp_path / "gen"
     shutil.copytree(SCHEMAS / "multi_twin", tmp_path / "src" / "multi_twin",
@@ -153,6 +155,7 @@ print(json.dumps(read))
 """
 
 
+@pytest.mark.integration
 def test_a_reader_of_v2_reads_v2_1_and_the_other_way_round(tmp_path):
     """protoc compiles a copy of batch.proto with one added field; that decoder reads
     our batch (the new field at its default), and wire.decode reads its batch (the new

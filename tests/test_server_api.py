@@ -21,6 +21,8 @@ from twin.model.car import CarModel
 from twin.model.linear import linearize
 from twin.record import mcap_io
 
+pytestmark = pytest.mark.integration
+
 EVA = next((Path(__file__).parent / "data" / "eva625").iterdir())
 CAR = "rottweil/car1"
 C_KEY = "bearing.c_Nm_per_rad"

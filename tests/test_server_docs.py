@@ -11,7 +11,8 @@ from browser_helpers import CHROMIUM, CHROMIUM_ARGS, Console, chromium_available
 from server_helpers import ServedTwin
 
 _missing = chromium_available()
-pytestmark = pytest.mark.skipif(_missing is not None, reason=_missing or "")
+pytestmark = [pytest.mark.skipif(_missing is not None, reason=_missing or ""),
+              pytest.mark.browser, pytest.mark.integration]
 
 # what each page draws for one operation once it has read /openapi.json
 PAGES = {"/docs": ".opblock-summary-path", "/redoc": "[data-section-id^='tag/']"}

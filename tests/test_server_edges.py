@@ -80,6 +80,7 @@ def multipart_with_raw_name(name: bytes, content: bytes) -> tuple[bytes, dict]:
 
 
 # ---- one shape for every error -------------------------------------------------------------
+@pytest.mark.integration
 def test_validation_errors_are_a_problem_with_the_list_in_errors(served):
     r = served.client.post("/api/ident/runs", json={"car": CAR, "amplitude_N": -5})
     body = assert_error_shape(r, 422)
@@ -88,6 +89,7 @@ def test_validation_errors_are_a_problem_with_the_list_in_errors(served):
     assert all(set(e) == {"loc", "msg", "type"} for e in body["errors"])
 
 
+@pytest.mark.integration
 def test_http_errors_have_the_same_shape(served):
     body = assert_error_shape(served.anonymous.get("/api/no/such/route"), 404)
     assert body["detail"] == "Not Found" and "errors" not in body
@@ -137,6 +139,7 @@ def test_an_unexpected_exception_is_a_logged_json_500(tmp_path, caplog):
 
 
 # ---- names ----------------------------------------------------------------------------------
+@pytest.mark.integration
 @pytest.mark.parametrize("name", [b"n" * 300 + b".txt",          # over 255 bytes
                                   b"e" * 125 + b".txt",          # 129 characters
                                   "\u00e9".encode() * 70 + b".txt",  # 74 chars, 144 bytes
@@ -148,6 +151,7 @@ def test_comfort_refuses_bad_names_as_json(served, name):
     assert detail.startswith("file name"), detail
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", [b"n" * 300 + b".txt", b"ride\x00.txt",
                                   "\u00e9".encode() * 70 + b".txt"])
 def test_recordings_refuse_bad_names_and_store_nothing(served, name):
@@ -158,12 +162,14 @@ def test_recordings_refuse_bad_names_and_store_nothing(served, name):
     assert stored(served) == before
 
 
+@pytest.mark.integration
 def test_a_run_on_a_recording_named_with_a_nul_is_a_422(served):
     r = served.client.post("/api/ident/runs", json={"car": CAR, "source": "recording",
                                                     "recording": "a\u0000b.csv"})
     assert "U+0000" in assert_error_shape(r, 422)["detail"]
 
 
+@pytest.mark.integration
 def test_upload_errors_name_the_file_not_the_servers_path(served):
     files = {"file": ("torn.csv", b"EVIMP1\n100\nnot numbers\n", "text/plain")}
     for route in ("/api/recordings", "/api/comfort"):
@@ -174,6 +180,7 @@ def test_upload_errors_name_the_file_not_the_servers_path(served):
 
 
 # ---- sampling rates and durations ---------------------------------------------------------
+@pytest.mark.integration
 @pytest.mark.parametrize("fs", ["1e308", "0.5", "1e6"])
 def test_an_unphysical_declared_rate_is_refused_everywhere(served, fs):
     files = {"file": (f"fs-{fs}.txt", evimp1(fs), "text/plain")}
@@ -185,6 +192,7 @@ def test_an_unphysical_declared_rate_is_refused_everywhere(served, fs):
     assert stored(served) == before
 
 
+@pytest.mark.integration
 def test_a_csv_whose_time_column_says_1_GHz_is_refused(served):
     t = np.arange(100) * 1e-9
     rows = "\n".join(f"{x:.12g},0.1,0.2,9.8" for x in t)
@@ -196,6 +204,7 @@ def test_a_csv_whose_time_column_says_1_GHz_is_refused(served):
     assert stored(served) == before
 
 
+@pytest.mark.integration
 def test_a_recording_longer_than_max_duration_is_refused(served):
     files = {"file": ("long.txt", evimp1("1", rows=7300), "text/plain")}  # 7300 s at 1 Hz
     for route in ("/api/recordings", "/api/comfort"):
@@ -203,6 +212,7 @@ def test_a_recording_longer_than_max_duration_is_refused(served):
         assert "long.txt" in detail and "max_duration_s" in detail, detail
 
 
+@pytest.mark.integration
 def test_an_mcap_with_1_ns_sample_intervals_is_refused(served, tmp_path):
     path = tmp_path / "fast.mcap"
     writer = mcap_io.RecordingWriter(path)
@@ -219,6 +229,7 @@ def test_an_mcap_with_1_ns_sample_intervals_is_refused(served, tmp_path):
     assert stored(served) == before
 
 
+@pytest.mark.integration
 def test_the_real_eva_export_is_still_accepted(served):
     files = {"file": (EVA.name, EVA.read_bytes(), "text/plain")}
     r = served.client.post("/api/comfort", files=files)
@@ -226,6 +237,7 @@ def test_the_real_eva_export_is_still_accepted(served):
 
 
 # ---- a car that does not exist ------------------------------------------------------------
+@pytest.mark.integration
 def test_a_run_for_an_unknown_car_is_a_404(served):
     r = served.client.post("/api/ident/runs", json={"car": "nowhere/car9", "actuator": "1",
                                                     "frequencies_hz": [5.5]})
@@ -241,6 +253,7 @@ def ws_url(served, car=CAR) -> str:
     return served.url.replace("http", "ws") + f"/api/stream?car={car}"
 
 
+@pytest.mark.integration
 def test_a_stream_of_a_malformed_car_closes_at_once(served):
     t0 = time.monotonic()
     with connect(ws_url(served, "a/b/c"), open_timeout=10) as ws, \
@@ -251,6 +264,7 @@ def test_a_stream_of_a_malformed_car_closes_at_once(served):
 
 
 # ---- Origin on the WebSocket --------------------------------------------------------------
+@pytest.mark.integration
 @pytest.mark.parametrize("origin", ["http://evil.example", "http://127.0.0.1:1", "null",
                                     "https://tower.example:8443"])
 def test_a_stream_from_another_origin_is_refused_before_accept(served, origin):
@@ -259,6 +273,7 @@ def test_a_stream_from_another_origin_is_refused_before_accept(served, origin):
     assert info.value.response.status_code == 403
 
 
+@pytest.mark.integration
 def test_same_origin_and_allowed_origins_stream(served):
     for origin in (f"http://127.0.0.1:{served.port}", f"http://localhost:{served.port}",
                    ALLOWED):
@@ -326,6 +341,7 @@ def wait_scale(served, value: float, timeout_s: float = 5.0) -> bool:
     return False
 
 
+@pytest.mark.integration
 def test_a_viewer_without_the_token_changes_nothing_with_it_the_view(served):
     r = served.client.post("/api/scene", json={"car": CAR, "deflection_scale": 200})
     assert r.status_code == 200

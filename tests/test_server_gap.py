@@ -122,6 +122,7 @@ def test_the_hub_keeps_the_twins_inputs_row_for_row():
 
 
 # ---- the API ---------------------------------------------------------------------------------
+@pytest.mark.integration
 def test_refusals_before_any_diagnosis(served):
     r = served.anonymous.get("/api/gap/last")
     assert r.status_code == 404 and "no gap diagnosis" in r.json()["detail"]
@@ -173,6 +174,7 @@ def check_shape(body: dict) -> None:
     assert all(s["kind"] in ("excitation", "ride", "rest") for s in body["segments"])
 
 
+@pytest.mark.integration
 def test_a_recording_with_a_structural_mode(served):
     version = served.anonymous.get("/api/params").json()["version"]
     t0 = time.monotonic()
@@ -201,6 +203,7 @@ def test_a_recording_with_a_structural_mode(served):
     assert status["running"] is False and status["last"]["verdict"] == "structural_mode"
 
 
+@pytest.mark.integration
 def test_a_file_without_the_twins_inputs_is_refused(served):
     r = served.client.post("/api/recordings",
                            files={"file": (EVA.name, EVA.read_bytes(), "text/plain")})
@@ -211,6 +214,7 @@ def test_a_file_without_the_twins_inputs_is_refused(served):
     assert EVA.name in detail and "recordings/" not in detail, detail
 
 
+@pytest.mark.integration
 def test_one_diagnosis_at_a_time(served):
     first: dict = {}
 
@@ -238,6 +242,7 @@ def test_one_diagnosis_at_a_time(served):
     assert served.anonymous.get("/api/gap/status").json()["running"] is False
 
 
+@pytest.mark.integration
 def test_the_live_window(served):
     served.wait_for_car(CAR, samples=30_000, timeout_s=120)
     r = served.client.post("/api/gap", json={"live": {"car": CAR, "window_s": 30}})
@@ -251,6 +256,7 @@ def test_the_live_window(served):
     assert body["server"]["request"] == {"live": {"car": CAR, "window_s": 30.0}}
 
 
+@pytest.mark.integration
 def test_a_live_window_too_short_is_refused(served):
     """Two seconds cannot be diagnosed (the twin's start alone takes longer to settle):
     an InputError of the diagnosis, 422, not a server error."""
@@ -260,6 +266,7 @@ def test_a_live_window_too_short_is_refused(served):
     assert served.anonymous.get("/api/gap/status").json()["running"] is False
 
 
+@pytest.mark.integration
 def test_an_mcap_recording_of_the_bus(served):
     """The server's own bus recorder, then the diagnosis of that MCAP (one car in it)."""
     def twin_samples() -> tuple[int, float]:

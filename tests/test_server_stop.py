@@ -36,6 +36,8 @@ from twin.server.stop_bench import (
     wait_for,
 )
 
+pytestmark = pytest.mark.integration
+
 LIMIT_S = 5.0  # issue 14: every part gone within 5 s of the signal
 
 

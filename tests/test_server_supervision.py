@@ -34,6 +34,8 @@ from twin import params as params_mod
 from twin.live.faults import ENV as FAULT_ENV
 from twin.server.stop_bench import emulator_pid
 
+pytestmark = pytest.mark.integration
+
 CAR1, CAR2 = "rottweil/car1", "rottweil/car2"
 D_KEY = "bearing.d_Nms_per_rad"
 
@@ -317,6 +319,7 @@ def test_state_survives_a_killed_server(tmp_path):
 
 
 # ---- the dashboard -----------------------------------------------------------------------
+@pytest.mark.browser
 def test_the_dashboard_shows_a_failed_car_and_degraded(tmp_path, fault_trigger):
     """Headless Chromium (skipped without it): the pill turns amber ("server degraded")
     with the reason in the banner, the car is drawn failed with its reason and a restart

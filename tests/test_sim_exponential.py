@@ -9,6 +9,7 @@ from twin.sim.bench import bench_inputs
 from twin.sim.exponential import ExponentialStepper, discretize
 
 
+@pytest.mark.slow
 def test_matches_the_adaptive_reference(twin_model):
     """400 N at 9.5 Hz on f1 and a swaying sledge: within 1e-4 of a tight adaptive
     integration (measured: 1.2e-5; it holds the sledge motion linearly, the reference

@@ -57,6 +57,7 @@ def relative_error(model, U, T):
     return np.max(np.abs(a - a_ref)) / np.max(np.abs(a_ref)), np.max(np.abs(a_ref))
 
 
+@pytest.mark.slow
 def test_stepper_matches_adaptive_twin(twin_model):
     """Twin (3 DOF), forces + sledge motion + travel acceleration, 0.8 s: < 1e-4."""
     t = DT * np.arange(801)

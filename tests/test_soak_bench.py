@@ -14,6 +14,8 @@ from browser_helpers import REPO, chromium_available
 from twin.server import soak_bench
 from twin.server.bench import TOWER
 
+pytestmark = [pytest.mark.integration, pytest.mark.browser, pytest.mark.slow]
+
 MINUTES = 0.5
 CARS = 5
 

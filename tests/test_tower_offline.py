@@ -69,6 +69,7 @@ def test_commands_refused_limited_and_ramped_down():
             "refused: aborted"} <= reasons
 
 
+@pytest.mark.slow
 def test_scenario_to_file_is_a_recording_comfort_can_rate(tmp_path, capsys):
     """`twin emulate --to-file` writes the interchange CSV; `twin comfort` rates it and
     finds the ride the scenario drives (20 m up at up to 1.5 m/s, 0.5 m/s^2). The
