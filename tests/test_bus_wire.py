@@ -43,7 +43,7 @@ def test_payload_is_the_schema_message():
     payload = batch(seq=3, t0=42)
     assert payload[-5:] == struct.pack("<BI", (11 << 3) | 5, msg.crc32)  # the trailer
     assert msg.crc32 == zlib.crc32(payload[:-5])
-    assert str(wire.encoding_for(IMU)) == "application/protobuf;multi_twin.v2.SampleBatch"
+    assert str(wire.batch_encoding()) == "application/protobuf;multi_twin.v2.SampleBatch"
 
 
 def _protobuf_message(b: wire.Batch):

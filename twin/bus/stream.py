@@ -214,7 +214,7 @@ class BatchPublisher:
         self.seq = 0
         self.source = new_source_id()
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self.pub = session.declare_publisher(key, encoding=wire.encoding_for(kind),
+        self.pub = session.declare_publisher(key, encoding=wire.batch_encoding(),
                                              congestion_control=cc, express=EXPRESS)
 
     def publish(self, t0_ns: int, dt_ns: int, data) -> bytes:

@@ -215,9 +215,9 @@ def peek(payload: bytes | memoryview) -> Header | None:
                   msg.sample_interval_ns, msg.publish_time_ns)
 
 
-def encoding_for(kind: Kind):
-    """The zenoh encoding: protobuf, naming the message (the same for every kind: the
-    batch says its kind)."""
+def batch_encoding():
+    """The zenoh encoding of every batch: protobuf, naming the message (one for every
+    kind: the batch says its kind)."""
     import zenoh
     return zenoh.Encoding.APPLICATION_PROTOBUF.with_schema(SCHEMA)
 

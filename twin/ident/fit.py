@@ -63,7 +63,7 @@ __all__ = ["C_KEY", "D_KEY", "PARAM_NAMES", "FitResult", "Mode", "Peak", "Respon
 
 
 # ---- parameterizations ----------------------------------------------------------------------
-def _param_map(tied: str | None, M: np.ndarray, n_extra: int):
+def _param_map(tied: str | None, M: np.ndarray):
     """log [c, d] = A theta[:k] + b; names of theta; k."""
     if tied is None:
         return np.eye(6), np.zeros(6), list(PARAM_NAMES)
@@ -193,7 +193,7 @@ def _fit_once(responses, params, cfg, tied, extra, model) -> FitResult:
         if key not in params_mod.SCHEMA or params_mod.SCHEMA[key].kind != "float":
             raise InputError(f"fit: extra parameter {key!r} is not a scalar key of the set")
     c0, d0 = model.c0.copy(), model.d0.copy()
-    A, b, names = _param_map(tied, model.M, len(extra))
+    A, b, names = _param_map(tied, model.M)
     k = A.shape[1]
     names = names + list(extra)
     notes: list[str] = []

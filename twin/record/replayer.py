@@ -150,9 +150,9 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
     done = 0
     t_start = time.perf_counter()
     try:
-        kinds = {m.key: m.batch.kind for m in p.messages if m.batch is not None}
+        batch_keys = {m.key for m in p.messages if m.batch is not None}
         for key in p.seq_shift:
-            enc = wire.encoding_for(kinds[key]) if key in kinds else \
+            enc = wire.batch_encoding() if key in batch_keys else \
                 zenoh.Encoding.APPLICATION_JSON
             pubs[key] = session.declare_publisher(
                 key, encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK,
