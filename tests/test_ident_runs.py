@@ -206,8 +206,24 @@ def test_requests_that_need_what_the_server_lacks(tmp_path):
         mgr.abort("r99")
     with pytest.raises(InputError, match="lead_s"):
         IdentRunManager(None, quiet_params, load_config(), None, {"lead_s": -1})
-    with pytest.raises(InputError, match="unknown key 'leads'"):
+    with pytest.raises(InputError, match="unknown key 'ident_runs.leads'"):
         IdentRunManager(None, quiet_params, load_config(), None, {"leads": 1})
+
+
+def test_run_settings_live_in_the_server_config_only(tmp_path):
+    """No value of [ident_runs] in code: a server config without one is refused naming
+    the file and the key, and a changed value is the one a manager runs with."""
+    from twin.server.config import default_path
+    from twin.server.config import load_config as load_server_config
+    text = default_path().read_text()
+    missing = tmp_path / "missing.toml"
+    missing.write_text(re.sub(r"^max_replays = .*$", "", text, count=1, flags=re.M))
+    with pytest.raises(InputError, match=r"missing\.toml.*ident_runs\.max_replays"):
+        load_server_config(missing)
+    changed = tmp_path / "changed.toml"
+    changed.write_text(re.sub(r"^max_replays = .*$", "max_replays = 7", text, count=1,
+                              flags=re.M))
+    assert load_server_config(changed)["ident_runs"]["max_replays"] == 7
 
 
 SYNTH_PLAN = {"f_start_hz": 4.0, "f_stop_hz": 13.0, "f_step_hz": 0.5}

@@ -80,78 +80,78 @@ adopting an unusable fit needs ``force``, :mod:`twin.server.ident_adopt`) and
 the fit itself fails the run is ``failed`` and ``result`` keeps the responses with
 ``fit``, ``fitted`` and ``adoptable_values`` None.
 
-Run settings (``cfg`` of :class:`IdentRunManager`; every key has a default in
-:data:`DEFAULTS`, meant for ``config/server.toml`` [ident_runs]). Times are sensor time
-unless they say wall:
+Run settings (``config/server.toml`` [ident_runs], where every key has its value;
+``cfg`` of :class:`IdentRunManager` over them). Times are sensor time unless they say
+wall:
 
-================================  ========  =================================================
-key                               default   meaning
-================================  ========  =================================================
-``lead_s``                        0.1       commands kept this far ahead of the newest sensor
-                                            sample, at least. Small: what is queued at the
-                                            tower still plays when the car starts to travel
-                                            (the tower checks a batch on arrival) or when
-                                            this server dies (then the watchdog holds 0.2 s
-                                            and ramps); an abort clears the queue. 0.1 s is
-                                            10 bus batches, far above the bus latency
-                                            (0.2 ms) and the sensor batching (10 ms); it is
-                                            the floor on an idle machine at real time.
-``min_lead_wall_s``               0.5       and at least this much wall time (at --speed 5:
-                                            2.5 s of sensor time), so a process stalled by a
-                                            busy machine does not let the tower's queue run
-                                            dry (an underrun holds the last setpoint, then
-                                            the watchdog ramps: counted in ``underruns``,
-                                            the step is played again). Measured on the
-                                            shared 2-core VM at load 5 to 9: the emulator's
-                                            batches arrived with gaps of 0.25 s to 0.76 s
-                                            (--speed 5) and 0.33 s (--speed 1)
-``lead_gap_factor``               1.5       and at least this times the longest wait for new
-                                            sensor samples seen so far in the run (wall), so
-                                            that after the first such stall (one underrun,
-                                            one replay) stalls as long are covered; the
-                                            0.5 s alone let 0.7 s stalls dry every step
-``max_lead_wall_s``               2.0       but never more wall time ahead than this (nor
-                                            less than ``min_lead_wall_s``)
-``command_batch_samples``         10        setpoints per command batch
-``data_timeout_s``                5.0       wall: wait for the car's first sensor samples
-``stall_timeout_s``               3.0       wall: fail when no new sensor sample arrives
-``deadline_factor``               2.0       wall deadline: factor x plan duration ...
-``deadline_margin_s``             30.0      ... + margin (the plan at real time fits twice)
-``follow_window_s``               0.5       window of the force-follows check; the commanded
-                                            RMS is the least over the window shifted by
-                                            +-half of it (the tower's start is estimated)
-``follow_ratio``                  0.5       measured RMS below this x commanded RMS: refused
-``follow_min_fraction``           0.3       check only windows whose commanded RMS exceeds
-                                            this fraction of the amplitude's RMS (not ramps)
-``follow_persist_s``              1.0       wall: a refusal counts when it lasts this long (a
-                                            stalled command stream recovers; an abort seen
-                                            on the abort key counts at once)
-``align_search_s``                3.0       where the tower played a step is looked for this
-                                            far either side of the estimate (at most 0.4 of
-                                            the shortest step); done once the measured data
-                                            reach this far past ``ALIGN_CONTEXT_S`` (1.5 s)
-                                            after the step's ramp in
-``disturbance_rtol``              0.05      a step's measured hold that leaves more than this
-                                            fraction of the amplitude off a steady sine (or
-                                            whose amplitude is off by a fifth) is disturbed:
-                                            left out and played again at the end
-``max_replays``                   5         disturbed steps played again per run, at most
-``standstill_speed_m_s``          0.01      the tower refuses commands above this speed
-``tail_s``                        0.3       measured after the last command (ramped to zero)
-``pre_s``                         0.2       kept before the first command
-``abort_ramp_s``                  0.5       the tower's ramp to zero from its force limit
-``abort_margin_s``                0.2       waited on top of it before the reset (sensor
-                                            time from the newest sample seen at the abort)
-``abort_quiet_N``                 5.0       and until the measured forces (last 50 ms) are
-                                            below this
-``abort_timeout_s``               5.0       wall: reset after this at the latest
-``max_gap_fraction``              0.02      missing samples (bridged linearly) allowed
-``max_steps``                     400       steps per actuator a request may ask for
-``max_amplitude_N``               800.0     larger amplitudes are refused at the request: the
-                                            tower's force limit (the scenarios' safety
-                                            ``force_limit_N``); it would refuse them anyway
-``max_runs_kept``                 100       finished runs kept (oldest forgotten first)
-================================  ========  =================================================
+================================  =================================================
+key                               meaning
+================================  =================================================
+``lead_s``                        commands kept this far ahead of the newest sensor
+                                  sample, at least. Small: what is queued at the
+                                  tower still plays when the car starts to travel
+                                  (the tower checks a batch on arrival) or when
+                                  this server dies (then the watchdog holds 0.2 s
+                                  and ramps); an abort clears the queue. 0.1 s is
+                                  10 bus batches, far above the bus latency
+                                  (0.2 ms) and the sensor batching (10 ms); it is
+                                  the floor on an idle machine at real time.
+``min_lead_wall_s``               and at least this much wall time (at --speed 5:
+                                  2.5 s of sensor time), so a process stalled by a
+                                  busy machine does not let the tower's queue run
+                                  dry (an underrun holds the last setpoint, then
+                                  the watchdog ramps: counted in ``underruns``,
+                                  the step is played again). Measured on the
+                                  shared 2-core VM at load 5 to 9: the emulator's
+                                  batches arrived with gaps of 0.25 s to 0.76 s
+                                  (--speed 5) and 0.33 s (--speed 1)
+``lead_gap_factor``               and at least this times the longest wait for new
+                                  sensor samples seen so far in the run (wall), so
+                                  that after the first such stall (one underrun,
+                                  one replay) stalls as long are covered; the
+                                  0.5 s alone let 0.7 s stalls dry every step
+``max_lead_wall_s``               but never more wall time ahead than this (nor
+                                  less than ``min_lead_wall_s``)
+``command_batch_samples``         setpoints per command batch
+``data_timeout_s``                wall: wait for the car's first sensor samples
+``stall_timeout_s``               wall: fail when no new sensor sample arrives
+``deadline_factor``               wall deadline: factor x plan duration ...
+``deadline_margin_s``             ... + margin (the plan at real time fits twice)
+``follow_window_s``               window of the force-follows check; the commanded
+                                  RMS is the least over the window shifted by
+                                  +-half of it (the tower's start is estimated)
+``follow_ratio``                  measured RMS below this x commanded RMS: refused
+``follow_min_fraction``           check only windows whose commanded RMS exceeds
+                                  this fraction of the amplitude's RMS (not ramps)
+``follow_persist_s``              wall: a refusal counts when it lasts this long (a
+                                  stalled command stream recovers; an abort seen
+                                  on the abort key counts at once)
+``align_search_s``                where the tower played a step is looked for this
+                                  far either side of the estimate (at most 0.4 of
+                                  the shortest step); done once the measured data
+                                  reach this far past ``ALIGN_CONTEXT_S`` (1.5 s)
+                                  after the step's ramp in
+``disturbance_rtol``              a step's measured hold that leaves more than this
+                                  fraction of the amplitude off a steady sine (or
+                                  whose amplitude is off by a fifth) is disturbed:
+                                  left out and played again at the end
+``max_replays``                   disturbed steps played again per run, at most
+``standstill_speed_m_s``          the tower refuses commands above this speed
+``tail_s``                        measured after the last command (ramped to zero)
+``pre_s``                         kept before the first command
+``abort_ramp_s``                  the tower's ramp to zero from its force limit
+``abort_margin_s``                waited on top of it before the reset (sensor
+                                  time from the newest sample seen at the abort)
+``abort_quiet_N``                 and until the measured forces (last 50 ms) are
+                                  below this
+``abort_timeout_s``               wall: reset after this at the latest
+``max_gap_fraction``              missing samples (bridged linearly) allowed
+``max_steps``                     steps per actuator a request may ask for
+``max_amplitude_N``               larger amplitudes are refused at the request: the
+                                  tower's force limit (the scenarios' safety
+                                  ``force_limit_N``); it would refuse them anyway
+``max_runs_kept``                 finished runs kept (oldest forgotten first)
+================================  =================================================
 """
 
 from __future__ import annotations
@@ -177,21 +177,23 @@ from twin.errors import InputError
 from twin.ident.usability import verdict as usability_verdict
 from twin.jsonsafe import json_safe
 from twin.server.timestamps import utc_iso
+from twin.tomlconfig import validate_sections
 
 log = logging.getLogger("twin.server.ident_runs")
 
-DEFAULTS: dict[str, float | int] = {
-    "lead_s": 0.1, "min_lead_wall_s": 0.5, "lead_gap_factor": 1.5, "max_lead_wall_s": 2.0,
-    "command_batch_samples": 10,
-    "data_timeout_s": 5.0, "stall_timeout_s": 3.0, "deadline_factor": 2.0,
-    "deadline_margin_s": 30.0, "follow_window_s": 0.5, "follow_ratio": 0.5,
-    "follow_min_fraction": 0.3, "standstill_speed_m_s": 0.01, "tail_s": 0.3, "pre_s": 0.2,
-    "abort_ramp_s": 0.5, "abort_margin_s": 0.2, "abort_timeout_s": 5.0, "abort_quiet_N": 5.0,
-    "max_gap_fraction": 0.02, "max_steps": 400, "max_runs_kept": 100,
-    "follow_persist_s": 1.0, "align_search_s": 3.0, "disturbance_rtol": 0.05, "max_replays": 5,
-    "max_amplitude_N": 800.0,
+# the keys of [ident_runs] and their types; the values live in config/server.toml only
+SETTINGS: dict[str, type] = {
+    "lead_s": float, "min_lead_wall_s": float, "lead_gap_factor": float,
+    "max_lead_wall_s": float, "command_batch_samples": int,
+    "data_timeout_s": float, "stall_timeout_s": float,
+    "deadline_factor": float, "deadline_margin_s": float, "follow_window_s": float,
+    "follow_ratio": float, "follow_min_fraction": float, "standstill_speed_m_s": float,
+    "tail_s": float, "pre_s": float, "abort_ramp_s": float, "abort_margin_s": float,
+    "abort_timeout_s": float, "abort_quiet_N": float, "max_gap_fraction": float,
+    "max_steps": int, "max_runs_kept": int, "follow_persist_s": float,
+    "align_search_s": float, "disturbance_rtol": float, "max_replays": int,
+    "max_amplitude_N": float,
 }
-_INT_KEYS = {"command_batch_samples", "max_steps", "max_runs_kept", "max_replays"}
 _ZERO_OK = {"min_lead_wall_s", "lead_gap_factor", "tail_s", "pre_s", "abort_margin_s",
             "max_gap_fraction", "follow_min_fraction", "follow_persist_s", "max_replays"}
 
@@ -239,21 +241,23 @@ class _RunAbortedError(Exception):
     """A run ends ``aborted``."""
 
 
-def run_settings(cfg: dict | None) -> dict:
-    """:data:`DEFAULTS` with ``cfg`` over them, checked (unknown keys, types, signs)."""
-    out = dict(DEFAULTS)
-    for key, value in (cfg or {}).items():
-        if key not in DEFAULTS:
-            raise InputError(f"ident_runs: unknown key {key!r} (known: {', '.join(DEFAULTS)})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"ident_runs: key {key!r} must be a number, got {value!r}")
-        if key in _INT_KEYS and int(value) != value:
-            raise InputError(f"ident_runs: key {key!r} must be an integer, got {value!r}")
-        if not math.isfinite(value) or value < 0 or (value == 0 and key not in _ZERO_OK):
-            raise InputError(f"ident_runs: key {key!r} must be "
-                             f"{'>= 0' if key in _ZERO_OK else '> 0'}, got {value!r}")
-        out[key] = int(value) if key in _INT_KEYS else float(value)
+def check_run_settings(table: dict, where: str) -> dict:
+    """The [ident_runs] table checked: every key of :data:`SETTINGS` and no other, of its
+    type, finite and > 0 (>= 0 where zero means none); errors name ``where`` and the key."""
+    out = validate_sections({"ident_runs": table}, {"ident_runs": SETTINGS}, where,
+                            frozenset(("ident_runs", k) for k in _ZERO_OK))["ident_runs"]
+    for key, value in out.items():
+        if not math.isfinite(value):
+            raise InputError(f"{where}: key 'ident_runs.{key}' = {value!r}: must be finite")
     return out
+
+
+def run_settings(overrides: dict | None = None) -> dict:
+    """The server config's [ident_runs] (``config/server.toml``) with ``overrides`` over
+    it, checked as :func:`check_run_settings` checks the file."""
+    from twin.server.config import load_config
+    table = {**load_config()["ident_runs"], **(overrides or {})}
+    return check_run_settings(table, "IdentRunManager cfg")
 
 
 def _utc_now() -> str:
@@ -474,7 +478,7 @@ class IdentRunManager:
     recordings_dir : path or None
         Where stored recordings live (``recording`` names a file in it).
     cfg : dict or None
-        Run settings over :data:`DEFAULTS` (see the module docstring).
+        Run settings over the server config's [ident_runs] (see the module docstring).
     store : twin.server.run_store.RunStore or None
         Where finished runs are kept over a restart (None: in memory only).
     """
