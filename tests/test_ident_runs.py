@@ -29,7 +29,7 @@ from path_helpers import DEMO, ENV, ROOT, cleanup, hub_endpoint, twin
 
 from twin.bus import wire
 from twin.bus.keys import CarKeys
-from twin.bus.session import BusConfig, open_session
+from twin.bus.session import load_bus_config, open_session
 from twin.errors import InputError
 from twin.ident.config import load_config
 from twin.ident.fit import C_KEY, D_KEY
@@ -115,7 +115,7 @@ def standstill():
     em = session = mgr = None
     try:
         hub, em = start_emulator(STANDSTILL)
-        session = open_session(BusConfig(hub=hub))
+        session = open_session(load_bus_config().with_hub(hub))
         params = quiet_params()
         mgr = IdentRunManager(session, lambda: params, load_config(), None, RUN_CFG)
         yield session, mgr, params, em
@@ -132,7 +132,7 @@ def test_a_run_on_a_travelling_car_fails_with_a_clear_error():
     em = session = mgr = watch = None
     try:
         hub, em = start_emulator(DEMO)
-        session = open_session(BusConfig(hub=hub))
+        session = open_session(load_bus_config().with_hub(hub))
         watch = Watch(session, KEYS.travel)
         watch.wait(lambda rows: np.abs(rows[:, 1]).max() > 0.5, 30, "a ride")
         params = quiet_params()

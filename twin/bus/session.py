@@ -1,34 +1,45 @@
 """zenoh session helpers: peer mode on loopback (the default) or client to a router.
 
-Settings come from ``config/bus.toml``; command-line options override single values.
+Settings come from ``config/bus.toml``, which holds every key with its value; a bus file
+of a deployment (``--bus FILE``) holds only what it changes, over it. Command-line options
+override single values.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from twin.errors import InputError
 from twin.params import config_dir
-from twin.tomlconfig import read_toml
+from twin.tomlconfig import checked_value, read_toml, validate_sections
 
 BUS_SCHEMA = "multi-twin.bus.v1"
+# the keys of a bus file and their types; the values live in config/bus.toml
+SCHEMA: dict[str, dict[str, type]] = {
+    "session": {"mode": str, "hub": str, "listen": list, "connect": list,
+                "multicast_scouting": bool, "gossip": bool},
+    "car": {"tower": str, "car": str},
+    "bridge": {"bind": str, "max_datagram_bytes": int},
+}
+_FIELD_PREFIX = {"bridge": "bridge_"}  # BusConfig's field of [bridge] bind is bridge_bind
 
 
 @dataclass(frozen=True)
 class BusConfig:
-    mode: str = "peer"
-    hub: str = "tcp/127.0.0.1:7447"
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
-    connect: tuple[str, ...] = ()
-    multicast_scouting: bool = False
-    gossip: bool = True
-    tower: str = "rottweil"
-    car: str = "car1"
-    bridge_bind: str = "127.0.0.1:0"  # [bridge] bind: where twin bridge takes UDP datagrams
-    bridge_max_datagram_bytes: int = 65507  # [bridge] max_datagram_bytes
-    extra: dict = field(default_factory=dict)
+    """A bus file's settings (:data:`SCHEMA`; :func:`load_bus_config` makes one)."""
+
+    mode: str
+    hub: str
+    listen: tuple[str, ...]
+    connect: tuple[str, ...]
+    multicast_scouting: bool
+    gossip: bool
+    tower: str
+    car: str
+    bridge_bind: str  # [bridge] bind: where twin bridge takes UDP datagrams
+    bridge_max_datagram_bytes: int  # [bridge] max_datagram_bytes
 
     def with_hub(self, hub: str | None) -> BusConfig:
         return self if hub is None else replace(self, hub=hub)
@@ -55,27 +66,41 @@ def router_json(listen: str, multicast_scouting: bool = False) -> str:
 
 
 def load_bus_config(path: str | Path | None = None) -> BusConfig:
-    path = Path(path) if path is not None else config_dir() / "bus.toml"
-    raw = read_toml(path)
-    if raw.get("schema") != BUS_SCHEMA:
-        raise InputError(f"{path}: key 'schema': expected {BUS_SCHEMA!r}")
-    known = {"session": {"mode", "hub", "listen", "connect", "multicast_scouting", "gossip"},
-             "car": {"tower", "car"}, "bridge": {"bind", "max_datagram_bytes"}}
-    prefix = {"bridge": "bridge_"}  # BusConfig's field of [bridge] bind is bridge_bind
-    values: dict = {}
-    for section, keys in known.items():
-        for key, value in raw.get(section, {}).items():
-            if key not in keys:
-                raise InputError(f"{path}: unknown key '{section}.{key}'")
-            name = prefix.get(section, "") + key
-            values[name] = tuple(value) if isinstance(value, list) else value
-    for key in raw:
-        if key not in (*known, "schema"):
-            raise InputError(f"{path}: unknown key '{key}'")
+    """``config/bus.toml``, with the file ``path`` over it (only the keys it gives);
+    unknown keys and wrong types are an :class:`InputError` naming the file and key."""
+    default = config_dir() / "bus.toml"
+    tables = validate_sections(_bus_tables(read_toml(default), default), SCHEMA,
+                               str(default))
+    if path is not None and Path(path).resolve() != default.resolve():
+        for section, table in _bus_tables(read_toml(Path(path)), Path(path)).items():
+            if section not in SCHEMA or not isinstance(table, dict):
+                raise InputError(f"{path}: unknown key '{section}'")
+            for key, value in table.items():
+                if key not in SCHEMA[section]:
+                    raise InputError(f"{path}: unknown key '{section}.{key}'")
+                tables[section][key] = checked_value(value, SCHEMA[section][key],
+                                                     f"{path}: key '{section}.{key}'")
+    values = {}
+    for section, table in tables.items():
+        for key, value in table.items():
+            if isinstance(value, list):
+                if not all(isinstance(v, str) for v in value):
+                    raise InputError(f"{path or default}: key '{section}.{key}': a list of "
+                                     f"endpoints (strings), got {value!r}")
+                value = tuple(value)
+            values[_FIELD_PREFIX.get(section, "") + key] = value
     cfg = BusConfig(**values)
     if cfg.mode not in ("peer", "client"):
-        raise InputError(f"{path}: key 'session.mode': 'peer' or 'client', got {cfg.mode!r}")
+        raise InputError(f"{path or default}: key 'session.mode': 'peer' or 'client', got "
+                         f"{cfg.mode!r}")
     return cfg
+
+
+def _bus_tables(raw: dict, path: Path) -> dict:
+    """The tables of a bus file, its schema line checked."""
+    if raw.get("schema") != BUS_SCHEMA:
+        raise InputError(f"{path}: key 'schema': expected {BUS_SCHEMA!r}")
+    return {k: v for k, v in raw.items() if k != "schema"}
 
 
 def open_session(cfg: BusConfig, is_hub: bool = False):
