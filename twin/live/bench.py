@@ -166,9 +166,9 @@ with lock:
     t0s = sorted(pub_of_block)
     lat = []
     for arrival, need in resid:
-        t0 = t0s[bisect.bisect_right(t0s, need) - 1]
-        if need >= t0s[0] and t0 in complete:
-            lat.append(arrival - complete[t0])
+        k = bisect.bisect_right(t0s, need) - 1  # the block whose samples it needed
+        if k >= 0 and t0s[k] in complete:
+            lat.append(arrival - complete[t0s[k]])
     # a block through the relay untouched: its five streams' echoes all in
     echo = [arrival - complete[t0] for t0, (n, arrival) in sorted(echo_of_block.items())
             if n == 5 and t0 in complete]
