@@ -10,7 +10,6 @@ from __future__ import annotations
 import io
 import os
 import shutil
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -91,15 +90,3 @@ def image_stats(png: bytes) -> dict:
     lum = 0.299 * img[..., 0] + 0.587 * img[..., 1] + 0.114 * img[..., 2]
     return {"pixels": int(n), "colours": int((counts >= 0.002 * n).sum()),
             "dominant_share": float(counts.max() / n), "luminance_std": float(lum.std())}
-
-
-def wait_until(predicate, timeout_s: float, interval_s: float = 0.5, what: str = "condition"):
-    """Poll ``predicate`` until it returns something truthy; that value is returned."""
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        last = predicate()
-        if last:
-            return last
-        time.sleep(interval_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what} (last: {last!r})")

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.bus import wire
+from twin.procs import free_port  # noqa: F401 (the tests take it from here)
 from twin.record import mcap_io
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,12 +32,6 @@ SENSOR_KEYS = [f"{CAR}/imu/cabin", f"{CAR}/imu/sledge", f"{CAR}/actuator/1/state
                f"{CAR}/actuator/2/state", f"{CAR}/travel"]
 DEMO = ROOT / "config" / "scenarios" / "demo.toml"
 STRUCTURAL = ROOT / "config" / "scenarios" / "structural_mode.toml"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def free_udp_port() -> int:

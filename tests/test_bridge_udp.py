@@ -15,6 +15,7 @@ from path_helpers import CAR, ENV, ROOT, cleanup, free_udp_port, hub_endpoint, t
 from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config, open_session
+from twin.procs import wait_for
 
 IMU, TRAVEL = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["travel"]
 
@@ -23,13 +24,6 @@ def datagram(stream="cabin", seq=0, n=10, kind=IMU, value=0.25):
     data = np.full((n, len(kind.channels)), value)
     return wire.encode(wire.Batch(kind, seq, 1_000_000 + seq * 10_000_000, 1_000_000, data,
                                   stream=stream))
-
-
-def wait_until(cond, what: str, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        assert time.monotonic() < deadline, what
-        time.sleep(0.01)
 
 
 def test_bad_datagrams_are_counted_and_logged_never_a_crash(caplog):
@@ -52,7 +46,8 @@ def test_bad_datagrams_are_counted_and_logged_never_a_crash(caplog):
         assert len(datagram(seq=1, n=20)) > 600 >= len(datagram())
         for payload in (datagram(seq=0), *bad, datagram(seq=1)):
             sender.sendto(payload, bridge.address)
-        wait_until(lambda: bridge.counts["published"] == 2, dict(bridge.counts))
+        wait_for(lambda: bridge.counts["published"] == 2, 10.0, "two batches published",
+                 poll_s=0.01)
         assert th.is_alive()
     finally:
         stop.set()
@@ -161,7 +156,8 @@ def test_bridge_binds_another_address_family_when_asked():
     try:
         with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as sender:
             sender.sendto(datagram("travel", 0, n=1, kind=TRAVEL), bridge.address)
-        wait_until(lambda: bridge.counts["published"] == 1, dict(bridge.counts))
+        wait_for(lambda: bridge.counts["published"] == 1, 10.0, "one batch published",
+                 poll_s=0.01)
     finally:
         stop.set()
         th.join(timeout=2)

@@ -39,9 +39,10 @@ from browser_helpers import (
     chromium_available,
     image_stats,
     visible_error_lines,
-    wait_until,
 )
 from server_helpers import ServedTwin, scenario_recording
+
+from twin.procs import wait_for
 
 _missing = chromium_available()
 pytestmark = [pytest.mark.skipif(_missing is not None, reason=_missing or ""),
@@ -210,7 +211,8 @@ def test_identification_run_from_the_page(page, server):
         progress.add(page.text_content("#ident-progress-text"))
         return status in ("done", "failed", "aborted") and status
 
-    final = wait_until(ended, timeout_s=180, interval_s=0.25, what="the run to end")
+    final = wait_for(ended, 180,
+                     "the run to end", poll_s=0.25)
     if final != "done":
         pytest.fail(f"run ended {final}: {page.text_content('#ident-run-error')}\n"
                     f"server log:\n{server.log_tail()}")
@@ -287,7 +289,8 @@ def test_3d_view_renders(page, server):
         return ok and png
 
     try:
-        png = wait_until(rendered, timeout_s=120, interval_s=1.0, what="a non-blank 3D view")
+        png = wait_for(rendered, 120,
+                       "a non-blank 3D view", poll_s=1.0)
     finally:
         if seen:
             print("3D view pixels:", seen[-1])
@@ -321,9 +324,9 @@ def test_comfort_panel_live_and_upload(page, server):
     open_dashboard(page, server, "comfort")
     car = page.locator("#car-list li[data-car]").first.get_attribute("data-car")
     # the live report needs some seconds of data: ask the API (outside the page) first
-    wait_until(lambda: page.request.get(f"{server.base}/api/comfort",
-                                        params={"car": car, "window_s": "10"}).ok,
-               timeout_s=60, interval_s=1.0, what="enough live data for a comfort report")
+    wait_for(lambda: page.request.get(f"{server.base}/api/comfort",
+                                        params={"car": car, "window_s": "10"}).ok, 60,
+             "enough live data for a comfort report", poll_s=1.0)
     page.fill("#comfort-window", "10")
     page.click("#comfort-live-run")
     page.wait_for_selector("#comfort-result[data-state=report]")

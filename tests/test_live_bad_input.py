@@ -24,11 +24,11 @@ import time
 
 import numpy as np
 import pytest
-from browser_helpers import wait_until
 from path_helpers import Proc, cleanup, hub_endpoint, series, twin
 
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
+from twin.procs import wait_for
 from twin.record import mcap_io
 from twin.sim.sledge_motion import LOOKAHEAD
 
@@ -159,8 +159,8 @@ def test_bad_input_counted_logged_once_twin_runs_on_nothing_recorded_lost(tmp_pa
         # subscribed only now: a subscriber earlier would count as one of the injector's
         with ResidualWatch(hub, "twin/rottweil/car2/residual/imu/cabin") as watch:
             inj.finish(timeout_s=40)
-            wait_until(lambda: watch.quiet(1.0), timeout_s=30, interval_s=0.05,
-                       what="the twin to work its queue off (its residual quiet for 1 s)")
+            wait_for(lambda: watch.quiet(1.0), 30,
+                     "the twin to work its queue off (its residual quiet for 1 s)", poll_s=0.05)
         assert live.p.poll() is None, "the twin died:\n" + live.stderr
         live.interrupt()
         summary = live.json()

@@ -17,22 +17,13 @@ from twin.bus.keys import worker_health
 from twin.bus.session import load_bus_config, open_session
 from twin.live.fleet import FleetWatch
 from twin.live.sharding import owner_of
+from twin.procs import wait_for
 
 pytestmark = pytest.mark.integration
 
 CARS = 12
 SPEED = 0.5  # of real time: the emulator's 12 plants and 3 workers on 2 cores
 HANDOVER_LIMIT_S = 2.0
-
-
-def wait_for(what, predicate, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"not within {timeout_s} s: {what}")
 
 
 def car_names():
@@ -89,8 +80,8 @@ def fleet(tmp_path):
 def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_share(fleet):
     watch, procs, start_worker = fleet
     workers = ["w1", "w2", "w3"]
-    before = wait_for("12 cars, each followed by the worker the rule names",
-                      lambda: followed_by_one(watch, workers), timeout_s=90)
+    before = wait_for(lambda: followed_by_one(watch, workers), 90,
+                      "12 cars, each followed by the worker the rule names")
     shares = {w: sorted(c for c, v in before["cars"].items() if v["worker"] == w)
               for w in workers}
     victim = max(workers, key=lambda w: len(shares[w]))
@@ -99,8 +90,8 @@ def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_s
     procs[victim].p.kill()  # kill -9: no goodbye, the router sees the link close
     t_kill = time.time()
     workers.remove(victim)
-    after = wait_for(f"{victim}'s cars followed by the others",
-                     lambda: followed_by_one(watch, workers), timeout_s=10)
+    after = wait_for(lambda: followed_by_one(watch, workers), 10,
+                     f"{victim}'s cars followed by the others")
     for car in shares[victim]:
         moves = [h for h in after["cars"][car]["handovers"] if h["t_s"] > t_kill]
         assert len(moves) == 1, (car, after["cars"][car])
@@ -118,8 +109,7 @@ def test_workers_share_the_cars_take_over_a_killed_ones_and_give_a_new_one_its_s
 
     start_worker("w4")
     workers.append("w4")
-    joined = wait_for("w4 takes its share",
-                      lambda: followed_by_one(watch, workers), timeout_s=15)
+    joined = wait_for(lambda: followed_by_one(watch, workers), 15, "w4 takes its share")
     w4_cars = [c for c, v in joined["cars"].items() if v["worker"] == "w4"]
     assert w4_cars, "the rule gives w4 no car of 12: the test's names need changing"
 
@@ -175,13 +165,12 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
             now = {f"multi/{e['car']}": e["worker"] for e in entries if e["followed_here"]}
             return now if set(now) == cars else None
 
-        alone = wait_for("the server's twin on all 6 cars", all_cars, 90)
+        alone = wait_for(all_cars, 90, "the server's twin on all 6 cars")
         server_id = set(alone.values())
         assert len(server_id) == 1, alone
         (server_id,) = server_id
         v1 = new_version(served, 1.01)
-        wait_for(f"the server's twins on version {v1}", lambda: every_car_runs(served, v1),
-                 30)
+        wait_for(lambda: every_car_runs(served, v1), 30, f"the server's twins on version {v1}")
         other = twin("live", "--worker", "--worker-id", "other", "--hub", served.hub,
                      "--json", name="other")
         session = None
@@ -197,7 +186,7 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
                     else None
 
             # the server follows its share and shows the other's cars from their health
-            here, there = wait_for("the server keeps its share, shows the rest", split, 30)
+            here, there = wait_for(split, 30, "the server keeps its share, shows the rest")
             # the joiner ran the version in force from its first health on
             assert set(there.values()) == {("other", v1)}, there
             assert set(followed(served)) == cars
@@ -208,14 +197,13 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
                 entry = next(e for e in served.client.get("/api/cars").json()
                              if e["car"] == remote)
                 return entry["samples_buffered"] > 1500
-            wait_for(f"{remote}'s outputs buffered from the bus", buffered, 30)
+            wait_for(buffered, 30, f"{remote}'s outputs buffered from the bus")
             r = served.client.get("/api/comfort", params={"car": remote, "window_s": 1.0})
             assert r.status_code == 200, r.text
             r = served.client.post("/api/gap", json={"live": {"car": remote, "window_s": 1.0}})
             assert r.status_code == 422 and "another twin worker" in r.text, r.text
             v2 = new_version(served, 1.02)
-            digests = wait_for(f"every car on version {v2}", lambda: every_car_runs(served, v2),
-                               30)
+            digests = wait_for(lambda: every_car_runs(served, v2), 30, f"every car on version {v2}")
             assert len(digests) == 1 and None not in digests, digests
             # a malformed set from anyone on the bus: refused, counted, v2 stays
             session = open_session(load_bus_config().with_hub(served.hub))
@@ -223,15 +211,15 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
             health_sub = session.declare_subscriber(  # noqa: F841 (held while it listens)
                 worker_health("other"),
                 lambda s: refused.update(n=json.loads(s.payload.to_bytes())["params_refused"]))
-            wait_for("the other worker's health", lambda: "n" in refused, 30)
+            wait_for(lambda: "n" in refused, 30, "the other worker's health")
             assert refused["n"] == 0, refused
             # a put before the session's routes exist is dropped: wait for them
             pub = session.declare_publisher("twin/@params")
-            wait_for("a route to the workers' parameter subscribers",
-                     lambda: pub.matching_status.matching, 30)
+            wait_for(lambda: pub.matching_status.matching, 30,
+                     "a route to the workers' parameter subscribers")
             pub.put(b'{"schema": "multi-twin.params.v1", "version": 99}')
-            wait_for("the refusal counted in the other worker's health",
-                     lambda: refused["n"] >= 1, 30)
+            wait_for(lambda: refused["n"] >= 1, 30,
+                     "the refusal counted in the other worker's health")
             assert every_car_runs(served, v2) == digests
             other.interrupt()
             summary = other.json()
@@ -267,7 +255,7 @@ def test_the_bridge_and_the_replayer_announce_their_cars_for_the_workers(source)
             replies = session.liveliness().get("multi/*/*", timeout=2.0)
             return {str(r.ok.key_expr) for r in replies if r.ok is not None}
 
-        found = wait_for(f"a car token from {source}", cars, timeout_s=30)
+        found = wait_for(cars, 30, f"a car token from {source}")
     finally:
         if session is not None:
             session.close()

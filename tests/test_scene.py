@@ -1,7 +1,6 @@
 """The 3D view: its geometry against the model (eq. 1), the deflection scale, and the
 scene on a real viser server (nodes move, playback, force arrows, residual colour)."""
 
-import socket
 import time
 
 import numpy as np
@@ -11,6 +10,7 @@ from twin.errors import InputError
 from twin.live.car import TwinOutput
 from twin.model import layout as L
 from twin.model.layout import rpy_matrix
+from twin.procs import free_port, wait_for
 from twin.server.scene_geometry import (
     ACTUATORS,
     SceneGeometry,
@@ -39,12 +39,6 @@ def equilibrium_q(twin_model):
     return twin_model.equilibrium()[:3]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def server():
     import viser
@@ -65,15 +59,6 @@ def scene(server, params, scene_cfg):
 
 def rail_gap_m(drawing, i):
     return np.linalg.norm(drawing.points[f"Se{i}"] - drawing.points[f"Se{i}_rail"])
-
-
-def wait_for(condition, timeout_s=3.0):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if condition():
-            return True
-        time.sleep(0.01)
-    return condition()
 
 
 # ---- geometry -----------------------------------------------------------------------
@@ -354,7 +339,7 @@ def test_show_moves_the_nodes(scene, geometry, scene_cfg):
     later = ScenePose(t_s=1.01, sledge_q=[0, -1e-4, 0, 0, 0, 0])
     scene.show(ScenePose(t_s=1.005))
     scene.show(later)
-    assert wait_for(lambda: scene.pose is later)
+    wait_for(lambda: scene.pose is later, 3.0, "the later pose shown", poll_s=0.01)
     assert scene.nodes["car/sledge"].position[1] == pytest.approx(-scale * 1e-4)
 
     # the slider changes the drawn scale, and so does the API's setter (clipped)
@@ -430,7 +415,7 @@ def test_play_button_advances_the_time(scene):
     assert scene.gui_speed.value == "1x"
     scene.gui_play.value = True  # a click
     assert scene.playing and scene.gui_play.label == "Pause"
-    assert wait_for(lambda: scene.gui_time.value > 0.1)
+    wait_for(lambda: scene.gui_time.value > 0.1, 3.0, "the time slider moving", poll_s=0.01)
     scene.gui_play.value = True
     assert not scene.playing and scene.gui_play.label == "Play"
     time.sleep(3 * scene.update_period_s)

@@ -23,6 +23,7 @@ import time
 import pytest
 from server_helpers import ServedTwin
 
+from twin.procs import wait_for
 from twin.server.config import load_config
 from twin.server.stop_bench import (
     CAR,
@@ -33,7 +34,6 @@ from twin.server.stop_bench import (
     scenario_csv,
     silent_stream_client,
     stop_and_time,
-    wait_for,
 )
 
 pytestmark = pytest.mark.integration

@@ -32,24 +32,13 @@ from server_helpers import ServedTwin, wait_run
 
 from twin import params as params_mod
 from twin.live.faults import ENV as FAULT_ENV
+from twin.procs import wait_for
 from twin.server.stop_bench import emulator_pid
 
 pytestmark = pytest.mark.integration
 
 CAR1, CAR2 = "rottweil/car1", "rottweil/car2"
 D_KEY = "bearing.d_Nms_per_rad"
-
-
-def wait_for(cond, timeout_s: float, what: str, poll_s: float = 0.2):
-    """``cond()``'s first truthy value within ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        last = cond()
-        if last:
-            return last
-        time.sleep(poll_s)
-    raise AssertionError(f"not within {timeout_s} s: {what}")
 
 
 def car(served, name: str) -> dict | None:

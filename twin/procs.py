@@ -1,5 +1,6 @@
 """Child processes of the benchmarks: ``python ...`` children on this checkout, their
-output kept by threads (a full pipe would stall them), free loopback ports."""
+output kept by threads (a full pipe would stall them), free loopback ports, and waiting
+on a condition (the benchmarks' and the tests' one way to wait)."""
 
 from __future__ import annotations
 
@@ -106,6 +107,19 @@ def process_cpu_s(pid: int) -> float:
     except OSError:
         return float("nan")
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def wait_for(cond, timeout_s: float, what: str, poll_s: float = 0.1):
+    """``cond()``'s first truthy value within ``timeout_s``; a RuntimeError naming
+    ``what`` and the last value otherwise."""
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        last = cond()
+        if last:
+            return last
+        time.sleep(poll_s)
+    raise RuntimeError(f"not within {timeout_s} s: {what} (last: {last!r:.200})")
 
 
 def free_port() -> int:

@@ -53,8 +53,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from twin.procs import Child, free_port
-from twin.server.stop_bench import alive, emulator_pid, port_open, wait_for
+from twin.procs import Child, free_port, wait_for
+from twin.server.stop_bench import alive, emulator_pid, port_open
 
 CAR = "rottweil/car1"
 SENSOR_BASE = f"multi/{CAR}"

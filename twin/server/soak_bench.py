@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.procs import Child, free_port, process_cpu_s
+from twin.procs import Child, free_port, process_cpu_s, wait_for
 from twin.server.bench import (
     TOWER,
     HoleCounter,
@@ -55,7 +55,7 @@ from twin.server.bench import (
     start_server,
     wait_for_cars,
 )
-from twin.server.stop_bench import alive, children, wait_for
+from twin.server.stop_bench import alive, children
 
 MIB = 1024 * 1024
 SLOPE_PER_S = 600.0  # slopes are given per 10 minutes

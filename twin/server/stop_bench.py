@@ -33,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from twin.procs import Child, free_port
+from twin.procs import Child, free_port, wait_for
 
 CAR = "rottweil/car1"
 
@@ -84,16 +84,6 @@ def port_open(port: int) -> bool:
     with socket.socket() as s:
         s.settimeout(0.2)
         return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def wait_for(cond, timeout_s: float, what: str, poll_s: float = 0.1):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise RuntimeError(f"not within {timeout_s} s: {what}")
 
 
 # ---- the use ---------------------------------------------------------------------------------
