@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import contextlib
 import re
-import time
 
 import httpx
 from path_helpers import cleanup, free_port, hub_endpoint, twin
+
+from twin.procs import wait_for
 
 TOKEN = "test-token-0123456789"
 
@@ -57,15 +58,13 @@ class ServedTwin:
     def wait_for_car(self, car: str = "rottweil/car1", samples: int = 1000,
                      timeout_s: float = 60.0) -> dict:
         """Until the twin has buffered ``samples`` of the car; its /api/cars entry."""
-        import time
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for entry in self.client.get("/api/cars").json():
-                if entry["car"] == car and entry["samples_buffered"] >= samples:
-                    return entry
-            time.sleep(0.2)
-        raise AssertionError(f"car {car} did not reach {samples} samples in {timeout_s} s:"
-                             f"\n{self.proc.stderr}")
+        def entry():
+            return next((e for e in self.client.get("/api/cars").json()
+                         if e["car"] == car and e["samples_buffered"] >= samples), None)
+        try:
+            return wait_for(entry, timeout_s, f"car {car} at {samples} samples", poll_s=0.2)
+        except RuntimeError as exc:
+            raise AssertionError(f"{exc}\n{self.proc.stderr}") from None
 
 
 def scenario_recording(path, scenario: str = "fig6_cabin_mode", seconds: float = 40.0):
@@ -83,10 +82,7 @@ RUN_FINAL = {"done", "failed", "aborted"}
 def wait_run(served: ServedTwin, run_id: str, timeout_s: float = 240.0,
              poll_s: float = 0.25) -> dict:
     """An identification run once it has ended (done, failed or aborted)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    def ended():
         run = served.anonymous.get(f"/api/ident/runs/{run_id}").json()
-        if run["status"] in RUN_FINAL:
-            return run
-        time.sleep(poll_s)
-    raise AssertionError(f"run {run_id} still {run['status']} after {timeout_s} s")
+        return run if run["status"] in RUN_FINAL else None
+    return wait_for(ended, timeout_s, f"run {run_id} to end", poll_s=poll_s)
