@@ -24,9 +24,9 @@ def test_emulator_twin_and_recorder_as_clients_of_a_router(tmp_path):
         live.wait_line("twin live:")
         rec = twin("record", out, "--bus", bus, "--keys", "twin/*/*/residual/**", "--json")
         rec.wait_line("recording")
-        time.sleep(1.0)
+        # the emulator starts once the twin's subscriptions reach it through the router
         em = twin("emulate", "--bus", bus, "--join", "--duration", "3", "--speed", "2",
-                  "--json")
+                  "--wait", "30", "--json")
         em.json(timeout_s=60)
         time.sleep(1.0)
         live.interrupt()

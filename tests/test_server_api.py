@@ -19,6 +19,7 @@ from twin.comfort.report import analyse
 from twin.comfort.sources import read_cabin
 from twin.model.car import CarModel
 from twin.model.linear import linearize
+from twin.procs import wait_for
 from twin.record import mcap_io
 
 pytestmark = pytest.mark.integration
@@ -284,9 +285,9 @@ def test_recording_the_bus(served, tmp_path):
     r = served.client.post("/api/recordings/start", json={"name": "bus.mcap"})
     assert r.status_code == 201, r.text
     assert served.client.post("/api/recordings/start", json={}).status_code == 409
-    time.sleep(1.5)
-    active = served.anonymous.get("/api/recordings/active").json()
-    assert active["active"] and active["messages"] > 0
+    active = wait_for(lambda: (a := served.anonymous.get("/api/recordings/active").json())
+                      ["messages"] > 0 and a, 30, "the recording's first messages")
+    assert active["active"]
     summary = served.client.post("/api/recordings/stop").json()
     assert summary["total_messages"] > 0 and summary["dropped"] == {}
     listed = {e["name"]: e for e in served.anonymous.get("/api/recordings").json()}
