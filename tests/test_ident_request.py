@@ -6,7 +6,7 @@ import copy
 import pytest
 
 from twin.ident.config import load_config
-from twin.server.ident_runs import parse_request, run_settings
+from twin.server.ident_request import parse_request, run_settings
 from twin.server.request_limits import RequestLimits
 from twin.server.routes.ident import run_request
 

@@ -66,6 +66,6 @@ def load_config(path: str | Path | None = None) -> dict:
                                                    f"{path}: key 'http.allowed_origins'")
     out["uploads"] = check_upload_limits(raw.get("uploads", {}), f"{path}: [uploads]")
     out["scene"] = check_scene_config(raw.get("scene", {}), f"{path}: [scene]")
-    from twin.server.ident_runs import check_run_settings
+    from twin.server.ident_request import check_run_settings
     out["ident_runs"] = check_run_settings(raw.get("ident_runs", {}), str(path))
     return out

@@ -73,7 +73,8 @@ class RunStore:
 
 def restore(doc: dict):
     """A finished :class:`~twin.server.ident_runs.Run` from a stored document."""
-    from twin.server.ident_runs import FINAL, Run, RunSpec
+    from twin.server.ident_request import RunSpec
+    from twin.server.ident_runs import FINAL, Run
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise ValueError(f"schema is not {SCHEMA!r}")
     r, q = doc["run"], doc["run"]["request"]
