@@ -89,12 +89,21 @@ class Proc:
         return "\n".join(line for _, line in self.lines)
 
     def finish(self, timeout_s: float = 60.0) -> str:
-        """Wait for the end; stdout. Raises if it fails or does not end in time."""
-        out, _ = self.p.communicate(timeout=timeout_s)
+        """Wait for the end; stdout. Raises if it fails or does not end in time.
+
+        stdout is read by a thread of its own (a full pipe would stall the child) and
+        stderr stays with its reader: ``communicate`` would read stderr too, closing it
+        under that thread and taking its last lines."""
+        out: list[str] = []
+        reader = threading.Thread(target=lambda: out.append(self.p.stdout.read()),
+                                  daemon=True)
+        reader.start()
+        self.p.wait(timeout=timeout_s)
+        reader.join(timeout=5)
         self._t.join(timeout=5)
         assert self.p.returncode == 0, f"{self.name}: exit {self.p.returncode}:\n" \
                                        f"{self.stderr}"
-        return out
+        return out[0] if out else ""
 
     def json(self, timeout_s: float = 60.0) -> dict:
         return json.loads(self.finish(timeout_s))
