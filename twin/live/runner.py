@@ -348,6 +348,14 @@ class LiveTwin:
                        "stale_s": now - rt.last_arrival_s}
                 for base, rt in list(self.cars.items())}
 
+    def has_car(self, base: str) -> bool:
+        """Whether this twin has a runtime for car ``base`` (``multi/<tower>/<car>``)."""
+        return base in self.cars
+
+    def healths(self) -> dict[str, dict]:
+        """Per car (key base) its twin's health (:meth:`health`)."""
+        return {base: self.health(rt) for base, rt in list(self.cars.items())}
+
     def health(self, rt: CarRuntime) -> dict:
         lat = np.array(rt.latencies_s) if rt.latencies_s else np.zeros(1)
         twin = rt.twin

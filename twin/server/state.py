@@ -65,7 +65,7 @@ class ServerState:
         worker's share, or every car its twin has seen."""
         if self.worker is not None:
             return base in self.worker.owned
-        return self.live is not None and base in self.live.cars
+        return self.live is not None and self.live.has_car(base)
 
     def health(self) -> dict:
         """``status`` ok or degraded, with ``reasons``: each part that is down (no bus

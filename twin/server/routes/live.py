@@ -47,8 +47,8 @@ def health(state: StateDep) -> Health:
             "cars": len(state.hub.cars)}
 
 
-def car_entry(state, base: str, rt) -> dict:
-    h = state.live.health(rt)
+def car_entry(state, base: str, h: dict) -> dict:
+    """The ``/api/cars`` entry of a car this server's twin follows, from its health."""
     return {"car": CarKeys.parse(base).name, "status": h["status"], "reason": h["reason"],
             "health": h, "stale_s": h["stale_s"], **buffered(state, base),
             "worker": h.get("worker"),
@@ -105,8 +105,8 @@ def cars(state: StateDep) -> list[CarEntry]:
     """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops; and
     ``status``: ``running``, or ``failed`` with the ``reason`` (the twin of that car
     stopped; a new parameter set or ``POST /api/cars/{car}/restart`` starts it again)."""
-    here = dict(state.live.cars) if state.live is not None else {}
-    entries = [car_entry(state, base, rt) for base, rt in here.items()]
+    here = state.live.healths() if state.live is not None else {}
+    entries = [car_entry(state, base, h) for base, h in here.items()]
     return entries + list(others_cars(state, set(here)).values())
 
 
@@ -118,7 +118,7 @@ def restart_car(tower: str, car: str, state: StateDep) -> CarEntry:
     again, with the reason, if it cannot be built), after at most ``[supervision]
     car_restart_wait_s``."""
     base = f"multi/{tower}/{car}"
-    if state.live is None or base not in state.live.cars:
+    if state.live is None or not state.live.has_car(base):
         other = others_cars(state, set()).get(base)
         if other is not None:
             raise HTTPException(404, f"car '{tower}/{car}' is followed by worker "
@@ -127,7 +127,7 @@ def restart_car(tower: str, car: str, state: StateDep) -> CarEntry:
         raise HTTPException(404, f"no car '{tower}/{car}' on the bus")
     done = state.live.restart(base)
     done.wait(state.config["supervision"]["car_restart_wait_s"])
-    return car_entry(state, base, state.live.cars[base])
+    return car_entry(state, base, state.live.healths()[base])
 
 
 def scene_choice(limits: RequestLimits) -> type[BaseModel]:
