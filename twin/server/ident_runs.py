@@ -10,6 +10,12 @@ the status goes
 
 Live runs
 ---------
+The protocol is :class:`twin.ident.live_run.LiveRun` (no threads, no bus: samples in,
+commands and events out, tested against an in-process tower); this module is its bus
+adapter: :class:`~twin.server.ident_collector.SensorCollector` puts the car's batches
+into the run's :class:`~twin.ident.sample_store.SampleStore`, :meth:`IdentRunManager._stream`
+wakes on new samples, publishes the commands and keeps the notes on the run.
+
 The stepped-sine plan (:mod:`twin.ident.plan`: the requested frequencies and amplitude,
 the ramps, periods and guard of ``config/ident.toml`` [plan], a settle time of
 ``settle_time_constants`` decay times of the slowest mode of the parameter set in force,
@@ -158,11 +164,9 @@ key                               meaning
 
 from __future__ import annotations
 
-import bisect
 import copy
 import itertools
 import logging
-import math
 import threading
 import time
 import traceback
@@ -175,6 +179,8 @@ from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.stream import BatchPublisher, DropLog
 from twin.errors import InputError
+from twin.ident.live_run import AbortWait, LiveRun, RunFailed, check_standstill
+from twin.ident.timeline import Timeline, live_plan
 from twin.ident.usability import verdict as usability_verdict
 from twin.jsonsafe import json_safe
 from twin.server.ident_collector import SensorCollector
@@ -191,7 +197,6 @@ CHANNELS = ("ax", "ay", "az")
 _COMMAND = wire.KIND_BY_NAME["actuator_command"]
 
 
-ALIGN_CONTEXT_S = 1.5  # the setpoints matched either side of a step's start (_align)
 FITTED_POINTS = 200  # the fitted curve of the Bode plot: log-spaced points, and the measured
 
 
@@ -212,10 +217,6 @@ class UnknownRunError(KeyError):
 
     def __str__(self) -> str:
         return f"no identification run {self.args[0]!r}"
-
-
-class _RunFailedError(Exception):
-    """A run ends ``failed`` with this message."""
 
 
 class _RunAbortedError(Exception):
@@ -447,7 +448,7 @@ class IdentRunManager:
             run.finish("done")
         except _RunAbortedError:
             run.finish("aborted")
-        except (_RunFailedError, InputError) as exc:
+        except (RunFailed, InputError) as exc:
             log.warning("identification run %s failed: %s", run.id, exc)
             run.finish("failed", str(exc))
         except Exception as exc:  # a bug: keep the server up, say what happened
@@ -482,7 +483,7 @@ class IdentRunManager:
                                             idle_checked=windows is not None)
         responses = [r for r in responses if r.actuator in run.request.actuators]
         if not responses:
-            raise _RunFailedError(f"{where}: no steps of actuator {run.request.actuator} found")
+            raise RunFailed(f"{where}: no steps of actuator {run.request.actuator} found")
         if run.abort_event.is_set():
             raise _RunAbortedError
         run.set_status("fitting")
@@ -499,7 +500,7 @@ class IdentRunManager:
             if not isinstance(exc, InputError):
                 log.error("identification run %s: the fit: %s", run.id,
                           traceback.format_exc())
-            raise _RunFailedError(f"{where}: the fit failed on the responses at {steps} Hz "
+            raise RunFailed(f"{where}: the fit failed on the responses at {steps} Hz "
                                   f"({type(exc).__name__}: {exc}); the responses are in "
                                   "the result") from None
         if run.abort_event.is_set():
@@ -560,32 +561,35 @@ class IdentRunManager:
             if run.abort_event.is_set():
                 raise _RunAbortedError
             if first is None:
-                raise _RunFailedError(
+                raise RunFailed(
                     f"car {req.car}: no sensor data within {s['data_timeout_s']} s "
                     f"(missing: {', '.join(coll.missing())}); is the car on the "
                     "bus?")
-            fs = 1e9 / coll.dt_ns
+            store = coll.store
+            fs = store.fs
             run.note(fs_hz=fs)
-            self._check_travel(coll, req.car, "travels")
+            check_standstill(store.speed_m_s, s["standstill_speed_m_s"], req.car, "travels")
             if max(req.frequencies_hz) >= fs / 4:
-                raise _RunFailedError(
+                raise RunFailed(
                     f"car {req.car}: samples at {fs:.6g} Hz: frequencies must stay "
                     f"below fs/4 = {fs / 4:.6g} Hz")
-            plan = self._plan(req, params)
+            plan = live_plan(req.frequencies_hz, req.amplitude_N, params, self.ident_cfg)
             if run.abort_event.is_set():
                 raise _RunAbortedError
-            tl = _Timeline(plan, req.actuators, fs)
+            tl = Timeline(plan, req.actuators, fs)
             run.note(plan={"steps": len(tl.steps), "duration_s": round(len(tl.cmd) / fs, 3),
                            "settle_s": plan.steps[0].settle_s})
             for a in req.actuators:
                 pubs[a] = BatchPublisher(self.session, keys.actuator_command(a), _COMMAND)
+            live = LiveRun(tl, store, s, req.car, keys.abort, req.actuators,
+                           req.amplitude_N, time.monotonic())
             try:
-                self._stream(run, coll, pubs, tl, keys)
-            except _RunFailedError:
+                self._stream(run, coll, live, pubs)
+            except RunFailed:
                 # clear what the tower still has queued (up to the lead), unless someone
                 # else aborted the car: their abort is theirs to reset
                 with run.send_lock:
-                    if run.streaming and not run.abort_published and not coll.abort_seen:
+                    if run.streaming and not run.abort_published and not store.abort_seen:
                         self._publish_abort(run)
                 raise
             finally:
@@ -596,443 +600,51 @@ class IdentRunManager:
                     self._abort_sequence(run, coll)
             if run.abort_event.is_set():
                 raise _RunAbortedError
-            f1, f2, Y, S, windows = self._measured(run, coll, tl)
+            measured = live.measured()
+            run.note(**measured.notes)
         finally:
             for p in pubs.values():
                 p.undeclare()
             coll.close()
             run.note(drops={f"{k}: {r}": n for (k, r), n in drops.counts.items()})
-        self._analyse(run, params, f1, f2, Y, fs, f"car {req.car}", windows, S)
+        self._analyse(run, params, measured.f1, measured.f2, measured.Y, fs, f"car {req.car}",
+                      measured.windows, measured.S)
 
-    def _plan(self, req: RunSpec, params):
-        from twin.ident.plan import Plan, make_plan, slowest_time_constant_s
-        from twin.model.car import CarModel
-        from twin.model.linear import linearize
-
-        plan_cfg = dict(self.ident_cfg["plan"], amplitude_N=req.amplitude_N)
-        tau = slowest_time_constant_s(linearize(CarModel(params)).modes())
-        floor = self.ident_cfg["detect"]["settle_s"]  # seconds, or "auto": the plan's own
-        settle = plan_cfg["settle_time_constants"] * tau
-        if not isinstance(floor, str):
-            settle = max(settle, floor)
-        settle = math.ceil(settle * 10) / 10
-        steps = []
-        for f in req.frequencies_hz:  # make_plan's rules, one frequency at a time
-            one = dict(plan_cfg, f_start_hz=f, f_stop_hz=f, f_step_hz=1.0)
-            steps.extend(make_plan(one, settle).steps)
-        return Plan(tuple(steps))
-
-    def _check_travel(self, coll: SensorCollector, car: str, verb: str) -> None:
-        v = coll.speed_m_s
-        if v is not None and abs(v) > self.settings["standstill_speed_m_s"]:
-            raise _RunFailedError(
-                f"car {car}: the car {verb} (speed {v:.3g} m/s > "
-                f"{self.settings['standstill_speed_m_s']} m/s); the tower refuses "
-                "actuator commands while it travels: start the run at standstill")
-
-    def _stream(self, run: Run, coll: SensorCollector, pubs, tl: _Timeline, keys) -> None:
-        """Play the timeline paced by the sensor clock.
-
-        The tower acknowledges nothing, so where it plays is estimated: at first from the
-        newest sample, then at every step from the measured forces around its start (the
-        ``k0`` of each entry: the sensor index of timeline position 0, :meth:`_align`).
-        The lead grows to cover the longest stall seen (``lead_gap_factor``). A step whose
-        measured force is not the commanded steady sine (the tower's queue ran dry: it
-        held the last setpoint, then ramped) is played again at the end, up to
-        ``max_replays`` times, and left out of the estimate.
-        """
-        s = self.settings
-        req = run.request
-        fs = tl.fs
-        batch = s["command_batch_samples"]
-        lead_min = int(round(s["lead_s"] * fs))
-        tail = int(round(s["tail_s"] * fs))
-        win = max(int(round(s["follow_window_s"] * fs)), 2)
-        check_every = max(win // 2, 1)
-        amp_rms = req.amplitude_N / math.sqrt(2)
-        shortest = min(st.duration_s for _, st in tl.steps)
-        search = max(int(round(min(s["align_search_s"], 0.4 * shortest) * fs)), 1)
-        align_ctx = int(round(ALIGN_CONTEXT_S * fs))
-        deadline = time.monotonic() + s["deadline_factor"] * len(tl.cmd) / fs \
-            + s["deadline_margin_s"]
-        k0 = None
-        sent = 0
-        underruns = 0
-        replays = 0
-        dry = False
-        last_check = 0
-        last_glitch = -10 * win
-        refused_since = None
-        next_align = 0
-        newest, last_new = coll.newest(), time.monotonic()
-        max_gap = 0.0
-        run.note(underruns=0, replays=0, lead_s=s["lead_s"])
+    def _stream(self, run: Run, coll: SensorCollector, live: LiveRun, pubs) -> None:
+        """Drive the protocol (:class:`twin.ident.live_run.LiveRun`) on the bus: wake on
+        new samples (or every 50 ms), publish its commands while the run is not aborted,
+        and keep its notes, warnings and progress on the run."""
+        newest = coll.newest()
         while True:
-            cur = coll.wait_newer(newest, 0.05)
-            now = time.monotonic()
+            newest = coll.wait_newer(newest, 0.05)
             if run.abort_event.is_set():
                 raise _RunAbortedError  # the caller waits the tower's ramp and resets
-            if cur != newest:
-                if now - last_new > max_gap:
-                    max_gap = now - last_new
-                    run.note(max_data_gap_wall_s=round(max_gap, 4))
-                newest, last_new = cur, now
-            elif now - last_new > s["stall_timeout_s"]:
-                raise _RunFailedError(
-                    f"car {req.car}: the sensor data stopped (nothing new for "
-                    f"{s['stall_timeout_s']} s)")
-            if now > deadline:
-                raise _RunFailedError(
-                    f"car {req.car}: the run passed its deadline "
-                    f"({s['deadline_factor']} x the plan's {len(tl.cmd) / fs:.1f} s + "
-                    f"{s['deadline_margin_s']} s)")
-            self._check_travel(coll, req.car, "started to travel" if sent else "travels")
-            if k0 is None:
-                # the tower plays our first setpoint in its next block but one (the block
-                # after the newest may be computed already); aligned below
-                k0 = newest + coll.last_batch_n
-                tl.entries[0].k0 = k0
-                t_first = coll.ref_t0 + k0 * coll.dt_ns
-            played = newest - k0
-            n_total = len(tl.cmd)
-            if sent < n_total and played > sent:
-                # the tower's queue ran dry (seen from here): it held the last setpoint
-                hit = tl.entry_at(sent)
-                if not hit.checked:  # (a checked one ran dry in its ramp out: harmless)
-                    hit.disturbed = hit.disturbed or "the command stream ran dry"
-                k0 += played - sent
-                played = sent
-                last_glitch = played
-                if not dry:
-                    underruns += 1
-                    run.note(underruns=underruns)
-                dry = True
-            else:
-                dry = False
-            while next_align < len(tl.entries) and played >= \
-                    tl.entries[next_align].loud + align_ctx + search:
-                k0 = self._align(run, coll, tl, next_align, k0, search)
-                played = newest - k0
-                next_align += 1
-            # the wall time ahead covers the longest wait for new samples seen so far:
-            # a process (this one or the tower's) stalled that long drains the queue by
-            # as much, in sensor time, before it can be topped up
-            lead_wall = min(max(s["min_lead_wall_s"], s["lead_gap_factor"] * max_gap),
-                            max(s["max_lead_wall_s"], s["min_lead_wall_s"]))
-            lead = max(lead_min, int(lead_wall * coll.speed_estimate() * fs))
-            if lead != run.info.get("lead_samples"):
-                run.note(lead_samples=lead)
-            while sent < n_total and sent < played + lead:
-                n = min(batch, n_total - sent)
+            tick = live.advance(newest, time.monotonic())
+            for cmd in tick.commands:
                 with run.send_lock:
                     if run.abort_event.is_set():
                         break
                     run.streaming = True
-                    # the intended sensor time; strictly increasing whatever the estimate
-                    # of k0 does (the tower drops a batch that goes back in time)
-                    t0 = t_first + sent * coll.dt_ns
                     for a, pub in pubs.items():
-                        pub.publish(t0, coll.dt_ns, tl.cmd[sent:sent + n, a - 1:a])
-                sent += n
-            entry = tl.entry_at(min(max(played, 0), n_total - 1))
-            a, st = tl.steps[entry.step]
-            run.progress = {"step": entry.step + 1, "of": len(tl.steps), "f_hz": st.f_hz,
-                            "actuator": a, "replays": replays}
-            for e in tl.entries:
-                if e.checked or e.k0 is None or newest < e.k0 + e.hold[1]:
-                    continue
-                e.checked = True
-                why = e.disturbed or self._disturbance(coll, tl, e)
-                if why is None:
-                    continue
-                e.disturbed = why
-                replays += 1
-                f_e = tl.steps[e.step][1].f_hz
-                times = sum(1 for x in tl.entries if x.step == e.step and x.disturbed)
-                if times >= 2:
-                    raise _RunFailedError(
-                        f"car {req.car}: the step at {f_e:.4g} Hz of actuator "
-                        f"{tl.steps[e.step][0]} was disturbed twice ({why}): the tower does "
-                        "not play the commands as sent (some refused: force or frequency "
-                        "limit? see the tower's log), or the command stream keeps stalling")
-                if replays > s["max_replays"]:
-                    raise _RunFailedError(
-                        f"car {req.car}: {replays} steps disturbed, the last at {f_e:.4g} Hz "
-                        f"({why}); at most {s['max_replays']} replays: is the machine too "
-                        "busy or the bus too slow?")
-                tl.replay(e.step)
-                run.note(replays=replays, disturbed=run.info.get("disturbed", []) + [
-                    {"f_hz": f_e, "actuator": tl.steps[e.step][0], "why": why}])
-                run.warnings = run.warnings + [f"step {f_e:.4g} Hz of actuator "
-                                               f"{tl.steps[e.step][0]} disturbed ({why}): "
-                                               "played again"]
-            if (played >= win and played - last_check >= check_every
-                    and played - last_glitch > 2 * win):
-                last_check = played
-                refusal = self._check_follows(run, coll, tl.cmd, k0, played, win, amp_rms)
-                if refusal is None:
-                    refused_since = None
-                elif coll.abort_seen:
-                    raise _RunFailedError(
-                        f"{refusal}: the car was aborted on {keys.abort} during the run "
-                        "(publish 'reset' there to clear it)")
-                elif refused_since is None:
-                    refused_since = now
-                elif now - refused_since >= s["follow_persist_s"]:
-                    raise _RunFailedError(
-                        f"{refusal}: the tower refuses them (force or frequency limit, the "
-                        "car travelling, or an abort)")
-            if played >= len(tl.cmd) + tail and all(e.checked for e in tl.entries):
-                a, st = tl.steps[-1]
-                run.progress = {"step": len(tl.steps), "of": len(tl.steps), "f_hz": st.f_hz,
-                                "actuator": a, "replays": replays}
+                        pub.publish(cmd.t0_ns, cmd.dt_ns, cmd.setpoints[:, a - 1:a])
+            if tick.notes:
+                run.note(**tick.notes)
+            if tick.warnings:
+                run.warnings = run.warnings + tick.warnings
+            run.progress = tick.progress
+            if tick.done:
                 return
 
-    def _align(self, run, coll, tl: _Timeline, i: int, k0: int, search: int) -> int:
-        """Where the tower played entry ``i``: the shift, within ``search`` samples of the
-        estimate ``k0``, that best matches the measured forces to the setpoints from
-        ``ALIGN_CONTEXT_S`` before the entry's start to as long after its ramp in (the
-        largest normalized cross-correlation). The frequency change between the steps and
-        the ramps make it unambiguous, unlike one sine's phase; and a dropout of the
-        previous step (the tower's queue ran dry: watchdog ramp, then zero) cannot pose
-        as the low between the steps, as it did for the envelope's low used before (the
-        estimate jumped by seconds, and the step, played well, was checked at the wrong
-        place: "disturbed", played again). Sets the entry's ``k0``; returns the ``k0``
-        to go on with."""
-        e = tl.entries[i]
-        ctx = int(round(ALIGN_CONTEXT_S * tl.fs))
-        p0, p1 = max(e.start - ctx, 0), min(e.loud + ctx, len(tl.cmd))
-        # shifts d: timeline position p played at sensor index k0 + d + p (the first
-        # entry's earliest shifts may reach before the first sample received)
-        d_lo = max(-search, coll.first_index() - (k0 + p0))
-        e.k0 = k0
-        if d_lo > search:
-            return k0
-        n = search - d_lo + 1
-        dot, m2, c2 = np.zeros(n), np.zeros(n), 0.0
-        for a in run.request.actuators:
-            c = tl.cmd[p0:p1, a - 1]
-            m = np.nan_to_num(coll.window(f"f{a}", k0 + p0 + d_lo, k0 + p1 + search)[:, 0])
-            dot += np.correlate(m, c, mode="valid")
-            cum = np.concatenate([[0.0], np.cumsum(m * m)])
-            m2 += cum[len(c):] - cum[:n]
-            c2 += float(c @ c)
-        # normalized: a plain correlation would rather lay the quiet ramp in over the
-        # loud hold that follows it
-        score = dot / np.sqrt(np.maximum(m2 * c2, 1e-300))
-        best = int(np.argmax(score))
-        if score[best] < 0.5:  # the measured forces do not look like the setpoints
-            e.disturbed = e.disturbed or "no force measured at its start"
-            return k0
-        e.k0 = k0 + d_lo + best
-        if i == 0:
-            run.note(start_correction_samples=e.k0 - k0)
-        return e.k0
-
-    def _disturbance(self, coll, tl: _Timeline, e: _Entry) -> str | None:
-        """Why the measured force of an entry's hold is not the commanded steady sine
-        (a least-squares sine of its frequency leaves more than ``disturbance_rtol`` of
-        the amplitude, or the amplitude is off by more than a fifth), or None."""
-        a, st = tl.steps[e.step]
-        f = coll.window(f"f{a}", e.k0 + e.hold[0], e.k0 + e.hold[1])[:, 0]
-        good = np.isfinite(f)
-        if good.sum() < 0.9 * len(f):
-            return f"{int((~good).sum())} of its {len(f)} force samples missing"
-        t = np.flatnonzero(good) / tl.fs
-        X = np.column_stack([np.ones_like(t), np.cos(2 * np.pi * st.f_hz * t),
-                             np.sin(2 * np.pi * st.f_hz * t)])
-        coef, *_ = np.linalg.lstsq(X, f[good], rcond=None)
-        resid = float(np.sqrt(np.mean((f[good] - X @ coef) ** 2)))
-        amp = float(np.hypot(coef[1], coef[2]))
-        limit = self.settings["disturbance_rtol"]
-        if resid > limit * st.amplitude_N:
-            return (f"the measured force leaves {resid:.3g} N RMS off a steady sine, more "
-                    f"than {limit:.0%} of {st.amplitude_N:.4g} N")
-        if abs(amp / st.amplitude_N - 1) > 0.2:
-            return f"measured amplitude {amp:.4g} N against {st.amplitude_N:.4g} N"
-        return None
-
-    def _check_follows(self, run, coll, cmd, k0, played, win, amp_rms) -> str | None:
-        """A refusal's description when the measured force of the last ``win`` samples
-        stays below ``follow_ratio`` of the commanded, else None."""
-        s = self.settings
-        lo, hi = played - win, min(played, len(cmd))
-        shift = win // 2
-        if hi - lo < win // 2 or lo - shift < 0 or hi + shift > len(cmd):
-            return None
-        for a in run.request.actuators:
-            # the least commanded RMS of the window shifted by up to half its width: the
-            # tower's position is an estimate, and ramps must not look like refusals
-            want = min(float(np.sqrt(np.mean(cmd[lo + d:hi + d, a - 1] ** 2)))
-                       for d in (-shift, 0, shift))
-            if want < s["follow_min_fraction"] * amp_rms:
-                continue
-            got = coll.window(f"f{a}", k0 + lo, k0 + hi)[:, 0]
-            got = got[np.isfinite(got)]
-            if got.size < (hi - lo) // 2:
-                continue
-            rms = float(np.sqrt(np.mean(got ** 2)))
-            if rms < s["follow_ratio"] * want:
-                return (f"car {run.request.car}: the measured force of actuator {a} does not "
-                        f"follow the commands ({rms:.3g} N RMS measured against "
-                        f"{want:.3g} N commanded over the last {win / coll.fs:.2g} s)")
-        return None
-
     def _abort_sequence(self, run: Run, coll: SensorCollector) -> None:
-        """Abort published (by :meth:`abort`): wait the tower's ramp, then reset."""
-        s = self.settings
+        """Abort published (by :meth:`abort`): wait the tower's ramp, then reset
+        (:class:`twin.ident.live_run.AbortWait`)."""
         if run.reset_done:
             return
-        start = coll.newest()
-        wait = int(round((s["abort_ramp_s"] + s["abort_margin_s"]) * coll.fs))
-        last = max(int(round(0.05 * coll.fs)), 1)
-        limit = time.monotonic() + s["abort_timeout_s"]
-        cur = start
-
-        def forces():
-            out = {}
-            for a in run.request.actuators:
-                w = coll.window(f"f{a}", cur - last, cur)[:, 0]
-                if np.isfinite(w).any():
-                    out[f"f{a}_N"] = float(np.nanmax(np.abs(w)))
-            return out
-
-        # the tower's ramp has passed by its own clock (our view of it may lag) and the
-        # measured forces are down; or the wall-clock limit
-        while time.monotonic() < limit:
-            if cur is not None and start is not None and cur >= start + wait \
-                    and all(v < s["abort_quiet_N"] for v in forces().values()):
-                break
+        cur = coll.newest()
+        wait = AbortWait(coll.store, self.settings, run.request.actuators, cur,
+                         time.monotonic())
+        while not wait.ready(cur, time.monotonic()):
             cur = coll.wait_newer(cur, 0.05)
-        keys = CarKeys.parse(run.request.car)
-        self.session.put(keys.abort, b"reset")
+        self.session.put(CarKeys.parse(run.request.car).abort, b"reset")
         run.reset_done = True
-        run.note(abort={"waited_s": round((cur - start) / coll.fs, 3)
-                        if cur is not None and start is not None else None,
-                        "force_at_reset_N": forces() if cur is not None else {}})
-
-    def _measured(self, run: Run, coll: SensorCollector, tl: _Timeline):
-        """Forces, cabin IMU and sledge IMU (n, 6) over the run, aligned, gaps bridged
-        linearly; and the measurement windows of the steps played undisturbed
-        (:meth:`_windows`)."""
-        s = self.settings
-        fs = tl.fs
-        ends = [e.k0 + e.end for e in tl.entries if e.k0 is not None]
-        i0 = max(tl.entries[0].k0 - int(round(s["pre_s"] * fs)), coll.first_index())
-        i1 = min(max(ends) + int(round(s["tail_s"] * fs)), coll.newest())
-        f1 = coll.window("f1", i0, i1)[:, 0]
-        f2 = coll.window("f2", i0, i1)[:, 0]
-        Y = coll.window("cabin", i0, i1)
-        S = coll.window("sledge", i0, i1)
-        cols = [f1, f2, *Y.T, *S.T]
-        missing = max(int((~np.isfinite(c)).sum()) for c in cols)
-        run.note(samples=i1 - i0, gaps_samples=missing, duration_s=round((i1 - i0) / fs, 3))
-        if missing > s["max_gap_fraction"] * (i1 - i0):
-            raise _RunFailedError(
-                f"car {run.request.car}: {missing} of {i1 - i0} samples missing "
-                f"(more than {s['max_gap_fraction']:.0%})")
-        out = []
-        for c in cols:
-            bad = ~np.isfinite(c)
-            if bad.any():
-                good = np.flatnonzero(~bad)
-                c = c.copy()
-                c[bad] = np.interp(np.flatnonzero(bad), good, c[good])
-            out.append(c)
-        f1, f2, Y, S = out[0], out[1], np.column_stack(out[2:5]), np.column_stack(out[5:])
-        windows = self._windows(run, tl, (f1, f2), i0)
-        return f1, f2, Y, S, windows
-
-    def _windows(self, run: Run, tl: _Timeline, forces, i0: int) -> list:
-        """The measurement window of every entry played undisturbed, from the timeline
-        where the tower played it (its ``k0``): the plan's ``n_periods`` whole periods
-        after the settle time and the spare period of its hold, ``guard_periods`` before
-        the ramp out; indices into the measured arrays, which start at sensor index i0.
-
-        Not the detection's windows (:func:`twin.ident.correlation.find_windows`): that
-        one takes a step's hold for the longest run of periods within ``amplitude_rtol``
-        of the largest, settling included, and a real drive's measured force settles too
-        (the emulator's at 9 to 12 Hz rings 1 to 3 % above its steady amplitude after
-        the ramp in), so whole steps went missing from the responses. The live run
-        knows its steps; the disturbance check has tested each hold for a steady sine.
-        """
-        from twin.ident.correlation import Window
-
-        fs = tl.fs
-        n = len(forces[0])
-        windows = []
-        for e in tl.entries:
-            if e.disturbed or e.k0 is None:
-                continue
-            a, st = tl.steps[e.step]
-            period = fs / st.f_hz
-            start = e.k0 - i0 + e.hold[0] + int(round(st.settle_s * fs + period))
-            stop = start + int(round(st.n_periods * period))
-            if start < 0 or stop > min(n, e.k0 - i0 + e.hold[1]):
-                continue  # (not measured: cannot happen for an entry checked)
-            u = forces[a - 1][start:stop]
-            amp = float(np.sqrt(2) * np.std(u))
-            # one experiment per actuator: the run plays one plan at one amplitude, and a
-            # step played again after a disturbance belongs to it, not to a new sweep
-            windows.append(Window(a, st.f_hz, start, st.n_periods, stop, amp,
-                                  experiment=a - 1))
-        windows.sort(key=lambda w: w.start)
-        run.note(windows=[{"actuator": w.actuator, "f_hz": w.f_hz, "start_s":
-                           round(w.start / fs, 3), "n_periods": w.n_periods,
-                           "amplitude_N": round(w.amplitude_N, 2)} for w in windows])
-        return windows
-
-
-@dataclass
-class _Entry:
-    """One step as played: its place in the timeline and where the tower played it."""
-
-    step: int                  # index into _Timeline.steps
-    start: int                 # timeline position of its leading zero sample
-    end: int                   # one past its last sample
-    loud: int                  # first position with |setpoint| above a tenth of the amplitude
-    hold: tuple[int, int]      # positions of the full-amplitude hold
-    k0: int | None = None      # sensor index of timeline position 0 while it played
-    checked: bool = False
-    disturbed: str | None = None
-
-
-class _Timeline:
-    """The setpoints of a live run: each actuator's plan in turn (the other at zero), step
-    by step, each step with its leading zero; disturbed steps appended again."""
-
-    def __init__(self, plan, actuators: tuple[int, ...], fs: float):
-        from twin.ident.plan import Plan
-
-        self.fs = fs
-        self.steps = [(a, st) for a in actuators for st in plan.steps]
-        self.segments = []
-        for a, st in self.steps:
-            _, force, _ = Plan((st,)).to_signal(fs)
-            seg = np.zeros((len(force), 2))
-            seg[:, a - 1] = force
-            self.segments.append(seg)
-        self.entries: list[_Entry] = []
-        pos = 0
-        for j, seg in enumerate(self.segments):
-            self.entries.append(self._entry(j, pos))
-            pos += len(seg)
-        self.cmd = np.concatenate(self.segments)
-        self._starts = [e.start for e in self.entries]
-
-    def _entry(self, j: int, start: int) -> _Entry:
-        a, st = self.steps[j]
-        seg = self.segments[j]
-        loud = start + int(np.argmax(np.abs(seg[:, a - 1]) > 0.1 * st.amplitude_N))
-        ramp = int(round(st.ramp_s * self.fs))
-        return _Entry(j, start, start + len(seg), loud,
-                      (start + 1 + ramp, start + len(seg) - ramp))
-
-    def replay(self, j: int) -> None:
-        entry = self._entry(j, len(self.cmd))
-        self.cmd = np.concatenate([self.cmd, self.segments[j]])
-        self.entries.append(entry)
-        self._starts.append(entry.start)
-
-    def entry_at(self, pos: int) -> _Entry:
-        return self.entries[max(bisect.bisect_right(self._starts, pos) - 1, 0)]
+        run.note(**wait.notes())
