@@ -439,23 +439,26 @@ class IdentRunManager:
 
     def _work(self, run: Run, target, params) -> None:
         t0 = time.monotonic()
+        status, error = "failed", "interrupted"
         try:
             if run.abort_event.is_set():
                 raise _RunAbortedError
             run.started_utc = _utc_now()
             run.set_status("running")
             target(run, params)
-            run.finish("done")
+            status, error = "done", None
         except _RunAbortedError:
-            run.finish("aborted")
+            status = "aborted"
         except (RunFailed, InputError) as exc:
             log.warning("identification run %s failed: %s", run.id, exc)
-            run.finish("failed", str(exc))
+            status, error = "failed", str(exc)
         except Exception as exc:  # a bug: keep the server up, say what happened
             log.error("identification run %s: %s", run.id, traceback.format_exc())
-            run.finish("failed", f"internal error: {type(exc).__name__}: {exc}")
+            status, error = "failed", f"internal error: {type(exc).__name__}: {exc}"
         finally:
+            # the wall time before the final status: a reader that sees it sees the time
             run.note(wall_s=round(time.monotonic() - t0, 3))
+            run.finish(status, error)
             if self.store is not None:  # kept over a restart of the server
                 self.store.save(run)
 
