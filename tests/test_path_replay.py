@@ -9,7 +9,6 @@ publish time (host clock at sending) differs by nature; the sequence numbers mat
 too (both twins start at 0 and publish every output) but are not what is compared.
 """
 
-import time
 
 import numpy as np
 import pytest
@@ -35,7 +34,7 @@ def replay_run(tmp_path, live_file, speed=4):
     try:
         rep = twin("replay", live_file, "--hub", hub, "--keys", "multi/**", "--speed",
                    speed, "--wait", "30", "--json")
-        time.sleep(1.0)  # the replayer's session listens (it prints nothing before)
+        rep.wait_line("waiting up to")  # the replayer's session is up, its keys declared
         rec = twin("record", out, "--hub", hub, "--keys", "twin/**", "--json")
         rec.wait_line("recording")  # before the twin: the replay starts when it subscribes
         live = twin("live", "--hub", hub, "--json")

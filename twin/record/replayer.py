@@ -160,6 +160,9 @@ def replay(path: str | Path, cfg, speed: float = 1.0, passes: int | None = 1,
         cars = {parsed[0].base for key in p.seq_shift
                 if (parsed := parse_sensor_key(key)) is not None}
         tokens = [announce_car(session, base) for base in sorted(cars)]
+        if log:
+            log(f"{len(pubs)} keys declared; waiting up to {wait_s:g} s for their "
+                "subscribers")
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline and not stop_event.is_set() and \
                 not all(pub.matching_status.matching for pub in pubs.values()):
