@@ -5,9 +5,15 @@ and the rule that keeps the fast set fast: a test that starts a process is marke
 The fast set is ``pytest -m "not integration and not browser and not slow"``.
 """
 
+import contextlib
 import subprocess
 
 import pytest
+
+# glfw (imported by mujoco) starts a Python process at import to read its library's
+# version: the library's doing, not a test's, so it is imported before the guard
+with contextlib.suppress(ImportError):
+    import mujoco  # noqa: F401
 
 _ORIGINAL_POPEN_INIT = subprocess.Popen.__init__
 _unmarked: list[str] = []  # the node id of the test being set up or run without a mark

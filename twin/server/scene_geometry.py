@@ -35,7 +35,19 @@ from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.model.layout import rpy_matrix
 from twin.params import Params, config_dir
-from twin.tomlconfig import read_toml
+from twin.tomlconfig import (
+    Choice,
+    IncreasingPair,
+    Kind,
+    ListOf,
+    Number,
+    Rgb,
+    Vector,
+    checked_value,
+    is_finite_number,
+    read_toml,
+    section_table,
+)
 
 if TYPE_CHECKING:
     from twin.live.car import TwinOutput
@@ -44,134 +56,83 @@ ACTUATORS = (1, 2)
 DEFLECTION_REFERENCES = ("rest", "equilibrium")
 
 # ---- the [scene] section of config/server.toml ------------------------------------
-# kind of each key: "positive" (> 0), "fraction" (0 < v <= 1), "vec2", "vec3",
-# "range2" (increasing pair), "rgb", "rgb_list" (two or more), "positive_list"
-SCENE_KEYS: dict[str, str] = {
-    "deflection_scale": "positive",
-    "update_hz": "positive",
-    "deflection_scale_min": "positive",
-    "deflection_scale_max": "positive",
-    "deflection_scale_step": "positive",
-    "max_drawn_rotation_rad": "positive",
-    "max_drawn_offset_m": "positive",
-    "deflection_about": "reference",
-    "min_plate_thickness_m": "positive",
-    "cabin_size_m": "vec3",
-    "cabin_opacity": "fraction",
-    "sledge_opacity": "fraction",
-    "frame_post_x_range_from_Bs_m": "range2",
-    "frame_post_top_from_Bs_m": "number",
-    "frame_fork_x_range_from_Bs_m": "range2",
-    "frame_fork_section_m": "vec2",
-    "frame_hanger_section_m": "vec2",
-    "roller_arm_section_m": "positive",
-    "bearing_marker_radius_m": "positive",
-    "imu_marker_radius_m": "positive",
-    "rail_point_radius_m": "positive",
-    "label_above_cabin_m": "positive",
-    "force_arrow_m_per_N": "positive",
-    "force_arrow_offset_m": "vec3",
-    "force_arrow_shaft_radius_m": "positive",
-    "force_arrow_head_radius_m": "positive",
-    "force_arrow_head_length_m": "positive",
-    "residual_full_scale_mps2": "positive",
-    "residual_colormap_rgb": "rgb_list",
-    "shaft_view_height_m": "positive",
-    "rail_section_m": "vec2",
-    "rail_bracket_spacing_m": "positive",
-    "rail_bracket_section_m": "vec2",
-    "back_wall_x_m": "number",
-    "side_wall_y_m": "positive",
-    "shaft_depth_m": "positive",
-    "wall_thickness_m": "positive",
-    "landing_spacing_m": "positive",
-    "landing_mark_height_m": "positive",
-    "landing_mark_depth_m": "positive",
-    "color_sledge_rgb": "rgb",
-    "color_frame_rgb": "rgb",
-    "color_passive_rgb": "rgb",
-    "color_active_rgb": "rgb",
-    "color_bearing_rgb": "rgb",
-    "color_imu_cabin_rgb": "rgb",
-    "color_imu_sledge_rgb": "rgb",
-    "color_rail_point_rgb": "rgb",
-    "color_chain_point_rgb": "rgb",
-    "color_rail_rgb": "rgb",
-    "color_bracket_rgb": "rgb",
-    "color_wall_rgb": "rgb",
-    "color_landing_rgb": "rgb",
-    "color_force_positive_rgb": "rgb",
-    "color_force_negative_rgb": "rgb",
-    "camera_position_m": "vec3",
-    "camera_look_at_m": "vec3",
-    "playback_speeds": "positive_list",
-    "playback_speed": "positive",
+# the kinds of twin.tomlconfig
+NUMBER, POS, FRACTION = Number("any"), Number(), Number(high=1.0)
+SIZE2, VEC3, RANGE = Vector(2, POS), Vector(3), IncreasingPair()
+RGB = Rgb()
+RGB_LIST = ListOf(RGB, min_len=2)
+REFERENCE = Choice(DEFLECTION_REFERENCES)
+POS_LIST = ListOf(POS, min_len=1)
+SCENE_KEYS: dict[str, Kind] = {
+    "deflection_scale": POS,
+    "update_hz": POS,
+    "deflection_scale_min": POS,
+    "deflection_scale_max": POS,
+    "deflection_scale_step": POS,
+    "max_drawn_rotation_rad": POS,
+    "max_drawn_offset_m": POS,
+    "deflection_about": REFERENCE,
+    "min_plate_thickness_m": POS,
+    "cabin_size_m": VEC3,
+    "cabin_opacity": FRACTION,
+    "sledge_opacity": FRACTION,
+    "frame_post_x_range_from_Bs_m": RANGE,
+    "frame_post_top_from_Bs_m": NUMBER,
+    "frame_fork_x_range_from_Bs_m": RANGE,
+    "frame_fork_section_m": SIZE2,
+    "frame_hanger_section_m": SIZE2,
+    "roller_arm_section_m": POS,
+    "bearing_marker_radius_m": POS,
+    "imu_marker_radius_m": POS,
+    "rail_point_radius_m": POS,
+    "label_above_cabin_m": POS,
+    "force_arrow_m_per_N": POS,
+    "force_arrow_offset_m": VEC3,
+    "force_arrow_shaft_radius_m": POS,
+    "force_arrow_head_radius_m": POS,
+    "force_arrow_head_length_m": POS,
+    "residual_full_scale_mps2": POS,
+    "residual_colormap_rgb": RGB_LIST,
+    "shaft_view_height_m": POS,
+    "rail_section_m": SIZE2,
+    "rail_bracket_spacing_m": POS,
+    "rail_bracket_section_m": SIZE2,
+    "back_wall_x_m": NUMBER,
+    "side_wall_y_m": POS,
+    "shaft_depth_m": POS,
+    "wall_thickness_m": POS,
+    "landing_spacing_m": POS,
+    "landing_mark_height_m": POS,
+    "landing_mark_depth_m": POS,
+    "color_sledge_rgb": RGB,
+    "color_frame_rgb": RGB,
+    "color_passive_rgb": RGB,
+    "color_active_rgb": RGB,
+    "color_bearing_rgb": RGB,
+    "color_imu_cabin_rgb": RGB,
+    "color_imu_sledge_rgb": RGB,
+    "color_rail_point_rgb": RGB,
+    "color_chain_point_rgb": RGB,
+    "color_rail_rgb": RGB,
+    "color_bracket_rgb": RGB,
+    "color_wall_rgb": RGB,
+    "color_landing_rgb": RGB,
+    "color_force_positive_rgb": RGB,
+    "color_force_negative_rgb": RGB,
+    "camera_position_m": VEC3,
+    "camera_look_at_m": VEC3,
+    "playback_speeds": POS_LIST,
+    "playback_speed": POS,
 }
-
-
-def _is_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _checked_scene_value(key: str, kind: str, value: Any, where: str) -> Any:
-    def bad(expected: str) -> InputError:
-        return InputError(f"{where}: key 'scene.{key}' = {value!r}: expected {expected}")
-
-    if kind in ("number", "positive", "fraction"):
-        if not _is_number(value):
-            raise bad("a finite number")
-        value = float(value)
-        if kind == "positive" and value <= 0:
-            raise bad("a number > 0")
-        if kind == "fraction" and not 0 < value <= 1:
-            raise bad("a number in (0, 1]")
-        return value
-    if kind in ("vec2", "vec3", "range2"):
-        n = 3 if kind == "vec3" else 2
-        if (not isinstance(value, (list, tuple)) or len(value) != n
-                or not all(map(_is_number, value))):
-            raise bad(f"a list of {n} finite numbers")
-        if kind == "vec2" and min(value) <= 0:
-            raise bad("two sizes > 0")
-        if kind == "range2" and value[1] <= value[0]:
-            raise bad("an increasing pair [from, to]")
-        return [float(v) for v in value]
-    if kind == "rgb":
-        if (not isinstance(value, (list, tuple)) or len(value) != 3
-                or not all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c <= 255
-                           for c in value)):
-            raise bad("[r, g, b] integers 0..255")
-        return tuple(value)
-    if kind == "rgb_list":
-        if not isinstance(value, (list, tuple)) or len(value) < 2:
-            raise bad("a list of two or more [r, g, b]")
-        return [_checked_scene_value(key, "rgb", c, where) for c in value]
-    if kind == "reference":
-        if value not in DEFLECTION_REFERENCES:
-            raise bad(f"one of {', '.join(map(repr, DEFLECTION_REFERENCES))}")
-        return value
-    if kind == "positive_list":
-        if not isinstance(value, (list, tuple)) or not value or not all(map(_is_number, value)) \
-                or min(value) <= 0:
-            raise bad("a non-empty list of numbers > 0")
-        return [float(v) for v in value]
-    raise AssertionError(kind)
 
 
 def check_scene_config(raw: dict, where: str = "[scene]") -> dict[str, Any]:
     """The ``[scene]`` table checked: every key of :data:`SCENE_KEYS` present, no other,
     each of its kind; InputError naming the key otherwise. Returns a new dict (vectors as
     lists, colours as tuples); checking it again gives the same."""
-    if not isinstance(raw, dict):
-        raise InputError(f"{where}: missing section [scene]")
-    for key in raw:
-        if key not in SCENE_KEYS:
-            raise InputError(f"{where}: unknown key 'scene.{key}'")
-    missing = [k for k in SCENE_KEYS if k not in raw]
-    if missing:
-        raise InputError(f"{where}: missing key 'scene.{missing[0]}'"
-                         + (f" and {len(missing) - 1} more" if len(missing) > 1 else ""))
-    cfg = {k: _checked_scene_value(k, kind, raw[k], where) for k, kind in SCENE_KEYS.items()}
+    table = section_table({"scene": raw}, "scene", SCENE_KEYS, where)
+    cfg = {k: checked_value(table[k], kind, f"{where}: key 'scene.{k}'")
+           for k, kind in SCENE_KEYS.items()}
     if not cfg["deflection_scale_min"] <= cfg["deflection_scale"] <= cfg["deflection_scale_max"]:
         raise InputError(f"{where}: key 'scene.deflection_scale' = {cfg['deflection_scale']}: "
                          "must lie in [deflection_scale_min, deflection_scale_max]")
@@ -272,7 +233,7 @@ class ScenePose:
     residual_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
-        if not (_is_number(self.t_s) and _is_number(self.travel_m)):
+        if not (is_finite_number(self.t_s) and is_finite_number(self.travel_m)):
             raise InputError(f"scene pose: t_s and travel_m must be finite numbers "
                              f"(got {self.t_s!r}, {self.travel_m!r})")
         self.t_s, self.travel_m = float(self.t_s), float(self.travel_m)

@@ -18,7 +18,7 @@ from twin.errors import InputError
 from twin.model import layout as L
 from twin.model.car import CarModel
 from twin.sim.stepper import Stepper
-from twin.tomlconfig import read_toml, section_table
+from twin.tomlconfig import Choice, Integer, ListOf, Number, read_toml, validate_sections
 
 EXPERIMENT_SCHEMA = "multi-twin.experiment.v1"
 
@@ -40,43 +40,38 @@ def default_experiment_path() -> Path:
     return params_mod.config_dir() / "experiments" / "fig6.toml"
 
 
+# the kinds of twin.tomlconfig; the cross-key rules are in _check
+SCHEMA = {
+    "excitation": {"actuator": Integer(choices=(1, 2)), "amplitude_N": Number(),
+                   "frequencies_hz": ListOf(Number(), min_len=1),
+                   "step_duration_s": Number(), "ramp_s": Number("non_negative")},
+    "run": {"fs_hz": Number(), "sledge": Choice(("rest", "free"))},
+}
+
+
 def load_experiment(path: str | Path | None = None) -> Experiment:
     """Load and check an experiment file; errors name the file and the key."""
     path = Path(path) if path is not None else default_experiment_path()
     raw = read_toml(path)
-    expected = {"schema", "name", "excitation", "run"}
-    for key in raw:
-        if key not in expected:
-            raise InputError(f"{path}: unknown key '{key}'")
     if raw.get("schema") != EXPERIMENT_SCHEMA:
         raise InputError(f"{path}: key 'schema': expected {EXPERIMENT_SCHEMA!r}")
-    exc_ = section_table(raw, "excitation", {"actuator", "amplitude_N", "frequencies_hz",
-                                              "step_duration_s", "ramp_s"}, str(path))
-    run = section_table(raw, "run", {"fs_hz", "sledge"}, str(path))
-    exp = Experiment(str(raw.get("name", path.stem)), exc_["actuator"],
-                     float(exc_["amplitude_N"]), [float(f) for f in exc_["frequencies_hz"]],
-                     float(exc_["step_duration_s"]), float(exc_["ramp_s"]),
-                     float(run["fs_hz"]), run["sledge"], str(path))
+    v = validate_sections(raw, SCHEMA, str(path), extra_top_level=("schema", "name"))
+    exc_, run = v["excitation"], v["run"]
+    exp = Experiment(str(raw.get("name", path.stem)), exc_["actuator"], exc_["amplitude_N"],
+                     exc_["frequencies_hz"], exc_["step_duration_s"], exc_["ramp_s"],
+                     run["fs_hz"], run["sledge"], str(path))
     _check(exp, path)
     return exp
 
 
 def _check(exp: Experiment, path: Path) -> None:
-    def bad(key, msg):
-        return InputError(f"{path}: key '{key}': {msg}")
-
-    if exp.actuator not in (1, 2):
-        raise bad("excitation.actuator", f"must be 1 or 2, got {exp.actuator!r}")
-    if not exp.frequencies_hz or min(exp.frequencies_hz) <= 0:
-        raise bad("excitation.frequencies_hz", "must be a non-empty list of positive Hz")
+    """The rules between keys."""
     if max(exp.frequencies_hz) >= exp.fs_hz / 4:
-        raise bad("excitation.frequencies_hz", f"must stay below fs/4 = {exp.fs_hz / 4} Hz")
-    if exp.step_duration_s <= 2 * exp.ramp_s or exp.ramp_s < 0:
-        raise bad("excitation.step_duration_s", "must exceed twice the ramp")
-    if exp.fs_hz <= 0:
-        raise bad("run.fs_hz", "must be > 0")
-    if exp.sledge not in ("rest", "free"):
-        raise bad("run.sledge", f"must be 'rest' or 'free', got {exp.sledge!r}")
+        raise InputError(f"{path}: key 'excitation.frequencies_hz': must stay below fs/4 = "
+                         f"{exp.fs_hz / 4} Hz")
+    if exp.step_duration_s <= 2 * exp.ramp_s:
+        raise InputError(f"{path}: key 'excitation.step_duration_s': must exceed twice the "
+                         "ramp")
 
 
 def stepped_sine(frequencies_hz, amplitude_N: float, step_duration_s: float, ramp_s: float,
