@@ -31,7 +31,17 @@ import numpy as np
 
 from twin import resources
 from twin.errors import InputError
-from twin.tomlconfig import read_toml
+from twin.tomlconfig import (
+    Integer,
+    Kind,
+    ListOf,
+    Number,
+    Text,
+    Vector,
+    checked_value,
+    is_finite_number,
+    read_toml,
+)
 
 SCHEMA_NAME = "multi-twin.params.v1"
 
@@ -136,53 +146,21 @@ def _unflatten(flat: dict[str, Any]) -> dict:
     return tree
 
 
-def _is_number(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+def value_kind(key: str, spec: Spec) -> Kind:
+    """The :mod:`twin.tomlconfig` kind that checks key ``key`` of shape ``spec.kind``."""
+    number = Number(("non_negative" if key in ZERO_ALLOWED else "positive")
+                    if spec.positive else "any")
+    sign = Integer(choices=(-1, 1))
+    return {"str": Text(), "int": Integer(minimum=1) if spec.positive else sign,
+            "signs2": Vector(2, sign), "float": number, "vec3": Vector(3, number),
+            "points": ListOf(Vector(3), min_len=1)}[spec.kind]
 
 
 def _check_value(where: str, key: str, spec: Spec, value: Any) -> Any:
-    def bad(msg: str) -> InputError:
-        return InputError(f"{where}: key '{key}': {msg} (got {value!r})")
-
-    if spec.kind == "str":
-        if not isinstance(value, str):
-            raise bad("must be a string")
-        return value
-    if spec.kind in ("int", "signs2"):
-        items = value if spec.kind == "signs2" else [value]
-        if spec.kind == "signs2" and (not isinstance(value, list) or len(value) != 2):
-            raise bad("must be a list of two signs")
-        for v in items:
-            if not isinstance(v, int) or isinstance(v, bool):
-                raise bad("must be an integer")
-            if spec.positive and v <= 0:
-                raise bad("must be > 0")
-            if not spec.positive and v not in (-1, 1):
-                raise bad("must be -1 or 1")
-        return value
-    if spec.kind == "float":
-        if not _is_number(value):
-            raise bad("must be a finite number")
-        value = float(value)
-        if spec.positive and (value < 0 or (value == 0 and key not in ZERO_ALLOWED)):
-            raise bad("must be > 0")
-        return value
-    if spec.kind == "vec3":
-        if not isinstance(value, list) or len(value) != 3 or not all(map(_is_number, value)):
-            raise bad("must be a list of three finite numbers")
-        vec = [float(v) for v in value]
-        if spec.positive and any(v < 0 or (v == 0 and key not in ZERO_ALLOWED) for v in vec):
-            raise bad("every component must be > 0")
-        if spec.inertia:
-            _check_inertia(where, key, vec)
-        return vec
-    if spec.kind == "points":
-        if (not isinstance(value, list) or not value
-                or not all(isinstance(p, list) and len(p) == 3 and all(map(_is_number, p))
-                           for p in value)):
-            raise bad("must be a non-empty list of [x, y, z] points")
-        return [[float(c) for c in p] for p in value]
-    raise AssertionError(spec.kind)
+    out = checked_value(value, value_kind(key, spec), f"{where}: key '{key}'")
+    if spec.inertia:
+        _check_inertia(where, key, out)
+    return out
 
 
 def _check_inertia(where: str, key: str, diag: list[float]) -> None:
@@ -243,7 +221,7 @@ def load_bounds(path: str | Path | None = None) -> Bounds:
         raise InputError(f"{where}: missing section [bounds]")
     for pattern, limits in entries.items():
         if (not isinstance(limits, dict) or not limits or set(limits) - set(BOUND_LIMITS)
-                or not all(map(_is_number, limits.values()))
+                or not all(map(is_finite_number, limits.values()))
                 or limits.get("min", -np.inf) > limits.get("max", np.inf)):
             raise InputError(f"{where}: bound '{pattern}': give finite min <= max and/or "
                              f"abs_max (got {limits!r})")
