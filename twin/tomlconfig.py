@@ -59,13 +59,20 @@ def section_table(raw: dict, section: str, keys, where: str) -> dict:
     table = parent.get(section.split(".")[-1])
     if not isinstance(table, dict):
         raise InputError(f"{where}: missing section [{section}]")
-    for key in table:
-        if key not in keys:
-            raise InputError(f"{where}: unknown key '{section}.{key}'")
-    for key in keys:
-        if key not in table:
-            raise InputError(f"{where}: missing key '{section}.{key}'")
+    unknown, missing = key_mismatch(table, keys)
+    if unknown is not None:
+        raise InputError(f"{where}: unknown key '{section}.{unknown}'")
+    if missing is not None:
+        raise InputError(f"{where}: missing key '{section}.{missing}'")
     return table
+
+
+def key_mismatch(table: dict, keys) -> tuple[str | None, str | None]:
+    """The first key of ``table`` not among ``keys``, and the first of ``keys`` not in
+    ``table`` (None: none)."""
+    unknown = next((k for k in table if k not in keys), None)
+    missing = next((k for k in keys if k not in table), None)
+    return unknown, missing
 
 
 def checked_value(value, kind, name: str, non_negative: bool = False):

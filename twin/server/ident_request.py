@@ -15,7 +15,7 @@ from pathlib import Path
 
 from twin.bus.keys import CarKeys
 from twin.errors import InputError
-from twin.tomlconfig import validate_sections
+from twin.tomlconfig import key_mismatch, validate_sections
 
 # the keys of [ident_runs] and their types; the values live in config/server.toml only
 SETTINGS: dict[str, type] = {
@@ -159,12 +159,12 @@ def _frequencies(request: dict, plan_cfg: dict, settings: dict) -> tuple[float, 
             plan = {k: plan_cfg[k] for k in PLAN_FIELDS}
         if not isinstance(plan, dict):
             raise InputError(f"plan: an object with {', '.join(PLAN_FIELDS)}, got {plan!r}")
-        for k in plan:
-            if k not in PLAN_FIELDS:
-                raise InputError(f"plan.{k}: unknown field (known: {', '.join(PLAN_FIELDS)})")
-        for k in PLAN_FIELDS:
-            if k not in plan:
-                raise InputError(f"plan.{k}: missing")
+        unknown, missing = key_mismatch(plan, PLAN_FIELDS)
+        if unknown is not None:
+            raise InputError(f"plan.{unknown}: unknown field (known: "
+                             f"{', '.join(PLAN_FIELDS)})")
+        if missing is not None:
+            raise InputError(f"plan.{missing}: missing")
         f0, f1, df = (_number(plan[k], f"plan.{k}") for k in PLAN_FIELDS)
         if df <= 0:
             raise InputError(f"plan.f_step_hz: must be > 0, got {df!r}")
