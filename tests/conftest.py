@@ -10,10 +10,13 @@ import subprocess
 
 import pytest
 
-# glfw (imported by mujoco) starts a Python process at import to read its library's
-# version: the library's doing, not a test's, so it is imported before the guard
+# libraries that start a process when first imported, which is their doing, not a
+# test's: glfw (through mujoco) asks a Python process for its library's version, and
+# matplotlib's font manager runs fc-list to build its cache on a fresh machine
 with contextlib.suppress(ImportError):
     import mujoco  # noqa: F401
+with contextlib.suppress(ImportError):
+    import matplotlib.font_manager  # noqa: F401
 
 _ORIGINAL_POPEN_INIT = subprocess.Popen.__init__
 _unmarked: list[str] = []  # the node id of the test being set up or run without a mark

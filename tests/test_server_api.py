@@ -380,7 +380,9 @@ def test_ident_abort(served):
            "amplitude_N": 200.0}
     run = served.client.post("/api/ident/runs", json=req).json()
     wait_run(served, run["id"], {"running"}, timeout_s=30)
-    time.sleep(1.0)
+    # the run streams: its first commands are out (it noted the lead it keeps)
+    wait_for(lambda: served.anonymous.get(f"/api/ident/runs/{run['id']}").json()["info"]
+             .get("lead_samples"), 30, "the run's first commands")
     assert served.anonymous.delete(f"/api/ident/runs/{run['id']}").status_code == 401
     r = served.client.delete(f"/api/ident/runs/{run['id']}")
     assert r.status_code == 200

@@ -122,7 +122,17 @@ def wait_for(cond, timeout_s: float, what: str, poll_s: float = 0.1):
     raise RuntimeError(f"not within {timeout_s} s: {what} (last: {last!r:.200})")
 
 
+_PORTS_GIVEN: set[int] = set()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback TCP port free now, never one this process was given before: the
+    kernel may hand a port just released to the next bind, so two calls in a row (an
+    HTTP port, then a zenoh hub) could otherwise name the same one."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _PORTS_GIVEN:
+            _PORTS_GIVEN.add(port)
+            return port
