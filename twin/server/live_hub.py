@@ -3,6 +3,10 @@
 full cabin IMU, the sledge IMU, forces, travel), the newest pose for the 3D view, and the
 browser streams.
 
+The hub is also the API's one source of cars (:meth:`LiveHub.entries`): the cars this
+server's twin follows, with their health, and those other workers follow, as their
+health on the bus says (:class:`twin.live.fleet.FleetWatch`).
+
 The twin's worker thread appends (:meth:`LiveHub.on_output`); HTTP handlers and
 WebSocket loops read. Each car's samples go into a ring of ``buffer_s`` seconds; a
 reader keeps a cursor (a running sample count), so a slow browser skips ahead and is
@@ -179,6 +183,71 @@ class LiveHub:
         self.buffer_s = buffer_s
         self.cars: dict[str, CarBuffer] = {}
         self.lock = threading.Lock()
+        self.local = None   # twin.live.runner.LiveTwin: this server's twin (or None)
+        self.worker = None  # twin.live.worker.Worker whose twin ``local`` is (or None)
+        self.fleet = None   # twin.live.fleet.FleetWatch: the health other workers publish
+
+    def follow(self, local, worker=None, fleet=None) -> None:
+        """The twin whose outputs come here, the worker that runs it, the bus's view of
+        the other workers."""
+        self.local, self.worker, self.fleet = local, worker, fleet
+
+    # -- who follows each car ------------------------------------------------------------
+    def followed_here(self, base: str) -> bool:
+        """Whether this server's twin follows car ``base`` (``multi/<tower>/<car>``): a
+        worker's share, or every car its twin has seen."""
+        if self.worker is not None:
+            return base in self.worker.owned
+        return self.local is not None and self.local.has_car(base)
+
+    def entries(self) -> list[dict]:
+        """The ``/api/cars`` entries: this server's cars, then the others'."""
+        here = self.local.healths() if self.local is not None else {}
+        entries = [self._local(base, h) for base, h in here.items()]
+        return entries + list(self.remote_entries(set(here)).values())
+
+    def local_entry(self, base: str) -> dict:
+        """The entry of a car this server's twin has (KeyError if it has none)."""
+        if self.local is None or not self.local.has_car(base):
+            raise KeyError(base)
+        return self._local(base, self.local.healths()[base])
+
+    def remote_entries(self, here: set[str] = frozenset()) -> dict[str, dict]:
+        """The cars other workers follow, by key base, as their health says (the newest
+        health's ``stale_s`` plus its age); not those in ``here``. A field of the wrong
+        type (the bus is open to anyone) is shown as missing, never an error."""
+        if self.fleet is None:
+            return {}
+        me = self.worker.id if self.worker is not None else None
+        out = {}
+        for twin_base, (h, age_s) in self.fleet.healths().items():
+            try:
+                keys = CarKeys.parse(twin_base)
+            except InputError:  # a health under a name no car can have: not a car
+                continue
+            worker = _text(h.get("worker"))
+            if keys.base in here or worker is None or worker == me:
+                continue  # ours (or our last word on a car just handed on), or no worker's
+            stale = h.get("stale_s")
+            out[keys.base] = self._entry(
+                keys.base, h, _text(h.get("status")) or "running", _text(h.get("reason")),
+                (stale if isinstance(stale, (int, float)) else 0.0) + age_s, worker, False)
+        return out
+
+    def _local(self, base: str, h: dict) -> dict:
+        return self._entry(base, h, h["status"], h["reason"], h["stale_s"], h.get("worker"),
+                           True)
+
+    def _entry(self, base: str, health: dict, status: str, reason: str | None,
+               stale_s: float, worker: str | None, here: bool) -> dict:
+        buf = self.cars.get(base)
+        return {"car": CarKeys.parse(base).name, "status": status, "reason": reason,
+                "health": health, "stale_s": stale_s,
+                "samples_buffered": 0 if buf is None else min(buf.total, buf.t_s.capacity),
+                "fs_hz": None if buf is None else buf.fs_hz, "worker": worker,
+                "params_version": _params_version(health), "followed_here": here}
+
+    # -- the buffers ---------------------------------------------------------------------
 
     def on_output(self, car: str, out: TwinOutput) -> None:
         """An output of the server's own twin (``car``: the key base)."""
@@ -211,6 +280,18 @@ class LiveHub:
         if key not in self.cars:
             raise KeyError(name)
         return self.cars[key]
+
+
+def _text(value) -> str | None:
+    return value if isinstance(value, str) else None
+
+
+def _params_version(health: dict) -> int | None:
+    """The server's version number of the set the car's twin runs, as its health says
+    (None: unknown, or the worker's own file)."""
+    ident = health.get("params")
+    version = ident.get("version") if isinstance(ident, dict) else None
+    return version if isinstance(version, int) and not isinstance(version, bool) else None
 
 
 def block_means(x: np.ndarray, m: int) -> np.ndarray:

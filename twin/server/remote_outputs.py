@@ -29,11 +29,11 @@ PREDICTED, RESIDUAL = "/predicted/imu/cabin", "/residual/imu/cabin"
 
 class RemoteOutputs:
     """Feeds ``hub`` (:class:`twin.server.live_hub.LiveHub`) with the outputs of the cars
-    for which ``followed_here(base)`` is false (``base``: ``multi/<tower>/<car>``)."""
+    this server's twin does not follow (``hub.followed_here(base)`` false, ``base``:
+    ``multi/<tower>/<car>``)."""
 
-    def __init__(self, session, hub, followed_here, cars: str = f"{TWIN_ROOT}/*/*"):
+    def __init__(self, session, hub, cars: str = f"{TWIN_ROOT}/*/*"):
         self.hub = hub
-        self.followed_here = followed_here
         self.drops = DropLog()
         self._guards: dict[str, StreamGuard] = {}
         self._predicted: dict[str, wire.Batch] = {}
@@ -47,7 +47,7 @@ class RemoteOutputs:
         key = str(sample.key_expr)
         twin_base = key.removesuffix(suffix)
         base = f"{TOWER_ROOT}/{twin_base.removeprefix(TWIN_ROOT + '/')}"
-        if self.followed_here(base):
+        if self.hub.followed_here(base):
             return None
         source = source_of(sample)
         with self._lock:

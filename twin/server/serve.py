@@ -361,7 +361,8 @@ def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
         state.params.on_change(
             lambda params: state.live.set_params(params, state.params.active))
     from twin.server.remote_outputs import RemoteOutputs
-    state.remote_outputs = RemoteOutputs(state.session, state.hub, state.followed_here)
+    state.hub.follow(state.live, state.worker, state.fleet)
+    state.remote_outputs = RemoteOutputs(state.session, state.hub)
     state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
                                   state.recordings.dir, cfg["ident_runs"],
                                   store=RunStore(state.state_dir / "runs"))

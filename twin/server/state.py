@@ -60,13 +60,6 @@ class ServerState:
         """Where what must survive a restart is kept (the last gap result, the runs)."""
         return self.data_dir / "state"
 
-    def followed_here(self, base: str) -> bool:
-        """Whether this server's twin follows car ``base`` (``multi/<tower>/<car>``): a
-        worker's share, or every car its twin has seen."""
-        if self.worker is not None:
-            return base in self.worker.owned
-        return self.live is not None and self.live.has_car(base)
-
     def health(self) -> dict:
         """``status`` ok or degraded, with ``reasons``: each part that is down (no bus
         session, or one linked to nobody; the embedded emulator dead, restarting, or

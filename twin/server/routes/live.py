@@ -47,67 +47,12 @@ def health(state: StateDep) -> Health:
             "cars": len(state.hub.cars)}
 
 
-def car_entry(state, base: str, h: dict) -> dict:
-    """The ``/api/cars`` entry of a car this server's twin follows, from its health."""
-    return {"car": CarKeys.parse(base).name, "status": h["status"], "reason": h["reason"],
-            "health": h, "stale_s": h["stale_s"], **buffered(state, base),
-            "worker": h.get("worker"),
-            "params_version": params_version(h), "followed_here": True}
-
-
-def buffered(state, base: str) -> dict:
-    """What the hub keeps of the car: ``samples_buffered`` and ``fs_hz``."""
-    buf = state.hub.cars.get(base)
-    return {"samples_buffered": 0 if buf is None else min(buf.total, buf.t_s.capacity),
-            "fs_hz": None if buf is None else buf.fs_hz}
-
-
-def params_version(health: dict) -> int | None:
-    """The server's version number of the set the car's twin runs, as its health says
-    (None: unknown, or the worker's own file)."""
-    ident = health.get("params")
-    version = ident.get("version") if isinstance(ident, dict) else None
-    return version if isinstance(version, int) and not isinstance(version, bool) else None
-
-
-def others_cars(state, here: set[str]) -> dict[str, dict]:
-    """The cars that other twin workers follow, by key base, as their health says (the
-    newest health's ``stale_s`` plus its age). A field of the wrong type (the bus is
-    open to anyone) is shown as missing, never a failed request."""
-    if state.fleet is None:
-        return {}
-    me = state.worker.id if state.worker is not None else None
-
-    def text(value):
-        return value if isinstance(value, str) else None
-
-    out = {}
-    for twin_base, (h, age_s) in state.fleet.healths().items():
-        try:
-            keys = CarKeys.parse(twin_base)
-        except InputError:  # a health under a name no car can have: not a car
-            continue
-        base = keys.base
-        worker = text(h.get("worker"))
-        if base in here or worker is None or worker == me:
-            continue  # ours (or our last word on a car just handed on), or no worker's
-        stale = h.get("stale_s")
-        out[base] = {"car": keys.name, "status": text(h.get("status")) or "running",
-                     "reason": text(h.get("reason")), "health": h,
-                     "stale_s": (stale if isinstance(stale, (int, float)) else 0.0) + age_s,
-                     **buffered(state, base), "worker": worker,
-                     "params_version": params_version(h), "followed_here": False}
-    return out
-
-
 @router.get("/api/cars", summary="cars on the bus and the twin's health for each")
 def cars(state: StateDep) -> list[CarEntry]:
     """Health as ``twin live`` publishes it: latency, lag, bridged samples, drops; and
     ``status``: ``running``, or ``failed`` with the ``reason`` (the twin of that car
     stopped; a new parameter set or ``POST /api/cars/{car}/restart`` starts it again)."""
-    here = state.live.healths() if state.live is not None else {}
-    entries = [car_entry(state, base, h) for base, h in here.items()]
-    return entries + list(others_cars(state, set(here)).values())
+    return state.hub.entries()
 
 
 @router.post("/api/cars/{tower}/{car}/restart", dependencies=[Authorized],
@@ -119,7 +64,7 @@ def restart_car(tower: str, car: str, state: StateDep) -> CarEntry:
     car_restart_wait_s``."""
     base = f"multi/{tower}/{car}"
     if state.live is None or not state.live.has_car(base):
-        other = others_cars(state, set()).get(base)
+        other = state.hub.remote_entries().get(base)
         if other is not None:
             raise HTTPException(404, f"car '{tower}/{car}' is followed by worker "
                                      f"{other['worker']}, not by this server: restart it "
@@ -127,7 +72,7 @@ def restart_car(tower: str, car: str, state: StateDep) -> CarEntry:
         raise HTTPException(404, f"no car '{tower}/{car}' on the bus")
     done = state.live.restart(base)
     done.wait(state.config["supervision"]["car_restart_wait_s"])
-    return car_entry(state, base, state.live.healths()[base])
+    return state.hub.local_entry(base)
 
 
 def scene_choice(limits: RequestLimits) -> type[BaseModel]:
