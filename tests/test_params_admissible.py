@@ -13,7 +13,6 @@ import json
 import re
 import subprocess
 import sys
-import time
 
 import pytest
 from path_helpers import ENV, ROOT
@@ -22,6 +21,7 @@ from server_helpers import ServedTwin
 from twin import params as params_mod
 from twin.errors import InputError
 from twin.params import default_params_path, load_bounds
+from twin.procs import wait_for
 
 TEXT = default_params_path().read_text()
 BOUNDS_TEXT = (ROOT / "config" / "params_bounds.toml").read_text()
@@ -248,13 +248,11 @@ def car_samples(served) -> int:
 def assert_twin_running(served, timeout_s: float = 30.0) -> None:
     """The live twin still produces samples: its buffer grows."""
     start = car_samples(served)
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        time.sleep(0.5)
-        if car_samples(served) > start:
-            return
-    raise AssertionError(f"the twin of {CAR} produced no sample in {timeout_s} s:\n"
-                         f"{served.log_tail()}")
+    try:
+        wait_for(lambda: car_samples(served) > start, timeout_s, f"a new sample of {CAR}",
+                 poll_s=0.5)
+    except RuntimeError as exc:
+        raise AssertionError(f"{exc}:\n{served.log_tail()}") from None
 
 
 @pytest.mark.integration

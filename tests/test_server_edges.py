@@ -24,6 +24,7 @@ from websockets.sync.client import connect
 
 from twin.bus import wire
 from twin.params import config_dir
+from twin.procs import wait_for
 from twin.record import mcap_io
 
 EVA = next((Path(__file__).parent / "data" / "eva625").iterdir())
@@ -122,10 +123,9 @@ def test_an_unexpected_exception_is_a_logged_json_500(tmp_path, caplog):
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     try:
-        deadline = time.monotonic() + 30
-        while not server.started:
-            assert time.monotonic() < deadline and thread.is_alive()
-            time.sleep(0.02)
+        wait_for(lambda: server.started or not thread.is_alive(), 30, "uvicorn started",
+                 poll_s=0.02)
+        assert server.started
         with caplog.at_level(logging.ERROR, logger="twin.server"):
             r = httpx.get(f"http://127.0.0.1:{server.config.port}/api/fails", timeout=30)
         body = assert_error_shape(r, 500)

@@ -32,6 +32,7 @@ from server_helpers import ServedTwin, scenario_recording
 
 from twin import params as params_mod
 from twin.live.car import CarTwin
+from twin.procs import wait_for
 from twin.server.live_hub import LiveHub
 from twin.tower.offline import scenario_columns
 from twin.tower.scenario import load_scenario
@@ -273,14 +274,13 @@ def test_an_mcap_recording_of_the_bus(served):
         entry = next(c for c in served.client.get("/api/cars").json() if c["car"] == CAR)
         return entry["health"]["samples"], entry["fs_hz"]
 
+    served.wait_for_car(CAR)  # (when run on its own: the car's first data)
     start, fs_hz = twin_samples()
     r = served.client.post("/api/recordings/start", json={"name": "gap-bus.mcap"})
     assert r.status_code == 201, r.text
     # 16 s of sensor time on the bus (8 s at 2 x real time on an idle machine)
-    deadline = time.monotonic() + 120.0
-    while twin_samples()[0] - start < 16.0 * fs_hz:
-        assert time.monotonic() < deadline, "the car's data stopped"
-        time.sleep(0.2)
+    wait_for(lambda: twin_samples()[0] - start >= 16.0 * fs_hz, 120.0,
+             "16 s of the car's data", poll_s=0.2)
     assert served.client.post("/api/recordings/stop").status_code == 200
     r = served.client.post("/api/gap", json={"recording": "gap-bus.mcap"})
     assert r.status_code == 200, r.text
