@@ -118,13 +118,18 @@ def _raise_bad_row(path: Path, rows: list[str], ncols: int) -> None:
         cells = row.split(",")
         if len(cells) != ncols:
             raise InputError(f"{path}: line {k + 2}: {len(cells)} cells, header has {ncols}")
-        for cell in cells:
-            try:
-                float(cell)
-            except ValueError:
-                raise InputError(f"{path}: line {k + 2}: not a number: {cell.strip()[:40]!r}") \
-                    from None
+        check_number_cells(cells, f"{path}: line {k + 2}")
     raise InputError(f"{path}: cannot parse as CSV")
+
+
+def check_number_cells(cells, where: str) -> None:
+    """An InputError at ``where`` (file and line) naming the first cell that is not a
+    number."""
+    for cell in cells:
+        try:
+            float(cell)
+        except ValueError:
+            raise InputError(f"{where}: not a number: {cell.strip()[:40]!r}") from None
 
 
 def check_time_increasing(t: np.ndarray, where: str, first_line: int = 0) -> None:

@@ -184,12 +184,7 @@ def _raise_bad_evimp1_row(path: Path, rows) -> None:
         if len(cells) != width:
             raise InputError(f"{path}: line {line_no}: {len(cells)} values, earlier rows "
                              f"have {width}")
-        for cell in cells:
-            try:
-                float(cell)
-            except ValueError:
-                raise InputError(f"{path}: line {line_no}: not a number: {cell[:40]!r}") \
-                    from None
+        interchange.check_number_cells(cells, f"{path}: line {line_no}")
     raise InputError(f"{path}: cannot parse the sample rows")
 
 
