@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import contextlib
 import re
+from pathlib import Path
 
 import httpx
-from path_helpers import cleanup, free_port, hub_endpoint, twin
+from path_helpers import ROOT, cleanup, free_port, hub_endpoint, twin
 
 from twin.procs import wait_for
 
@@ -86,3 +87,14 @@ def wait_run(served: ServedTwin, run_id: str, timeout_s: float = 240.0,
         run = served.anonymous.get(f"/api/ident/runs/{run_id}").json()
         return run if run["status"] in RUN_FINAL else None
     return wait_for(ended, timeout_s, f"run {run_id} to end", poll_s=poll_s)
+
+
+def live_run_server_config(tmp_path) -> Path:
+    """config/server.toml with 1 s of wall time ahead for live identification runs: at
+    --emulator-speed 5 the default 0.5 s is 2.5 s of sensor time, and the shared test
+    machine stalls a process for up to 0.8 s (tests/test_ident_runs.py)."""
+    text = re.sub(r"^min_lead_wall_s = \S+", "min_lead_wall_s = 1.0",
+                  (ROOT / "config" / "server.toml").read_text(), count=1, flags=re.M)
+    path = Path(tmp_path) / "server.toml"
+    path.write_text(text)
+    return path

@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 from path_helpers import ENV, ROOT
-from server_helpers import ServedTwin, wait_run
+from server_helpers import ServedTwin, live_run_server_config, wait_run
 
 from twin.ident.config import load_config
 from twin.ident.usability import judge
@@ -24,23 +24,13 @@ CAR = "rottweil/car1"
 C_KEY = "bearing.c_Nm_per_rad"
 
 
-def server_config(tmp_path):
-    """config/server.toml with 1 s of wall time ahead: at --emulator-speed 5 the default
-    0.5 s is 2.5 s of sensor time, and the shared test machine stalls a process for up
-    to 0.8 s (tests/test_ident_runs.py)."""
-    text = (ROOT / "config" / "server.toml").read_text()
-    text = re.sub(r"^min_lead_wall_s = \S+", "min_lead_wall_s = 1.0", text, count=1,
-                  flags=re.M)
-    path = tmp_path / "server.toml"
-    path.write_text(text)
-    return path
 
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
     data = tmp_path_factory.mktemp("adopt")
     with ServedTwin(data, scenario="standstill", speed=5.0, viser=False,
-                    extra=("--config", server_config(data))) as s:
+                    extra=("--config", live_run_server_config(data))) as s:
         s.wait_for_car(CAR, samples=2000)
         yield s
 

@@ -19,13 +19,11 @@ figures.
 
 from __future__ import annotations
 
-import re
 import time
 
 import numpy as np
 import pytest
-from path_helpers import ROOT
-from server_helpers import ServedTwin, wait_run
+from server_helpers import ServedTwin, live_run_server_config, wait_run
 
 pytestmark = pytest.mark.integration
 
@@ -61,13 +59,6 @@ def mujoco_ready() -> str | None:
     return None
 
 
-def server_config(tmp_path):
-    """1 s of wall time ahead (tests/test_ident_adopt.py)."""
-    text = re.sub(r"^min_lead_wall_s = \S+", "min_lead_wall_s = 1.0",
-                  (ROOT / "config" / "server.toml").read_text(), count=1, flags=re.M)
-    path = tmp_path / "server.toml"
-    path.write_text(text)
-    return path
 
 
 def start_run(served, freqs) -> str:
@@ -83,7 +74,7 @@ def test_identify_adopt_and_close_the_gap_on_the_mujoco_plant(tmp_path):
     c_true, d_true = np.array(truth[C_KEY]), np.array(truth[D_KEY])
     t0 = time.monotonic()
     with ServedTwin(tmp_path, scenario="standstill", speed=2.0, viser=False,
-                    extra=("--config", server_config(tmp_path), "--plant", "mujoco"),
+                    extra=("--config", live_run_server_config(tmp_path), "--plant", "mujoco"),
                     ready_timeout_s=180.0) as served:
         served.wait_for_car(CAR, samples=2000, timeout_s=120.0)
         r = served.client.put("/api/params", json={

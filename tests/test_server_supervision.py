@@ -20,15 +20,13 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import signal
 import time
 from pathlib import Path
 
 import path_helpers
 import pytest
-from path_helpers import ROOT
-from server_helpers import ServedTwin, wait_run
+from server_helpers import ServedTwin, live_run_server_config, wait_run
 
 from twin import params as params_mod
 from twin.live.faults import ENV as FAULT_ENV
@@ -229,20 +227,11 @@ def test_the_twin_restarts_on_a_restarted_emulator(tmp_path):
 
 
 # ---- state that survives a restart -------------------------------------------------------
-def server_config(tmp_path: Path) -> Path:
-    """config/server.toml with 1 s of wall time ahead for the live run at --speed 5 (as in
-    tests/test_ident_adopt.py: the shared test machine stalls a process for up to 0.8 s)."""
-    text = (ROOT / "config" / "server.toml").read_text()
-    text = re.sub(r"^min_lead_wall_s = \S+", "min_lead_wall_s = 1.0", text, count=1,
-                  flags=re.M)
-    path = tmp_path / "server.toml"
-    path.write_text(text)
-    return path
 
 
 def test_state_survives_a_killed_server(tmp_path):
     data = tmp_path / "data"
-    extra = ("--config", server_config(tmp_path))
+    extra = ("--config", live_run_server_config(tmp_path))
     with ServedTwin(data, scenario="standstill", speed=5.0, viser=False, extra=extra) as s:
         s.wait_for_car(CAR1, samples=25_000, timeout_s=120)
         r = s.client.post("/api/gap", json={"live": {"car": CAR1, "window_s": 20}})
