@@ -97,7 +97,7 @@ def test_a_second_signal_ends_it_at_once(tmp_path, settings):
         em = emulator_pid(s.proc.p.pid)
         assert em is not None
         s.proc.p.send_signal(signal.SIGTERM)
-        time.sleep(0.2)  # the stop has begun (it takes over a second: 3D view, emulator)
+        s.proc.wait_line("SIGTERM: stopping", 10)  # it takes over a second: 3D view, emulator
         assert s.proc.p.poll() is None, "the first stop should not be over yet"
         t0 = time.monotonic()
         s.proc.p.send_signal(signal.SIGTERM)
