@@ -448,7 +448,7 @@ class IdentRunManager:
             target(run, params)
             status, error = "done", None
         except _RunAbortedError:
-            status = "aborted"
+            status, error = "aborted", None
         except (RunFailed, InputError) as exc:
             log.warning("identification run %s failed: %s", run.id, exc)
             status, error = "failed", str(exc)
