@@ -134,11 +134,10 @@ class Number(Kind):
 
     def check(self, value, name: str) -> float:
         number = is_finite_number(value) or (not self.finite and isinstance(value, float)
-                                       and math.isinf(value))
-        ok = number and {"positive": lambda v: v > 0,
-                                    "non_negative": lambda v: v >= 0,
-                                    "any": lambda v: True}[self.low](value)
-        if not ok or (self.high is not None and value > self.high):
+                                             and math.isinf(value))
+        if not number or (self.low == "positive" and value <= 0) \
+                or (self.low == "non_negative" and value < 0) \
+                or (self.high is not None and value > self.high):
             raise self.bad(value, name)
         return float(value)
 

@@ -123,11 +123,6 @@ class LiveRun:
         self.lead: int | None = None
         self.disturbed: list[dict] = []
 
-    @property
-    def streaming(self) -> bool:
-        """Commands have gone out (the tower may have some queued)."""
-        return self.sent > 0
-
     def advance(self, newest: int, now_s: float) -> Tick:
         """The run with the samples up to ``newest`` (one past the newest common index) at
         wall time ``now_s``: what to send and what to tell. Raises :class:`RunFailed`."""
@@ -442,8 +437,7 @@ class AbortWait:
                  now_s: float):
         self.store, self.settings, self.actuators = store, settings, actuators
         self.start = self.cur = start
-        fs = store.fs if store.dt_ns else 1.0
-        self.fs = fs
+        fs = self.fs = store.fs  # (an abort follows commands: samples have arrived)
         self.wait = int(round((settings["abort_ramp_s"] + settings["abort_margin_s"]) * fs))
         self.last = max(int(round(FORCE_QUIET_WINDOW_S * fs)), 1)
         self.limit_s = now_s + settings["abort_timeout_s"]

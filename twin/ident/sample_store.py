@@ -44,7 +44,9 @@ class SampleStore:
         return 1e9 / self.dt_ns
 
     def add(self, name: str, t0_ns: int, dt_ns: int, data: np.ndarray, now_s: float) -> None:
-        """One batch of stream ``name`` (rows: samples), received at wall time ``now_s``."""
+        """One batch of stream ``name`` (rows: samples), received at wall time ``now_s``.
+        The store keeps ``data`` itself: pass an array of the batch's own (the columns
+        taken out of a decoded batch are)."""
         if self.ref_t0 is None:
             self.ref_t0, self.dt_ns = t0_ns, dt_ns
         nxt = self._next.get(name)
@@ -55,7 +57,7 @@ class SampleStore:
         else:
             start = int(round((t0_ns - self.ref_t0) / self.dt_ns))
         n = len(data)
-        self.batches[name].append((start, np.array(data, dtype=float, copy=True)))
+        self.batches[name].append((start, np.asarray(data, dtype=float)))
         self._next[name] = (start + n, t0_ns + n * dt_ns)
         self._end[name] = max(self._end.get(name, start + n), start + n)
         self.last_batch_n = n
