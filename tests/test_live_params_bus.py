@@ -80,3 +80,38 @@ def test_a_follower_applies_newer_sets_once_and_counts_bad_ones(params, tmp_path
         session.close()
     assert applied == [4, 5]
     assert drops.total("refused parameter set") == 1
+
+
+def test_a_follower_asks_again_until_it_hears_the_set_in_force(params):
+    """A query that finds no queryable comes back empty at once (as while a new session
+    has not yet learnt of the server's): the follower asks again in the background, so a
+    set that is only answered on queries, never announced, still reaches it."""
+    import time
+
+    from twin.bus.keys import PARAMS_KEY
+    from twin.bus.session import load_bus_config, open_session
+    from twin.bus.stream import DropLog
+    from twin.procs import free_port
+    cfg = load_bus_config().with_hub(f"tcp/127.0.0.1:{free_port()}")
+    hub = open_session(cfg, is_hub=True)
+    worker = open_session(cfg)
+    applied = []
+    try:
+        started = time.monotonic()
+        follower = params_bus.ParamsFollower(worker, lambda p, v: applied.append(v),
+                                             DropLog())
+        waited_s = time.monotonic() - started
+        assert applied == [] and follower.asking
+        payload = params_bus.encode(params, 9)
+        queryable = hub.declare_queryable(  # noqa: F841 (held while it answers)
+            PARAMS_KEY, lambda q: q.reply(PARAMS_KEY, payload))
+        deadline = time.monotonic() + 3 * params_bus.RETRY_MAX_S
+        while not applied and time.monotonic() < deadline:
+            time.sleep(0.01)
+        follower.close()
+        assert not follower.asking
+    finally:
+        worker.close()
+        hub.close()
+    assert applied == [9]
+    assert waited_s < params_bus.STARTUP_ASK_S + params_bus.QUERY_TIMEOUT_S

@@ -134,9 +134,10 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
     needs the twin's inputs, is refused with the reason).
 
     Parameters over the bus: a version put in force before the other worker starts is
-    the one it runs from the start (it asks the server on ``twin/@params``); one put in
-    force later reaches every car's twin on both workers, with the same digest; a
-    malformed set on the bus is refused and counted, and the set in force stays."""
+    the one it runs (it asks the server on ``twin/@params``, again if a query finds no
+    one); one put in force later reaches every car's twin on both workers, with the same
+    digest; a malformed set on the bus is refused and counted, and the set in force
+    stays."""
     from server_helpers import ServedTwin
     cars = {f"multi/rottweil/car{i}" for i in range(1, 7)}
 
@@ -187,8 +188,10 @@ def test_a_server_that_is_a_worker_shows_its_share_and_a_joining_worker_takes_th
 
             # the server follows its share and shows the other's cars from their health
             here, there = wait_for(split, 30, "the server keeps its share, shows the rest")
-            # the joiner ran the version in force from its first health on
-            assert set(there.values()) == {("other", v1)}, there
+            # the joiner runs the version in force, put before it started (so never
+            # announced to it: it has it by asking)
+            wait_for(lambda: every_car_runs(served, v1), 30,
+                     f"the joiner's twins on version {v1}")
             assert set(followed(served)) == cars
             # the other's outputs reach the server's buffers: plots and comfort for them
             remote = sorted(there)[0].removeprefix("multi/")

@@ -4,7 +4,10 @@ The key is ``twin/@params`` (a verbatim chunk, as ``twin/@workers``: no car's wi
 and no recorder of ``twin/**`` sees it). The server (:class:`ParamsAnnouncer`, on its
 version store) puts the set on it whenever another comes into force, and answers queries
 on it with the set in force, so a worker that starts later runs it from the start. A
-worker (:class:`ParamsFollower`) subscribes, then asks once. It takes each announcement
+worker (:class:`ParamsFollower`) subscribes, then asks; a query can come back empty while
+the new session has not yet learnt of the server's queryable (zenoh answers "no one" at
+once then), so it asks again, briefly before its first car and then in the background
+with a growing pause, until it has heard a set. It takes each announcement
 newer than the one it runs, unless it names the set it runs already (a restarted server
 announces its set again: the twins go on). A payload that is not a valid set is
 refused: counted and logged, and the set in force stays.
@@ -31,7 +34,10 @@ from twin.errors import InputError
 log = logging.getLogger("twin.live.params")
 
 SCHEMA = "multi-twin.params.v1"
-QUERY_TIMEOUT_S = 2.0  # the first look for the set in force, at a worker's start
+QUERY_TIMEOUT_S = 2.0  # one query's wait for the server's answer
+STARTUP_ASK_S = 1.0  # how long a worker asks before its first car is built
+RETRY_FIRST_S = 0.1  # the pause between two queries, doubled after each ...
+RETRY_MAX_S = 5.0  # ... up to this
 
 
 def digest(params: params_mod.Params) -> str:
@@ -110,13 +116,46 @@ class ParamsFollower:
         self.applied_ns = -1
         self.applied: tuple[int, str] | None = None  # (version, digest) last applied
         self._lock = threading.Lock()
+        self._session = session
+        self._heard = threading.Event()  # a valid set arrived, by query or announcement
+        self._closed = threading.Event()
         self._sub = session.declare_subscriber(PARAMS_KEY, self._on_sample)
-        for reply in session.get(PARAMS_KEY, timeout=QUERY_TIMEOUT_S):
+        pause_s = RETRY_FIRST_S
+        deadline = time.monotonic() + STARTUP_ASK_S
+        while not self._ask() and time.monotonic() + pause_s < deadline:
+            self._closed.wait(pause_s)
+        self._asker = None
+        if not self._heard.is_set():
+            self._asker = threading.Thread(target=self._keep_asking, args=(pause_s,),
+                                           name="params-ask", daemon=True)
+            self._asker.start()
+
+    @property
+    def asking(self) -> bool:
+        """Whether it still asks in the background (no set heard yet)."""
+        return self._asker is not None and self._asker.is_alive()
+
+    def _ask(self) -> bool:
+        """One query for the set in force; True once a set has been heard."""
+        for reply in self._session.get(PARAMS_KEY, timeout=QUERY_TIMEOUT_S):
             try:
                 payload = reply.ok.payload.to_bytes()
             except Exception:  # an error reply carries no set
                 continue
             self._take(payload)
+        return self._heard.is_set()
+
+    def _keep_asking(self, pause_s: float) -> None:
+        while not self._closed.wait(pause_s):
+            try:
+                if self._ask():
+                    return
+            except Exception:  # the session closing under the query
+                if not self._closed.is_set():
+                    log.warning("asking for the parameter set on %s failed", PARAMS_KEY,
+                                exc_info=True)
+                return
+            pause_s = min(2 * pause_s, RETRY_MAX_S)
 
     def _on_sample(self, sample) -> None:
         self._take(sample.payload.to_bytes())
@@ -127,6 +166,7 @@ class ParamsFollower:
         except InputError as exc:
             self.drops.add(PARAMS_KEY, "refused parameter set", str(exc))
             return
+        self._heard.set()
         same = (version, digest(params))
         with self._lock:
             if announced <= self.applied_ns:
@@ -139,6 +179,9 @@ class ParamsFollower:
         self.apply(params, version)
 
     def close(self) -> None:
+        self._closed.set()
+        if self._asker is not None:
+            self._asker.join(QUERY_TIMEOUT_S + 1.0)
         try:
             self._sub.undeclare()
         except Exception:  # the session may be closing
