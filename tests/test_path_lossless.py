@@ -94,12 +94,13 @@ def test_whole_hardware_path_with_the_live_twin(tmp_path):
     try:
         br = twin("bridge", "--bind", f"127.0.0.1:{port}", "--hub", hub, "--json")
         br.wait_line("twin bridge:")
-        live = twin("live", "--hub", hub, "--json")
-        live.wait_line("twin live:")
         rec = twin("record", out, "--hub", hub, "--keys", "multi/**", "twin/*/*/residual/**",
                    "--json")
         rec.wait_line("recording")
-        time.sleep(1.0)  # the subscriptions reach the bridge (no wait for UDP frames)
+        # the recorder, the only subscriber yet, has reached the bridge: it sees every frame
+        br.wait_line("every stream has a subscriber")
+        live = twin("live", "--hub", hub, "--json")
+        live.wait_line("twin live:")
         em = twin("emulate", "--hub", hub, "--udp", port, "--join", "--duration", "10",
                   "--speed", "2", "--json")
         summary = em.json(timeout_s=60)

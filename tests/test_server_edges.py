@@ -291,6 +291,7 @@ class ViserClient:
         self.ws = connect(f"ws://127.0.0.1:{port}", open_timeout=10, max_size=None,
                           subprotocols=[f"viser-v{viser.__version__}"])
         self.gui: dict[str, dict] = {}  # label -> creation message
+        self.updates: list[tuple[str, dict]] = []  # (uuid, updates) from the server
 
     def pump(self, seconds: float) -> None:
         import msgspec
@@ -309,6 +310,21 @@ class ViserClient:
                 props = m.get("props")
                 if isinstance(props, dict) and "label" in props and "uuid" in m:
                     self.gui[props["label"]] = m
+                elif isinstance(m.get("updates"), dict) and "uuid" in m:
+                    self.updates.append((m["uuid"], m["updates"]))
+
+    def wait_update(self, label: str, prop: str, value, timeout_s: float = 5.0) -> bool:
+        """Pump until the server sets ``prop`` of the control ``label`` to ``value``."""
+        uuid = self.gui[label]["uuid"]
+        end = time.monotonic() + timeout_s
+        seen = 0
+        while True:
+            if any(u == uuid and up.get(prop) == value for u, up in self.updates[seen:]):
+                return True
+            seen = len(self.updates)
+            if time.monotonic() >= end:
+                return False
+            self.pump(min(0.2, end - time.monotonic()))
 
     def send(self, message) -> None:
         import msgspec
@@ -361,7 +377,8 @@ def test_a_viewer_without_the_token_changes_nothing_with_it_the_view(served):
         viewer.set("Deflection x", 4.0)
         assert not wait_scale(served, 4.0, timeout_s=2.0)
         viewer.set("API token", TOKEN)
-        time.sleep(0.5)
+        # unlocked: the server empties the field, so the token does not stay on the page
+        assert viewer.wait_update("API token", "value", ""), viewer.updates
         viewer.set("Deflection x", 5.0)
         assert wait_scale(served, 5.0), scene_scale(served)
     finally:

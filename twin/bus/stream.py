@@ -224,5 +224,10 @@ class BatchPublisher:
         self.seq = (self.seq + 1) % SEQ_MODULUS
         return payload
 
+    @property
+    def matched(self) -> bool:
+        """Whether a subscriber on the bus matches the key."""
+        return self.pub.matching_status.matching
+
     def undeclare(self) -> None:
         self.pub.undeclare()

@@ -103,8 +103,13 @@ class Bridge:
             log.warning("bridge: dropped a datagram (%s) from %s: %s (counting further "
                         "ones silently)", reason, sender, detail)
 
-    def run(self, stop: threading.Event) -> dict:
+    def run(self, stop: threading.Event, on_subscribed=None) -> dict:
+        """Receive and publish until ``stop``; ``on_subscribed()`` is called once, when
+        every stream's key has a subscriber on the bus."""
         while not stop.is_set():
+            if on_subscribed is not None and all(p.matched for p in self.publishers.values()):
+                on_subscribed()
+                on_subscribed = None
             try:
                 # one byte more than the limit: a longer datagram shows as too long
                 datagram, sender = self.sock.recvfrom(self.max_datagram_bytes + 1)

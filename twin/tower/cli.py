@@ -144,7 +144,7 @@ def _wait_for_subscribers(session, em, wait_s: float, peers: int, stop) -> None:
     import time
     deadline = time.monotonic() + wait_s
     while time.monotonic() < deadline and not stop.is_set():
-        matched = all(p.pub.matching_status.matching for p in em.publishers.values())
+        matched = all(p.matched for p in em.publishers.values())
         if matched and len(list(session.info.peers_zid())) >= peers:
             time.sleep(0.3)  # declarations of a just-connected peer follow its link
             print("twin emulate: subscribers ready", file=sys.stderr, flush=True)
@@ -173,7 +173,9 @@ def run_bridge(args: argparse.Namespace) -> int:
     print(f"twin bridge: udp {host}:{port} -> {bridge.keys.base}", file=sys.stderr,
           flush=True)
     stop = stop_event(args.duration)
-    thread = threading.Thread(target=bridge.run, args=(stop,), daemon=True)
+    def subscribed():
+        print("twin bridge: every stream has a subscriber", file=sys.stderr, flush=True)
+    thread = threading.Thread(target=bridge.run, args=(stop, subscribed), daemon=True)
     thread.start()
     stop.wait()
     thread.join(timeout=1)
