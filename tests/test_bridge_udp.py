@@ -109,7 +109,8 @@ def test_bridge_process_publishes_what_the_unit_sends_on_the_bind_address():
     (["--bind", "127.0.0.1"], "", "--bind: '127.0.0.1' is not HOST:PORT"),
     (["--bind", "no-such-host.invalid:9870"], "", "--bind: cannot resolve host"),
     ([], 'bind = "127.0.0.1:99999"\n', "[bridge] bind: '127.0.0.1:99999' is not HOST:PORT"),
-    ([], "max_datagram_bytes = 0\n", "key 'bridge.max_datagram_bytes' = 0: must be > 0"),
+    ([], "max_datagram_bytes = 0\n",
+     "key 'bridge.max_datagram_bytes' = 0: expected an integer >= 1"),
     ([], "mtu = 1500\n", "unknown key 'bridge.mtu'"),
 ])
 def test_bad_bind_settings_are_input_errors(tmp_path, args, bus_extra, says):

@@ -28,12 +28,14 @@ def test_a_deployments_file_changes_only_what_it_gives(tmp_path):
 
 
 @pytest.mark.parametrize(("body", "message"), [
-    ('[session]\nhub = 5\n', "key 'session.hub' = 5: expected str"),
+    ('[session]\nhub = 5\n', "key 'session.hub' = 5: expected a string"),
     ('[session]\nhubs = "x"\n', "unknown key 'session.hubs'"),
     ('[other]\nx = 1\n', "unknown key 'other'"),
-    ('[session]\nconnect = [1]\n', "key 'session.connect': a list of endpoints"),
-    ('[session]\nmode = "router"\n', "key 'session.mode': 'peer' or 'client'"),
-    ('[bridge]\nmax_datagram_bytes = 0\n', "key 'bridge.max_datagram_bytes' = 0: must be > 0"),
+    ('[session]\nconnect = [1]\n', "key 'session.connect[0]' = 1: expected a string"),
+    ('[session]\nmode = "router"\n',
+     "key 'session.mode' = 'router': expected one of 'peer', 'client'"),
+    ('[bridge]\nmax_datagram_bytes = 0\n',
+     "key 'bridge.max_datagram_bytes' = 0: expected an integer >= 1"),
 ])
 def test_bad_keys_and_types_name_the_file_and_key(tmp_path, body, message):
     path = tmp_path / "deploy.toml"

@@ -165,7 +165,8 @@ def test_config_unknown_key_and_wrong_type(tmp_path):
     with pytest.raises(InputError, match="unknown key 'motion.lowpas_hz'"):
         load_config(bad)
     bad.write_text(text.replace("lowpass_hz = 10.0", 'lowpass_hz = "ten"'))
-    with pytest.raises(InputError, match=r"key 'motion.lowpass_hz' = 'ten': expected float"):
+    with pytest.raises(InputError,
+                       match=r"key 'motion.lowpass_hz' = 'ten': expected a finite number > 0"):
         load_config(bad)
 
 

@@ -13,7 +13,9 @@ from twin.params import config_dir
 from twin.server.scene_geometry import check_scene_config
 from twin.sim.experiments import load_experiment
 from twin.tomlconfig import (
+    AnyOf,
     Choice,
+    Flag,
     IncreasingPair,
     Integer,
     ListOf,
@@ -22,11 +24,11 @@ from twin.tomlconfig import (
     Rgb,
     Text,
     Vector,
-    checked_value,
     read_toml,
 )
 from twin.tower.scenario import load_scenario
 
+AUTO_OR_S = AnyOf((Number("non_negative"), Choice(("auto",))))
 ACCEPTED = [
     (Number(), 2, 2.0), (Number("non_negative"), 0, 0.0), (Number("any"), -1.5, -1.5),
     (Number(high=1.0), 1, 1.0), (Number(finite=False), math.inf, math.inf),
@@ -35,6 +37,7 @@ ACCEPTED = [
     (Vector(3), [1, 2, 3], [1.0, 2.0, 3.0]), (ListOf(Number(), 1), [0.5], [0.5]),
     (PerAxis(Number("any")), -0.2, [-0.2] * 3), (PerAxis(), [1, 2, 3], [1.0, 2.0, 3.0]),
     (IncreasingPair(), [-1, 2], [-1.0, 2.0]), (Rgb(), [0, 128, 255], (0, 128, 255)),
+    (Flag(), False, False), (AUTO_OR_S, 0, 0.0), (AUTO_OR_S, "auto", "auto"),
 ]
 REFUSED = [
     (Number(), 0), (Number(), True), (Number(), "1"), (Number(), math.nan),
@@ -44,20 +47,20 @@ REFUSED = [
     (Choice(("pi", "ideal")), "PI"), (Text(), 5), (Vector(3), [1, 2]),
     (Vector(2, Number()), [1, 0]), (ListOf(Number(), 1), []), (ListOf(Number()), [1, -1]),
     (PerAxis(), [1, 2]), (IncreasingPair(), [2, 1]), (Rgb(), [0, 0, 256]),
-    (Rgb(), [0, 0.5, 1]),
+    (Rgb(), [0, 0.5, 1]), (Flag(), 1), (Flag(), "true"), (AUTO_OR_S, -1), (AUTO_OR_S, "Auto"),
 ]
 
 
 @pytest.mark.parametrize(("kind", "value", "out"), ACCEPTED)
 def test_each_kind_returns_the_value_as_the_code_uses_it(kind, value, out):
-    got = checked_value(value, kind, "f.toml: key 's.k'")
+    got = kind.check(value, "f.toml: key 's.k'")
     assert got == out and type(got) is type(out)
 
 
 @pytest.mark.parametrize(("kind", "value"), REFUSED)
 def test_each_kind_refuses_what_it_is_not_naming_the_key(kind, value):
     with pytest.raises(InputError, match=r"^f\.toml: key 's\.k(\[\d+\])?' = .*: expected "):
-        checked_value(value, kind, "f.toml: key 's.k'")
+        kind.check(value, "f.toml: key 's.k'")
 
 
 def _scenario_with(tmp_path, text: str) -> InputError:

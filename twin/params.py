@@ -38,7 +38,6 @@ from twin.tomlconfig import (
     Number,
     Text,
     Vector,
-    checked_value,
     is_finite_number,
     read_toml,
 )
@@ -157,7 +156,7 @@ def value_kind(key: str, spec: Spec) -> Kind:
 
 
 def _check_value(where: str, key: str, spec: Spec, value: Any) -> Any:
-    out = checked_value(value, value_kind(key, spec), f"{where}: key '{key}'")
+    out = value_kind(key, spec).check(value, f"{where}: key '{key}'")
     if spec.inertia:
         _check_inertia(where, key, out)
     return out
@@ -234,9 +233,9 @@ def load_bounds(path: str | Path | None = None) -> Bounds:
             raise InputError(f"{where}: key '{key}' is matched by {len(hits)} bounds "
                              f"({', '.join(hits) or 'none'}): give exactly one")
         per_key[key] = (hits[0], {k: float(v) for k, v in entries[hits[0]].items()})
-    model = {"actuators": {"min_lateral_distance_m": float},
-             "equilibrium": {"max_static_tilt_rad": float},
-             "modes": {"f_min_hz": float, "f_max_hz": float, "zeta_min": float}}
+    model = {"actuators": {"min_lateral_distance_m": Number()},
+             "equilibrium": {"max_static_tilt_rad": Number()},
+             "modes": {"f_min_hz": Number(), "f_max_hz": Number(), "zeta_min": Number()}}
     section = validate_sections(raw, model, where, extra_top_level=("schema", "bounds"))
     return Bounds(where, per_key, section)
 

@@ -3,10 +3,10 @@
 Each settings file is a set of sections of typed keys. :func:`validate_sections` checks
 one against a schema ``{section: {key: kind}}`` and raises
 :class:`~twin.errors.InputError` naming the file and the key for an unknown or missing
-section or key, a wrong type or a sign out of range, so a typo is never a silent
-default. A kind is a plain type (``bool``, ``int``, ``float``, ``str``: numbers > 0, or
->= 0 where the schema says so) or one of the :class:`Kind` classes below for vectors,
-lists, choices and numbers of either sign.
+section or key, a wrong type or a value out of range, so a typo is never a silent
+default. A key's kind is one of the :class:`Kind` classes below (numbers with their
+bounds, integers, flags, strings, choices, vectors and lists); a module's checks that
+span keys come after.
 """
 
 from __future__ import annotations
@@ -31,12 +31,10 @@ def read_toml(path: str | Path) -> dict:
         raise InputError(f"{path}: not valid TOML ({exc})") from None
 
 
-def validate_sections(raw: dict, schema: dict[str, dict[str, type]], where: str,
-                      non_negative: frozenset[tuple[str, str]] = frozenset(),
+def validate_sections(raw: dict, schema: dict[str, dict[str, Kind]], where: str,
                       extra_top_level: tuple[str, ...] = ()) -> dict[str, dict]:
-    """Check ``raw`` against ``schema``; return ``{section: {key: value}}`` (floats for
-    float keys given as integers). Numbers must be > 0, or >= 0 for the
-    ``(section, key)`` pairs in ``non_negative``."""
+    """Check ``raw`` against ``schema``; return ``{section: {key: value}}``, each value as
+    its kind returns it (floats for numbers given as integers)."""
     for section in raw:
         if section not in schema and section not in extra_top_level:
             raise InputError(f"{where}: unknown section [{section}] "
@@ -44,8 +42,7 @@ def validate_sections(raw: dict, schema: dict[str, dict[str, type]], where: str,
     out: dict[str, dict] = {}
     for section, keys in schema.items():
         table = section_table(raw, section, keys, where)
-        out[section] = {key: checked_value(table[key], kind, f"{where}: key '{section}.{key}'",
-                                           (section, key) in non_negative)
+        out[section] = {key: kind.check(table[key], f"{where}: key '{section}.{key}'")
                         for key, kind in keys.items()}
     return out
 
@@ -75,23 +72,6 @@ def key_mismatch(table: dict, keys) -> tuple[str | None, str | None]:
     return unknown, missing
 
 
-def checked_value(value, kind, name: str, non_negative: bool = False):
-    """``value`` as ``kind`` (a plain type: numbers > 0, or >= 0; or a :class:`Kind`)."""
-    if isinstance(kind, Kind):
-        return kind.check(value, name)
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise InputError(f"{name} = {value!r}: expected true or false")
-        return value
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kind) or isinstance(value, bool):
-        raise InputError(f"{name} = {value!r}: expected {kind.__name__}")
-    if kind in (int, float) and not (value >= 0 if non_negative else value > 0):
-        raise InputError(f"{name} = {value!r}: must be {'>= 0' if non_negative else '> 0'}")
-    return value
-
-
 def is_finite_number(x: Any) -> bool:
     """A finite int or float, not a bool."""
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
@@ -103,8 +83,8 @@ def _item_name(name: str, k: int) -> str:
 
 
 class Kind:
-    """A key's kind beyond a plain type: :meth:`check` returns the value as the code
-    uses it, or raises an InputError ``"{name} = {value!r}: expected {what}"``."""
+    """A key's kind: :meth:`check` returns the value as the code uses it, or raises an
+    InputError ``"{name} = {value!r}: expected {what}"``."""
 
     what = "a value"
 
@@ -159,6 +139,18 @@ class Integer(Kind):
         if not isinstance(value, int) or isinstance(value, bool) or \
                 (self.choices is not None and value not in self.choices) or \
                 (self.choices is None and value < self.minimum):
+            raise self.bad(value, name)
+        return value
+
+
+@dataclass(frozen=True)
+class Flag(Kind):
+    """true or false."""
+
+    what = "true or false"
+
+    def check(self, value, name: str) -> bool:
+        if not isinstance(value, bool):
             raise self.bad(value, name)
         return value
 
@@ -271,3 +263,22 @@ class Rgb(Kind):
                 for c in value):
             raise self.bad(value, name)
         return tuple(value)
+
+
+@dataclass(frozen=True)
+class AnyOf(Kind):
+    """A value of the first of ``kinds`` that takes it (for instance a number or "auto")."""
+
+    kinds: tuple[Kind, ...]
+
+    @property
+    def what(self) -> str:
+        return " or ".join(k.what for k in self.kinds)
+
+    def check(self, value, name: str):
+        for kind in self.kinds:
+            try:
+                return kind.check(value, name)
+            except InputError:
+                continue
+        raise self.bad(value, name)

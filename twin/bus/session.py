@@ -13,15 +13,15 @@ from pathlib import Path
 
 from twin.errors import InputError
 from twin.params import config_dir
-from twin.tomlconfig import checked_value, read_toml, validate_sections
+from twin.tomlconfig import Choice, Flag, Integer, Kind, ListOf, Text, read_toml, validate_sections
 
 BUS_SCHEMA = "multi-twin.bus.v1"
 # the keys of a bus file and their types; the values live in config/bus.toml
-SCHEMA: dict[str, dict[str, type]] = {
-    "session": {"mode": str, "hub": str, "listen": list, "connect": list,
-                "multicast_scouting": bool, "gossip": bool},
-    "car": {"tower": str, "car": str},
-    "bridge": {"bind": str, "max_datagram_bytes": int},
+SCHEMA: dict[str, dict[str, Kind]] = {
+    "session": {"mode": Choice(("peer", "client")), "hub": Text(), "listen": ListOf(Text()),
+                "connect": ListOf(Text()), "multicast_scouting": Flag(), "gossip": Flag()},
+    "car": {"tower": Text(), "car": Text()},
+    "bridge": {"bind": Text(), "max_datagram_bytes": Integer()},
 }
 _FIELD_PREFIX = {"bridge": "bridge_"}  # BusConfig's field of [bridge] bind is bridge_bind
 
@@ -78,22 +78,15 @@ def load_bus_config(path: str | Path | None = None) -> BusConfig:
             for key, value in table.items():
                 if key not in SCHEMA[section]:
                     raise InputError(f"{path}: unknown key '{section}.{key}'")
-                tables[section][key] = checked_value(value, SCHEMA[section][key],
-                                                     f"{path}: key '{section}.{key}'")
+                tables[section][key] = SCHEMA[section][key].check(
+                    value, f"{path}: key '{section}.{key}'")
     values = {}
     for section, table in tables.items():
         for key, value in table.items():
             if isinstance(value, list):
-                if not all(isinstance(v, str) for v in value):
-                    raise InputError(f"{path or default}: key '{section}.{key}': a list of "
-                                     f"endpoints (strings), got {value!r}")
                 value = tuple(value)
             values[_FIELD_PREFIX.get(section, "") + key] = value
-    cfg = BusConfig(**values)
-    if cfg.mode not in ("peer", "client"):
-        raise InputError(f"{path or default}: key 'session.mode': 'peer' or 'client', got "
-                         f"{cfg.mode!r}")
-    return cfg
+    return BusConfig(**values)
 
 
 def _bus_tables(raw: dict, path: Path) -> dict:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from twin.errors import InputError
 from twin.resources import config_dir
-from twin.tomlconfig import read_toml, validate_sections
+from twin.tomlconfig import Integer, Kind, Number, Text, read_toml, validate_sections
 
 
 def default_path() -> Path:
@@ -24,21 +24,23 @@ def default_path() -> Path:
 WINDOWS = ("ride", "inner", "constant_velocity", "record")
 
 # section -> key -> expected type; float keys accept integers too.
-SCHEMA: dict[str, dict[str, type]] = {
-    "input": {"standard_gravity_mps2": float, "min_samples": int, "time_step_rtol": float},
-    "weighting": {"accuracy_band_hz": float, "max_deviation_db": float,
-                  "min_internal_rate_hz": float, "interpolation_attenuation_db": float,
-                  "startup_decay_fraction": float},
-    "vibration": {"peak_interpolation_half_taps": int, "peak_interpolation_kaiser_beta": float,
-                  "window_x": str, "window_y": str, "window_z": str},
-    "motion": {"lowpass_hz": float, "lowpass_order": int, "detection_lowpass_hz": float,
-               "detection_lowpass_order": int, "detection_threshold_mps2": float,
-               "rest_band_mps2": float, "min_travel_m": float, "start_margin_s": float,
-               "distance_margin_m": float,
-               "constant_acceleration_fraction": float, "constant_velocity_fraction": float},
-    "vdi2057": {"perception_threshold_mps2": float, "barely_perceptible_low_mps2": float,
-                "barely_perceptible_high_mps2": float, "rule_of_thumb_a95_per_rms": float,
-                "rule_of_thumb_pkpk_per_rms": float},
+SCHEMA: dict[str, dict[str, Kind]] = {
+    "input": {"standard_gravity_mps2": Number(), "min_samples": Integer(),
+              "time_step_rtol": Number()},
+    "weighting": {"accuracy_band_hz": Number(), "max_deviation_db": Number(),
+                  "min_internal_rate_hz": Number(), "interpolation_attenuation_db": Number(),
+                  "startup_decay_fraction": Number()},
+    "vibration": {"peak_interpolation_half_taps": Integer(),
+                  "peak_interpolation_kaiser_beta": Number(), "window_x": Text(),
+                  "window_y": Text(), "window_z": Text()},
+    "motion": {"lowpass_hz": Number(), "lowpass_order": Integer(), "detection_lowpass_hz": Number(),
+               "detection_lowpass_order": Integer(), "detection_threshold_mps2": Number(),
+               "rest_band_mps2": Number(), "min_travel_m": Number(), "start_margin_s": Number(),
+               "distance_margin_m": Number(), "constant_acceleration_fraction": Number(),
+               "constant_velocity_fraction": Number()},
+    "vdi2057": {"perception_threshold_mps2": Number(), "barely_perceptible_low_mps2": Number(),
+                "barely_perceptible_high_mps2": Number(), "rule_of_thumb_a95_per_rms": Number(),
+                "rule_of_thumb_pkpk_per_rms": Number()},
 }
 
 

@@ -8,40 +8,38 @@ from functools import lru_cache
 from pathlib import Path
 
 from twin.params import config_dir
-from twin.tomlconfig import read_toml, validate_sections
+from twin.tomlconfig import Integer, Kind, ListOf, Number, Text, read_toml, validate_sections
 
-SCHEMA: dict[str, dict[str, type]] = {
-    "analysis": {"f_lo_hz": float, "f_hi_hz": float, "filter_order": int, "settle_s": float,
-                 "decimate": int, "bands_per_octave": int, "max_fill_gap_s": float,
-                 "fit_span_s": float, "fit_span_ratio": float},
-    "noise": {"white_band_lo_hz": float, "white_band_hi_hz": float, "simulate_s": float,
-              "nperseg": int, "seed": int},
-    "segments": {"standstill_speed_m_s": float, "min_force_N": float, "window_s": float,
-                 "amplitude_ratio": float, "merge_gap_s": float, "min_segment_s": float},
-    "steps": {"settle_s": float, "min_periods": int},
-    "ranking": {"penalty_per_param": float, "none_excess": float, "min_shrink": float,
-                "second_excess": float, "max_effects": int, "folds": int, "screen": int,
-                "backfit_rounds": int, "pair_screen": int, "min_fold_gain": float,
-                "clear_shrink": float},
-    "fit": {"max_nfev": int, "max_delay_s": float, "lag_bandwidth_lo_hz": float,
-            "lag_bandwidth_hi_hz": float, "mode_f_lo_hz": float, "mode_f_hi_hz": float,
-            "mode_grid_step": float, "friction_w_rad_s": float,
-            "mode_mass_max_kg": float, "mode_refine_nfev": int, "mode_grid_zetas": list},
-    "parameter_error": {"relative": list, "relative_scale": float, "absolute_m": list,
-                        "absolute_scale_m": float, "min_gain": float,
-                        "min_separable": float, "max_params": int, "refine": int,
-                        "max_change_scales": float},
-    "blackbox": {"max_poles": int, "fit_rate_per_f_hi": float, "search_margin": float,
-                 "grid_step_rel": float, "grid_zetas": list, "grid_stride": int,
-                 "zeta_min": float, "zeta_max": float, "fold_chunk_s": float,
-                 "min_record_s": float, "min_explained": float, "order_gain": float,
-                 "max_nfev": int, "also_axis_share": float, "min_pole_share": float,
-                 "light_zeta": float, "heavy_zeta": float},
-    "report": {"where_cells": int, "signal_points": int, "signal_window_s": float},
+SCHEMA: dict[str, dict[str, Kind]] = {
+    "analysis": {"f_lo_hz": Number(), "f_hi_hz": Number(), "filter_order": Integer(),
+                 "settle_s": Number("non_negative"), "decimate": Integer(),
+                 "bands_per_octave": Integer(), "max_fill_gap_s": Number("non_negative"),
+                 "fit_span_s": Number(), "fit_span_ratio": Number()},
+    "noise": {"white_band_lo_hz": Number(), "white_band_hi_hz": Number(), "simulate_s": Number(),
+              "nperseg": Integer(), "seed": Integer(minimum=0)},
+    "segments": {"standstill_speed_m_s": Number(), "min_force_N": Number(), "window_s": Number(),
+                 "amplitude_ratio": Number(), "merge_gap_s": Number(), "min_segment_s": Number()},
+    "steps": {"settle_s": Number(), "min_periods": Integer()},
+    "ranking": {"penalty_per_param": Number(), "none_excess": Number(), "min_shrink": Number(),
+                "second_excess": Number(), "max_effects": Integer(), "folds": Integer(),
+                "screen": Integer(), "backfit_rounds": Integer(), "pair_screen": Integer(),
+                "min_fold_gain": Number(), "clear_shrink": Number()},
+    "fit": {"max_nfev": Integer(), "max_delay_s": Number(), "lag_bandwidth_lo_hz": Number(),
+            "lag_bandwidth_hi_hz": Number(), "mode_f_lo_hz": Number(), "mode_f_hi_hz": Number(),
+            "mode_grid_step": Number(), "friction_w_rad_s": Number(), "mode_mass_max_kg": Number(),
+            "mode_refine_nfev": Integer(), "mode_grid_zetas": ListOf(Number(), min_len=1)},
+    "parameter_error": {"relative": ListOf(Text()), "relative_scale": Number(),
+                        "absolute_m": ListOf(Text()), "absolute_scale_m": Number(),
+                        "min_gain": Number(), "min_separable": Number(), "max_params": Integer(),
+                        "refine": Integer(minimum=0), "max_change_scales": Number()},
+    "blackbox": {"max_poles": Integer(), "fit_rate_per_f_hi": Number(), "search_margin": Number(),
+                 "grid_step_rel": Number(), "grid_zetas": ListOf(Number(), min_len=1),
+                 "grid_stride": Integer(), "zeta_min": Number(), "zeta_max": Number(),
+                 "fold_chunk_s": Number(), "min_record_s": Number(), "min_explained": Number(),
+                 "order_gain": Number(), "max_nfev": Integer(), "also_axis_share": Number(),
+                 "min_pole_share": Number(), "light_zeta": Number(), "heavy_zeta": Number()},
+    "report": {"where_cells": Integer(), "signal_points": Integer(), "signal_window_s": Number()},
 }
-NON_NEGATIVE = frozenset({("noise", "seed"), ("analysis", "settle_s"),
-                          ("analysis", "max_fill_gap_s"),
-                          ("parameter_error", "refine")})
 
 
 def default_path() -> Path:
@@ -55,4 +53,4 @@ def load_settings(path: str | Path | None = None) -> dict:
 
 @lru_cache(maxsize=4)
 def _load(path: str) -> dict:
-    return validate_sections(read_toml(path), SCHEMA, path, NON_NEGATIVE)
+    return validate_sections(read_toml(path), SCHEMA, path)

@@ -15,23 +15,24 @@ from pathlib import Path
 
 from twin.bus.keys import CarKeys
 from twin.errors import InputError
-from twin.tomlconfig import key_mismatch, validate_sections
+from twin.tomlconfig import Integer, Kind, Number, key_mismatch, validate_sections
 
 # the keys of [ident_runs] and their types; the values live in config/server.toml only
-SETTINGS: dict[str, type] = {
-    "lead_s": float, "min_lead_wall_s": float, "lead_gap_factor": float,
-    "max_lead_wall_s": float, "command_batch_samples": int,
-    "data_timeout_s": float, "stall_timeout_s": float,
-    "deadline_factor": float, "deadline_margin_s": float, "follow_window_s": float,
-    "follow_ratio": float, "follow_min_fraction": float, "standstill_speed_m_s": float,
-    "tail_s": float, "pre_s": float, "abort_ramp_s": float, "abort_margin_s": float,
-    "abort_timeout_s": float, "abort_quiet_N": float, "max_gap_fraction": float,
-    "max_steps": int, "max_runs_kept": int, "follow_persist_s": float,
-    "align_search_s": float, "disturbance_rtol": float, "max_replays": int,
-    "max_amplitude_N": float,
-}
-_ZERO_OK = {"min_lead_wall_s", "lead_gap_factor", "tail_s", "pre_s", "abort_margin_s",
-            "max_gap_fraction", "follow_min_fraction", "follow_persist_s", "max_replays"}
+SETTINGS: dict[str, Kind] = {"lead_s": Number(), "min_lead_wall_s": Number("non_negative"),
+                             "lead_gap_factor": Number("non_negative"), "max_lead_wall_s": Number(),
+                             "command_batch_samples": Integer(), "data_timeout_s": Number(),
+                             "stall_timeout_s": Number(), "deadline_factor": Number(),
+                             "deadline_margin_s": Number(), "follow_window_s": Number(),
+                             "follow_ratio": Number(),
+                             "follow_min_fraction": Number("non_negative"),
+                             "standstill_speed_m_s": Number(), "tail_s": Number("non_negative"),
+                             "pre_s": Number("non_negative"), "abort_ramp_s": Number(),
+                             "abort_margin_s": Number("non_negative"), "abort_timeout_s": Number(),
+                             "abort_quiet_N": Number(), "max_gap_fraction": Number("non_negative"),
+                             "max_steps": Integer(), "max_runs_kept": Integer(),
+                             "follow_persist_s": Number("non_negative"), "align_search_s": Number(),
+                             "disturbance_rtol": Number(), "max_replays": Integer(minimum=0),
+                             "max_amplitude_N": Number()}
 REQUEST_FIELDS = ("car", "actuator", "frequencies_hz", "plan", "amplitude_N", "source",
                   "recording")
 PLAN_FIELDS = ("f_start_hz", "f_stop_hz", "f_step_hz")
@@ -40,12 +41,8 @@ PLAN_FIELDS = ("f_start_hz", "f_stop_hz", "f_step_hz")
 def check_run_settings(table: dict, where: str) -> dict:
     """The [ident_runs] table checked: every key of :data:`SETTINGS` and no other, of its
     type, finite and > 0 (>= 0 where zero means none); errors name ``where`` and the key."""
-    out = validate_sections({"ident_runs": table}, {"ident_runs": SETTINGS}, where,
-                            frozenset(("ident_runs", k) for k in _ZERO_OK))["ident_runs"]
-    for key, value in out.items():
-        if not math.isfinite(value):
-            raise InputError(f"{where}: key 'ident_runs.{key}' = {value!r}: must be finite")
-    return out
+    return validate_sections({"ident_runs": table}, {"ident_runs": SETTINGS},
+                             where)["ident_runs"]
 
 
 def run_settings(overrides: dict | None = None) -> dict:

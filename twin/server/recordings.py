@@ -26,6 +26,7 @@ from pathlib import Path
 
 from twin.errors import InputError
 from twin.server.timestamps import utc_iso
+from twin.tomlconfig import Integer, Number, section_table
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 STORED_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")  # what the store keeps
@@ -34,9 +35,9 @@ STORED_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")  # what the store k
 # UTF-8), line and paragraph separators
 BAD_CATEGORIES = ("Cc", "Cf", "Cs", "Zl", "Zp")
 SEPARATORS = ("/", "\\")
-UPLOAD_LIMIT_KEYS = {"max_name_chars": int, "max_name_bytes": int,
-                     "min_sampling_rate_hz": float, "max_sampling_rate_hz": float,
-                     "max_duration_s": float}
+UPLOAD_LIMIT_KEYS = {"max_name_chars": Integer(), "max_name_bytes": Integer(),
+                     "min_sampling_rate_hz": Number(), "max_sampling_rate_hz": Number(),
+                     "max_duration_s": Number()}
 SUFFIXES = {".mcap": "mcap", ".csv": "csv", ".txt": "csv"}
 CHUNK = 1 << 20
 
@@ -71,9 +72,8 @@ def file_chunks(fh):
 def check_upload_limits(table: dict, where: str) -> dict:
     """The ``[uploads]`` section: every key of :data:`UPLOAD_LIMIT_KEYS`, > 0, and a
     sampling-rate band with min < max."""
-    from twin.tomlconfig import checked_value, section_table
     table = section_table({"uploads": table}, "uploads", UPLOAD_LIMIT_KEYS, where)
-    out = {k: checked_value(table[k], kind, f"{where}: key 'uploads.{k}'")
+    out = {k: kind.check(table[k], f"{where}: key 'uploads.{k}'")
            for k, kind in UPLOAD_LIMIT_KEYS.items()}
     if not out["min_sampling_rate_hz"] < out["max_sampling_rate_hz"] < math.inf:
         raise InputError(f"{where}: min_sampling_rate_hz {out['min_sampling_rate_hz']:g} "

@@ -43,7 +43,6 @@ from twin.tomlconfig import (
     Number,
     Rgb,
     Vector,
-    checked_value,
     is_finite_number,
     read_toml,
     section_table,
@@ -131,7 +130,7 @@ def check_scene_config(raw: dict, where: str = "[scene]") -> dict[str, Any]:
     each of its kind; InputError naming the key otherwise. Returns a new dict (vectors as
     lists, colours as tuples); checking it again gives the same."""
     table = section_table({"scene": raw}, "scene", SCENE_KEYS, where)
-    cfg = {k: checked_value(table[k], kind, f"{where}: key 'scene.{k}'")
+    cfg = {k: kind.check(table[k], f"{where}: key 'scene.{k}'")
            for k, kind in SCENE_KEYS.items()}
     if not cfg["deflection_scale_min"] <= cfg["deflection_scale"] <= cfg["deflection_scale_max"]:
         raise InputError(f"{where}: key 'scene.deflection_scale' = {cfg['deflection_scale']}: "

@@ -23,7 +23,6 @@ from twin.tomlconfig import (
     PerAxis,
     Text,
     Vector,
-    checked_value,
     read_toml,
     section_table,
 )
@@ -156,7 +155,7 @@ def _validate(raw: dict, where: str) -> Scenario:
     values: dict[str, dict[str, Any]] = {}
     for section, keys in SCHEMA.items():
         sec = section_table(raw, section, keys, where)
-        values[section] = {k: checked_value(sec[k], kind, f"{where}: key '{section}.{k}'")
+        values[section] = {k: kind.check(sec[k], f"{where}: key '{section}.{k}'")
                            for k, kind in keys.items()}
     effects: dict[str, dict[str, Any]] = {}
     for name, eff in (raw.get("effects") or {}).items():
@@ -168,8 +167,7 @@ def _validate(raw: dict, where: str) -> Scenario:
             keys.update({k: kind for k, kind in EFFECTS_OPTIONAL.get(name, {}).items()
                          if k in eff})
         section_table(raw, f"effects.{name}", keys, where)
-        effects[name] = {k: checked_value(eff[k], kind,
-                                          f"{where}: key 'effects.{name}.{k}'")
+        effects[name] = {k: kind.check(eff[k], f"{where}: key 'effects.{name}.{k}'")
                          for k, kind in keys.items()}
     for key in raw:
         if key not in (*SCHEMA, "effects", "schema", "name", "seed"):
