@@ -91,12 +91,16 @@ TWIN = r"""
 import json, sys, time, warnings
 from twin import params as params_mod
 from twin.bus.session import load_bus_config, open_session
+from twin.live.bench import run_until_quiet
 from twin.live.runner import LiveTwin
-hub, car, seconds, warm = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
+hub, car, cap_s, warm = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
 params = params_mod.load()
 s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 twin = LiveTwin(s, car, params)  # what twin live runs
-time.sleep(seconds)
+def newest():
+    rt = twin.cars.get(car)
+    return rt.last_arrival_s if rt is not None and rt.last_arrival_s > 0 else None
+run_until_quiet(newest, cap_s)
 twin.close()
 rt = twin.cars[car]
 print(json.dumps({"health": twin.health(rt),
@@ -109,10 +113,13 @@ import sys, time
 import zenoh
 from twin.bus.session import load_bus_config, open_session
 from twin.bus.stream import EXPRESS
-hub, car, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+from twin.live.bench import run_until_quiet
+hub, car, cap_s = sys.argv[1], sys.argv[2], float(sys.argv[3])
 s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 pubs = {}
+newest = [None]
 def relay(sample):  # each sensor batch put again as it came: zenoh's two hops, no twin
+    newest[0] = time.perf_counter()
     key = str(sample.key_expr)
     pub = pubs.get(key)
     if pub is None:
@@ -121,7 +128,7 @@ def relay(sample):  # each sensor batch put again as it came: zenoh's two hops, 
             express=EXPRESS)
     pub.put(sample.payload)
 sub = s.declare_subscriber(car + "/**", relay)
-time.sleep(seconds)
+run_until_quiet(lambda: newest[0], cap_s)
 s.close()
 """
 
@@ -129,8 +136,10 @@ OBSERVER = r"""
 import bisect, json, sys, threading, time
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
-hub, car, twin_car, seconds, warm = (sys.argv[1], sys.argv[2], sys.argv[3],
-                                     float(sys.argv[4]), int(sys.argv[5]))
+from twin.live.bench import run_until_quiet
+hub, car, twin_car, cap_s, warm = (sys.argv[1], sys.argv[2], sys.argv[3],
+                                   float(sys.argv[4]), int(sys.argv[5]))
+newest = [None]
 lock = threading.Lock()
 pub_of_block = {}   # sensor t0 -> [streams received, their latest publish time (ns)]
 echo_of_block = {}  # sensor t0 -> [echoes received, the latest one's arrival (ns)]
@@ -140,6 +149,7 @@ def latest(blocks, t0, t_ns):
     seen[0] += 1
     seen[1] = max(seen[1], t_ns)
 def on_sensor(sample):
+    newest[0] = time.perf_counter()
     head = wire.peek(sample.payload.to_bytes())
     with lock:
         latest(pub_of_block, head.t0_ns, head.publish_ns)
@@ -158,7 +168,7 @@ s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 subs = [s.declare_subscriber(car + "/**", on_sensor),
         s.declare_subscriber("bench/echo/" + car + "/**", on_echo),
         s.declare_subscriber(twin_car + "/residual/imu/cabin", on_resid)]
-time.sleep(seconds)
+run_until_quiet(lambda: newest[0], cap_s)
 with lock:
     # matched once every batch is in: a residual may overtake the observer's own copy
     # of the sensor batches it needed, which online would pin it on the block before
@@ -177,6 +187,21 @@ s.close()
 """
 
 WARM_BLOCKS = 50  # the first half second of either path: start-up, not the steady state
+START_WAIT_S = 30.0  # how long the emulator waits for the twin, relay and observer
+QUIET_S = 1.0  # a process of the latency run ends this long after the last sensor batch
+
+
+def run_until_quiet(newest, cap_s: float, quiet_s: float = QUIET_S) -> None:
+    """Return once the data have come and then stopped for ``quiet_s`` (``newest()``: the
+    newest arrival on ``time.perf_counter``, None before the first), or after ``cap_s``.
+    The processes of :func:`twin_latency` end on the data, not on a clock of their own,
+    so one that starts late (imports on a loaded machine) still sees the whole run."""
+    end = time.perf_counter() + cap_s
+    while time.perf_counter() < end:
+        t = newest()
+        if t is not None and time.perf_counter() - t > quiet_s:
+            return
+        time.sleep(0.05)
 
 
 def _stats_ms(lat_ns) -> dict:
@@ -211,15 +236,15 @@ def twin_latency(seconds: float) -> dict:
     hub = f"tcp/127.0.0.1:{free_port()}"
     car, twin_car = "multi/rottweil/car1", "twin/rottweil/car1"
     em = Child.twin("twin emulate", ["emulate", "--hub", hub, "--duration",
-                                     str(seconds + 1.0), "--wait", "30", "--peers", "3",
-                                     "--json"])
+                                     str(seconds + 1.0), "--wait", str(START_WAIT_S),
+                                     "--peers", "3", "--json"])
     procs = [em]
     try:
         em.wait_line("twin emulate:", 30.0)
-        live = Child("twin live", ["-c", TWIN, hub, car, seconds + 3.0, WARM_BLOCKS])
-        relay = Child("relay", ["-c", RELAY, hub, car, seconds + 3.0])
-        obs = Child("observer", ["-c", OBSERVER, hub, car, twin_car, seconds + 2.0,
-                                 WARM_BLOCKS])
+        cap_s = seconds + START_WAIT_S + 10.0
+        live = Child("twin live", ["-c", TWIN, hub, car, cap_s, WARM_BLOCKS])
+        relay = Child("relay", ["-c", RELAY, hub, car, cap_s])
+        obs = Child("observer", ["-c", OBSERVER, hub, car, twin_car, cap_s, WARM_BLOCKS])
         procs += [live, relay, obs]
         em.wait_line("subscribers ready", 30.0)
         em.wait(timeout_s=seconds + 60)
