@@ -42,6 +42,9 @@ class _FakeSession:
         def undeclare(self):
             pass
 
+        def try_recv(self):  # a subscription on which nothing arrives
+            return None
+
     def declare_subscriber(self, *_a, **_k):
         return self._Entity()
 

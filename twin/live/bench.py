@@ -23,9 +23,9 @@ Three figures from one run, on this machine:
    (with the twin pinned to a core of its own, its queue's p99 fell from 1.5 to 0.4 ms):
    that share is the machine's load, which the idle figure of (1) does not hold and the
    relay does. The relay is a process of its own, not a subscriber in the twin's, so
-   that it waits for no lock the twin holds. Also the twin's own figure (batch arrival
-   in its callback to the residual's publication). Each without the first half second
-   (start-up).
+   that it waits for no lock the twin holds. Also the twin's own figure (a batch's take
+   from its zenoh channel to the residual's publication; the wait in the channel, up to
+   one poll pause, is not in it). Each without the first half second (start-up).
 3. **Cars per core at 1 kHz**: in-process, one thread, the time CarTwin takes for N s
    of one car's sensor data (made beforehand by the emulator's plant, offline; not
    timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (exponential
@@ -379,7 +379,7 @@ def format_report(r: dict) -> str:
         f" {tw['n']:7d}",
         f"  {'raw two hops, same run':34s} {tw['raw_two_hops_median_ms']:7.3f}ms "
         f"{tw['raw_two_hops_p99_ms']:7.3f}ms {tw['raw_two_hops_n']:7d}",
-        f"  {'twin in-process (arrival->publish)':34s} {tw['twin_in_process_median_ms']:7.3f}"
+        f"  {'twin in-process (take->publish)':34s} {tw['twin_in_process_median_ms']:7.3f}"
         f"ms {tw['twin_in_process_p99_ms']:7.3f}ms",
         f"  the twin adds {tw['twin_addition_p99_ms']:.3f} ms to the p99 (aim: under "
         f"{r['aim']['twin_addition_p99_ms']} ms; raw zenoh received {raw['received']}/"

@@ -8,14 +8,17 @@ Two measurements, separate processes on loopback:
    once peer to peer in the same run, as the baseline. The figures are the messages a
    second that arrive and the router's CPU time per message: the router's ceiling, with
    zenoh batching many messages into one write.
-2. A worker, end to end. A ``twin router``, ``twin emulate --cars C`` and one ``twin live
-   --worker``, all clients of the router, and this process as the consumer of the
-   outputs. The figures are the worker's CPU time per car and sensor second (bus in,
-   decode, twin, encode, bus out), taken between two readings after the start-up, the
-   sensor seconds counted from the outputs (cars per core is its inverse), and the
-   router's CPU time per message it forwarded meanwhile: batches as the data path sends
-   them, a hundred a second per stream, far fewer at a time than the ceiling's, and the
-   cost a fleet pays.
+2. A worker, end to end. A ``twin router``, a load and one ``twin live --worker``, all
+   clients of the router, and this process as the consumer of the outputs. The load is
+   either a feeder (the default: ``--cars`` cars' five sensor streams at 1 kHz, as a
+   tower's bridge publishes them, with no plant behind them, so that the worker has a
+   core of its own on a 2-core machine) or ``twin emulate --cars C --speed S`` (the
+   plant, which costs as much CPU as the twin). The figures are the worker's CPU time
+   per car and sensor second (bus in, decode, twin, encode, bus out), taken between two
+   readings after the start-up, the sensor seconds counted from the outputs (cars per
+   core is its inverse), and the router's CPU time per message it forwarded meanwhile:
+   batches as the data path sends them, a hundred a second per stream, far fewer at a
+   time than the ceiling's, and the cost a fleet pays.
 
 :func:`fleet_estimate` turns the two into workers and routers for a fleet. The cost of
 a car to the router counts its sensor batches in and out to its worker, its twin
@@ -97,6 +100,41 @@ s.close()
 """
 
 
+# The load of the worker measurement: ``cars`` cars' five sensor streams at 1 kHz in
+# batches of 10, as a tower's bridge publishes them (a BatchPublisher and a liveliness
+# token per car), but with no plant behind them: the emulator's plant costs as much CPU
+# as the twin, and on a 2-core machine it would leave the worker no core of its own.
+# Standstill readings with noise: the twin's cost hardly depends on the values (a
+# fixed number of operations a sample).
+FEEDER = r"""
+import sys, time
+import numpy as np
+from twin.bus.session import load_bus_config, open_session
+from twin.bus.stream import BatchPublisher, announce_car
+from twin.live.runner import STREAM_KIND, STREAM_OF_KEY
+bus, cars, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+ROWS = {"cabin": [0, 0, 9.81, 0, 0, 0], "sledge": [0, 0, 9.81, 0, 0, 0],
+        "actuator1": [0] * 5, "actuator2": [0] * 5, "travel": [0] * 3}
+DT_NS, N = 1_000_000, 10
+s = open_session(load_bus_config(bus))
+noise = 1e-3 * np.random.default_rng(1).standard_normal((64, N, 6))
+bases = [f"multi/bench/car{i}" for i in range(cars)]
+pubs = [[(BatchPublisher(s, f"{b}/{path}", STREAM_KIND[st]), np.array(ROWS[st], float))
+         for path, st in STREAM_OF_KEY.items()] for b in bases]
+tokens = [announce_car(s, b) for b in bases]
+print("feeding", file=sys.stderr, flush=True)
+start = time.monotonic()
+for k in range(int(seconds * 1e9 / (N * DT_NS))):
+    wait = start + k * N * DT_NS * 1e-9 - time.monotonic()  # late: sent at once
+    if wait > 0:
+        time.sleep(wait)
+    for car in pubs:
+        for j, (pub, row) in enumerate(car):
+            pub.publish(k * N * DT_NS, DT_NS, row + noise[(k + j) % 64, :, :len(row)])
+time.sleep(1.0)
+s.close()
+"""
+
 def _client_bus(directory: Path, endpoint: str) -> Path:
     bus = directory / "bus.toml"
     bus.write_text('schema = "multi-twin.bus.v1"\n[session]\nmode = "client"\n'
@@ -142,38 +180,57 @@ def throughput(seconds: float, keys: int, through_router: bool) -> dict:
 
 class OutputCounter:
     """The consumer of every car's two outputs (as the fleet estimate has one): counts
-    the residual samples, the sensor time the twins covered."""
+    the residual samples, the sensor time the twins covered. It takes them from zenoh's
+    channels every :data:`COUNT_PERIOD_S`, not in a Python callback per message, which
+    would cost the machine that the worker shares a wake-up per output."""
+
+    COUNT_PERIOD_S = 0.02
 
     def __init__(self, session):
+        import zenoh
+
         from twin.bus import wire
         self._peek = wire.peek
         self._lock = threading.Lock()
         self.samples = 0
         self.dt_ns = 0
-        self._subs = [session.declare_subscriber("twin/*/*/predicted/imu/cabin",
-                                                 lambda _sample: None),
-                      session.declare_subscriber("twin/*/*/residual/imu/cabin", self._on)]
+        self._subs = [session.declare_subscriber(f"twin/*/*/{out}/imu/cabin",
+                                                 zenoh.handlers.RingChannel(100_000))
+                      for out in ("predicted", "residual")]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._count, daemon=True)
+        self._thread.start()
 
-    def _on(self, sample) -> None:
-        head = self._peek(sample.payload.to_bytes())
-        if head is not None:
-            with self._lock:
-                self.samples += head.n
-                self.dt_ns = head.dt_ns
+    def _count(self) -> None:
+        predicted, residual = self._subs
+        while not self._stop.wait(self.COUNT_PERIOD_S):
+            while predicted.try_recv() is not None:
+                pass
+            while (sample := residual.try_recv()) is not None:
+                head = self._peek(sample.payload.to_bytes())
+                if head is not None:
+                    with self._lock:
+                        self.samples += head.n
+                        self.dt_ns = head.dt_ns
 
     def sensor_s(self) -> float:
         with self._lock:
             return self.samples * self.dt_ns * 1e-9
 
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
 
-def worker_cost(cars: int, seconds: float, speed: float) -> dict:
-    """One ``twin live --worker`` following ``cars`` emulated cars through a router: its
-    CPU per car and sensor second, and the router's. The sensor seconds are those the
-    twins' outputs covered in the window (an emulator that falls behind its speed on a
-    busy machine makes fewer than ``cars * speed`` per second)."""
+
+def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder") -> dict:
+    """One ``twin live --worker`` following ``cars`` cars through a router, fed by
+    ``load`` (``feeder`` at 1 kHz, or ``emulator`` at ``speed``): its CPU per car and
+    sensor second, and the router's. The sensor seconds are those the twins' outputs
+    covered in the window (a load that falls behind on a busy machine makes fewer than
+    ``cars`` times its speed per second)."""
     from twin.bus.session import load_bus_config, open_session
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = em = worker = session = None
+    router = em = worker = session = counter = None
     warmup_s = 6.0
     with tempfile.TemporaryDirectory() as tmp:
         bus = _client_bus(Path(tmp), endpoint)
@@ -185,9 +242,13 @@ def worker_cost(cars: int, seconds: float, speed: float) -> dict:
             worker = Child.twin("twin live --worker", ["live", "--worker", "--worker-id",
                                                        "bench", "--bus", bus, "--json"])
             worker.wait_line("worker bench following", 60)
-            em = Child.twin("twin emulate", ["emulate", "--cars", cars, "--bus", bus,
-                                             "--join", "--speed", speed, "--step-batches",
-                                             2, "--duration", warmup_s + seconds + 5])
+            if load == "emulator":
+                em = Child.twin("twin emulate", ["emulate", "--cars", cars, "--bus", bus,
+                                                 "--join", "--speed", speed, "--step-batches",
+                                                 2, "--duration", warmup_s + seconds + 5])
+            else:
+                em = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 5])
+                em.wait_line("feeding", 60)
             time.sleep(warmup_s)
             w0, r0, t0, s0 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
                 counter.sensor_s()
@@ -198,13 +259,16 @@ def worker_cost(cars: int, seconds: float, speed: float) -> dict:
             summary = json.loads(worker.stdout)
         finally:
             _stop(em, worker, router)
+            if counter is not None:
+                counter.close()
             if session is not None:
                 session.close()
     car_s = s1 - s0  # sensor seconds of all cars the twins covered in the window
     if car_s <= 0:
         raise RuntimeError("the worker produced no outputs in the measurement window")
     followed = sum(h["outputs"] > 0 for h in summary["cars"].values())
-    return {"cars": cars, "cars_followed": followed, "speed": speed,
+    return {"cars": cars, "cars_followed": followed, "load": load,
+            "speed": speed if load == "emulator" else 1.0,
             "window_s": round(t1 - t0, 2),
             "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
             "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
@@ -232,10 +296,11 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
             else "the router's forwarding"}
 
 
-def run(seconds: float, keys: int, cars: int, speed: float, fleet: int) -> dict:
+def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
+        load: str = "feeder") -> dict:
     peer = throughput(seconds, keys, through_router=False)
     routed = throughput(seconds, keys, through_router=True)
-    worker = worker_cost(cars, seconds, speed)
+    worker = worker_cost(cars, seconds, speed, load)
     return {"peer_to_peer": peer, "through_router": routed, "worker": worker,
             "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
                                     routed["msgs_per_s"], worker["router_cpu_us_per_msg"]),
@@ -250,7 +315,7 @@ def format_report(r: dict) -> str:
         f"  through a router {q['msgs_per_s']:>9d} msgs/s, router "
         f"{q['router_cpu_us_per_msg']:.2f} us CPU per message",
         f"one twin worker, {w['cars']} cars at {w['speed']:g}x real time through a router "
-        f"({w['cars_followed']} followed, {w['window_s']:g} s, the emulator kept "
+        f"({w['cars_followed']} followed, {w['window_s']:g} s, the {w['load']} kept "
         f"{w['achieved_speed']:g}x):",
         f"  worker {w['worker_cpu_ms_per_car_s']:.1f} ms CPU per car-second -> "
         f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
@@ -267,10 +332,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=10.0,
                    help="seconds of each measurement (default 10)")
     p.add_argument("--keys", type=int, default=50, help="keys of the router test (default 50)")
-    p.add_argument("--cars", type=int, default=8, help="cars of the worker test (default 8)")
+    p.add_argument("--cars", type=int, default=24, help="cars of the worker test (default 24)")
+    p.add_argument("--load", choices=("feeder", "emulator"), default="feeder",
+                   help="what feeds the worker: standstill readings with noise at 1 kHz, no "
+                        "plant (default), or the emulator's plant at --speed")
     p.add_argument("--speed", type=float, default=0.5,
-                   help="the emulator's speed in the worker test (default 0.5: two cores "
-                        "carry it and the worker)")
+                   help="the emulator's speed, with --load emulator (default 0.5: two cores "
+                        "carry 8 emulated cars and the worker)")
     p.add_argument("--fleet", type=int, default=1000, help="cars of the estimate (default 1000)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
@@ -283,6 +351,6 @@ def report(args: argparse.Namespace) -> int:
     for name in ("keys", "cars", "fleet"):
         if getattr(args, name) < 1:
             raise InputError(f"--{name} must be at least 1")
-    r = run(args.seconds, args.keys, args.cars, args.speed, args.fleet)
+    r = run(args.seconds, args.keys, args.cars, args.speed, args.fleet, args.load)
     print(json.dumps(r, indent=2) if args.json else format_report(r))
     return 0

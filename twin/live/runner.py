@@ -7,10 +7,19 @@ sledge motion, steps the 3-DOF model on the measured forces, and publishes on
 ``residual/imu/cabin`` (measured minus predicted) and ``health`` (JSON, every
 ``health_period_s``: latency, lag, gaps, drops, bridged samples).
 
-zenoh callbacks only queue what arrives; one worker thread decodes and checks each batch
-and steps its car, so a slow step never blocks the network threads. Bad messages are
-counted and logged once per key and reason (see :mod:`twin.bus.stream`); gaps and stopped
-sensors are bridged by the aligner and reported, never fatal.
+zenoh puts the batches of each subscription in a ring channel, with no Python on its
+network threads; one thread takes them from every channel, decodes and checks each and
+steps its car, so a slow step never blocks the network. That thread never waits for a
+message: it polls the channels, takes everything queued in one go, and pauses for
+:data:`POLL_BUSY_S` between rounds that found nothing. A wake-up is what a batch costs
+most (about 30 us of CPU on the machines measured, three times the batch's handling),
+and a wake-up per batch, or a Python callback (zenoh runs each in a thread of its own,
+one per car in a sharded worker, each waiting for the interpreter lock), cost more than
+the twin itself. A channel that overflows (the twin fell :data:`RING_CAPACITY` batches
+behind) loses its oldest batches, which the stream guard counts and logs as a gap and
+the aligner bridges. Bad messages are counted and logged once per key and reason (see
+:mod:`twin.bus.stream`); gaps and stopped sensors are bridged by the aligner and
+reported, never fatal.
 
 Each car's twin is supervised: an exception while building or stepping it (no static
 equilibrium for a new set, a bug) marks that car ``failed`` with the reason (its
@@ -28,7 +37,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import queue
 import threading
 import time
 from collections import deque
@@ -45,7 +53,11 @@ from twin.live.car import CarTwin
 
 log = logging.getLogger("twin.live")
 
-DRAIN_MAX = 500  # queued items handled in one go, between two looks at the health clock
+DRAIN_MAX = 500  # batches taken from one channel in a round: no car starves the rest
+RING_CAPACITY = {"car": 4096, "selector": 100_000}  # batches: a car's 8 s, or many cars'
+POLL_BUSY_S = 0.0003  # the pause after a round that found nothing, while data flow
+POLL_IDLE_S = 0.01  # ... and once nothing has come for IDLE_AFTER_S
+IDLE_AFTER_S = 0.5
 MAX_ROUTES = 100_000  # parsed sensor keys kept (20 000 cars' five streams)
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
@@ -88,10 +100,10 @@ class LiveTwin:
     def __init__(self, session, selector: str = "multi/*/*", params=None,
                  max_wait_samples: int = 40, health_period_s: float = 1.0,
                  on_output=None, follows=None, worker_id: str | None = None):
-        """``follows``: None to follow every car of ``selector`` (one subscriber on it);
-        else a predicate on a car's key base, and the caller feeds :meth:`on_sample` from
-        its own subscribers (a sharded worker, :mod:`twin.live.worker`, whose id
-        ``worker_id`` each car's health names)."""
+        """``follows``: None to follow every car of ``selector`` (one subscription on
+        it); else a predicate on a car's key base, and the caller subscribes to the
+        cars it follows (:meth:`subscribe`: a sharded worker, :mod:`twin.live.worker`,
+        whose id ``worker_id`` each car's health names)."""
         self.session = session
         self.follows = follows
         self.worker_id = worker_id
@@ -103,29 +115,67 @@ class LiveTwin:
         self.health_period_s = health_period_s
         self.drops = DropLog()
         self.cars: dict[str, CarRuntime] = {}
-        self.queue: queue.Queue = queue.Queue(maxsize=100_000)
         self._routes: dict[str, tuple[CarKeys, str] | None] = {}
+        # work for the stepping thread between two batches: parameter sets, restarts,
+        # subscriptions to undeclare (a deque: appending needs no lock)
+        self._control: deque = deque()
+        self._inputs: dict[str, object] = {}  # key expression -> its subscriber
+        self._inputs_lock = threading.Lock()
+        self._polled: tuple = ()  # the subscribers the stepping thread polls
         self.stop_event = threading.Event()
+        self._stop_by = float("inf")  # perf_counter time the draining must end by
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
-        self._sub = (session.declare_subscriber(f"{self.selector}/**", self.on_sample)
-                     if follows is None else None)
+        if follows is None:
+            self.subscribe(f"{self.selector}/**", RING_CAPACITY["selector"])
         self.worker.start()
 
-    # ---- network thread ---------------------------------------------------------------
-    def on_sample(self, sample) -> None:
-        arrival = time.perf_counter()
-        key = str(sample.key_expr)
+    # ---- subscriptions: declared by any thread, polled by the stepping thread ---------
+    def subscribe(self, key_expr: str, capacity: int = RING_CAPACITY["car"]) -> None:
+        """Take the sensor batches of ``key_expr`` (a sharded worker subscribes to each of
+        its cars' ``<base>/**``), through a ring channel of ``capacity`` batches."""
+        import zenoh
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
+        with self._inputs_lock:
+            old = self._inputs.pop(key_expr, None)
+            self._inputs[key_expr] = sub
+            self._polled = tuple(self._inputs.values())
+        if old is not None:
+            self._do(lambda: self._undeclare(old))
+
+    def unsubscribe(self, key_expr: str) -> None:
+        """Stop taking ``key_expr``'s batches (its car went to another worker: what its
+        channel still holds is dropped with it)."""
+        with self._inputs_lock:
+            sub = self._inputs.pop(key_expr, None)
+            self._polled = tuple(self._inputs.values())
+        if sub is not None:
+            # on the stepping thread, so that it never polls a channel already gone
+            self._do(lambda: self._undeclare(sub))
+
+    def _forget(self, sub) -> None:
+        with self._inputs_lock:
+            self._inputs = {k: v for k, v in self._inputs.items() if v is not sub}
+            self._polled = tuple(self._inputs.values())
+
+    @staticmethod
+    def _undeclare(sub) -> None:
+        with contextlib.suppress(Exception):  # the session may already be closed
+            sub.undeclare()
+
+    def _do(self, item) -> None:
+        """Run ``item()`` on the stepping thread, between two batches."""
+        self._control.append(item)
+
+    def take(self, key: str, payload: bytes, source: bytes | None, arrival_s: float) -> None:
+        """A batch that arrived on ``key``: route it to its car and stream, then
+        :meth:`handle` it."""
         route = self._routes.get(key, False)
         if route is False:
             route = self._route(key)
         if route is None:
             return  # commands, abort and other keys are not the twin's input
         car_keys, stream = route
-        try:
-            self.queue.put_nowait((car_keys, stream, key, bytes(sample.payload.to_bytes()),
-                                   arrival, source_of(sample)))
-        except queue.Full:
-            self.drops.add(key, "queue full", "the twin falls behind")
+        self.handle(car_keys, stream, key, payload, arrival_s, source)
 
     def _route(self, key: str) -> tuple[CarKeys, str] | None:
         """The car and stream of a sensor key (None: not one of the twin's inputs), parsed
@@ -175,47 +225,60 @@ class LiveTwin:
 
     def _work(self) -> None:
         next_health = time.perf_counter() + self.health_period_s
-        while not self.stop_event.is_set():
-            try:
-                item = self.queue.get(timeout=0.05)
-            except queue.Empty:
-                item = None
-            if item is not None:
-                self._take(item)
+        last_data = 0.0
+        while True:
+            took = self._round()
             now = time.perf_counter()
+            if took:
+                last_data = now
+            elif self.stop_event.is_set():
+                break  # closing, and nothing is left
+            if now >= self._stop_by:
+                break  # closing, and the time to drain is over
             if now >= next_health:
                 try:
                     self.publish_health()
                 except Exception:
                     log.exception("the live twin's health")
                 next_health = now + self.health_period_s
+            if not took:
+                time.sleep(POLL_IDLE_S if now - last_data > IDLE_AFTER_S else POLL_BUSY_S)
+        with self._inputs_lock:
+            subs, self._inputs, self._polled = list(self._inputs.values()), {}, ()
+        for sub in subs:
+            self._undeclare(sub)
 
-    def _take(self, item) -> None:
-        """Handle ``item`` and what else is queued (up to ``DRAIN_MAX``, one wake-up of
-        the thread for them all). Each batch steps its car at once, so the twin's output
+    def _round(self) -> int:
+        """The control items, then up to ``DRAIN_MAX`` batches of each channel: how many
+        items were handled. Each batch steps its car at once, so the twin's output
         blocks follow the sensor blocks whatever the arrival timing: a replay reproduces
         a live run bit for bit (the sledge-motion estimate starts its high-passes on the
         first block's mean)."""
         taken = 0
-        try:
-            while item is not None:
+        while self._control:
+            taken += 1
+            try:
+                self._control.popleft()()
+            except Exception:  # never the end of the thread that steps every car
+                log.exception("the live twin's worker: a control item failed")
+        for sub in self._polled:
+            for _ in range(DRAIN_MAX):
+                try:
+                    sample = sub.try_recv()
+                except Exception:  # a channel zenoh closed: the others go on
+                    log.exception("the live twin's worker: a subscription failed; it is "
+                                  "polled no more")
+                    self._forget(sub)
+                    break
+                if sample is None:
+                    break
                 taken += 1
                 try:
-                    if callable(item):
-                        item()
-                    else:
-                        self.handle(*item)
+                    self.take(str(sample.key_expr), sample.payload.to_bytes(),
+                              source_of(sample), time.perf_counter())
                 except Exception:  # never the end of the thread that steps every car
-                    log.exception("the live twin's worker: an item failed")
-                if taken >= DRAIN_MAX:
-                    break
-                try:
-                    item = self.queue.get_nowait()
-                except queue.Empty:
-                    item = None
-        finally:
-            for _ in range(taken):
-                self.queue.task_done()
+                    log.exception("the live twin's worker: a batch failed")
+        return taken
 
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
                arrival_s: float, source: bytes | None = None) -> None:
@@ -311,7 +374,7 @@ class LiveTwin:
                 with contextlib.suppress(Exception):  # the session may be closing
                     pub.undeclare()
             log.info("%s: no longer followed here", base)
-        self.queue.put(forget)
+        self._do(forget)
 
     def set_params(self, params, version: int | None = None) -> None:
         """Put another parameter set in force (``version``: its number on the server):
@@ -323,7 +386,7 @@ class LiveTwin:
             for rt in self.cars.values():
                 rt.restarts += 1
                 self._build(rt, "the new parameter set")
-        self.queue.put(swap)
+        self._do(swap)
 
     def restart(self, base: str) -> threading.Event:
         """Build the twin of car ``base`` (``multi/tower/car``) again on the set in force
@@ -337,7 +400,7 @@ class LiveTwin:
                 self._build(rt, "restarted on request")
             finally:
                 done.set()
-        self.queue.put(again)
+        self._do(again)
         return done
 
     def status(self) -> dict[str, dict]:
@@ -382,14 +445,8 @@ class LiveTwin:
             rt.pub_health.put(json.dumps(self.health(rt)).encode())
 
     def close(self, drain_s: float = 60.0) -> None:
-        """Stop listening, work off what is queued (up to ``drain_s``), then stop: the
-        summary of a run covers every message that arrived."""
-        if self._sub is not None:
-            with contextlib.suppress(Exception):  # the session may already be closed
-                self._sub.undeclare()
-        deadline = time.perf_counter() + drain_s
-        while self.queue.unfinished_tasks and time.perf_counter() < deadline:
-            time.sleep(0.01)
+        """Work off what the channels hold (up to ``drain_s``), then stop listening and
+        stop: the summary of a run covers every message that arrived before."""
+        self._stop_by = time.perf_counter() + drain_s
         self.stop_event.set()
-        self.worker.join(timeout=2)
-
+        self.worker.join(timeout=drain_s + 2)

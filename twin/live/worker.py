@@ -64,7 +64,6 @@ class Worker:
         self.events: list[dict] = []  # cars taken and given: {t_s, car, change, workers}
         self._members: set[str] = {self.id}
         self._cars: set[str] = set()
-        self._subs: dict[str, object] = {}
         self._lock = threading.Lock()
         self._changed = threading.Event()
         self._stop = threading.Event()
@@ -154,16 +153,13 @@ class Worker:
         self.owned = mine  # before subscribing: the live twin takes only what it owns
         now = time.time()
         for car in sorted(lost):
-            sub = self._subs.pop(car, None)
-            if sub is not None:
-                sub.undeclare()
+            self.twin.unsubscribe(f"{car}/**")
             self.twin.drop(car)
             self.events.append({"t_s": now, "car": car, "change": "given",
                                 "workers": sorted(members)})
             log.info("worker %s gives %s (workers: %s)", self.id, car, ", ".join(sorted(members)))
         for car in sorted(gained):
-            self._subs[car] = self.session.declare_subscriber(f"{car}/**",
-                                                              self.twin.on_sample)
+            self.twin.subscribe(f"{car}/**")
             self.events.append({"t_s": now, "car": car, "change": "taken",
                                 "workers": sorted(members)})
             log.info("worker %s takes %s (workers: %s)", self.id, car, ", ".join(sorted(members)))
@@ -182,8 +178,7 @@ class Worker:
         queued and stop."""
         self._stop.set()
         self._thread.join(timeout=5)
-        for entity in (self._token, self._discovery, self._member_sub, *self._subs.values(),
-                       self._health_pub):
+        for entity in (self._token, self._discovery, self._member_sub, self._health_pub):
             with contextlib.suppress(Exception):  # the session may already be closed
                 entity.undeclare()
         if self.params is not None:
