@@ -121,7 +121,7 @@ noise = 1e-3 * np.random.default_rng(1).standard_normal((64, N, 6))
 bases = [f"multi/bench/car{i}" for i in range(cars)]
 pubs = [[(BatchPublisher(s, f"{b}/{path}", STREAM_KIND[st]), np.array(ROWS[st], float))
          for path, st in STREAM_OF_KEY.items()] for b in bases]
-tokens = [announce_car(s, b) for b in bases]
+tokens = [announce_car(s, b) for b in bases]  # held: how the worker learns of the cars
 print("feeding", file=sys.stderr, flush=True)
 start = time.monotonic()
 for k in range(int(seconds * 1e9 / (N * DT_NS))):

@@ -101,9 +101,9 @@ class LiveTwin:
                  max_wait_samples: int = 40, health_period_s: float = 1.0,
                  on_output=None, follows=None, worker_id: str | None = None):
         """``follows``: None to follow every car of ``selector`` (one subscription on
-        it); else a predicate on a car's key base, and the caller subscribes to the
-        cars it follows (:meth:`subscribe`: a sharded worker, :mod:`twin.live.worker`,
-        whose id ``worker_id`` each car's health names)."""
+        it); else a predicate on a car's key base, and the caller names the cars it
+        follows (:meth:`follow` and :meth:`drop`: a sharded worker,
+        :mod:`twin.live.worker`, whose id ``worker_id`` each car's health names)."""
         self.session = session
         self.follows = follows
         self.worker_id = worker_id
@@ -126,13 +126,17 @@ class LiveTwin:
         self._stop_by = float("inf")  # perf_counter time the draining must end by
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
         if follows is None:
-            self.subscribe(f"{self.selector}/**", RING_CAPACITY["selector"])
+            self._subscribe(f"{self.selector}/**", RING_CAPACITY["selector"])
         self.worker.start()
 
     # ---- subscriptions: declared by any thread, polled by the stepping thread ---------
-    def subscribe(self, key_expr: str, capacity: int = RING_CAPACITY["car"]) -> None:
-        """Take the sensor batches of ``key_expr`` (a sharded worker subscribes to each of
-        its cars' ``<base>/**``), through a ring channel of ``capacity`` batches."""
+    def follow(self, base: str) -> None:
+        """Take the sensor batches of car ``base`` (``multi/<tower>/<car>``: a sharded
+        worker's car); :meth:`drop` ends it."""
+        self._subscribe(f"{base}/**", RING_CAPACITY["car"])
+
+    def _subscribe(self, key_expr: str, capacity: int) -> None:
+        """Take the batches of ``key_expr`` through a ring channel of ``capacity``."""
         import zenoh
         sub = self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
         with self._inputs_lock:
@@ -142,9 +146,8 @@ class LiveTwin:
         if old is not None:
             self._do(lambda: self._undeclare(old))
 
-    def unsubscribe(self, key_expr: str) -> None:
-        """Stop taking ``key_expr``'s batches (its car went to another worker: what its
-        channel still holds is dropped with it)."""
+    def _unsubscribe(self, key_expr: str) -> None:
+        """Stop taking ``key_expr``'s batches (what its channel still holds goes with it)."""
         with self._inputs_lock:
             sub = self._inputs.pop(key_expr, None)
             self._polled = tuple(self._inputs.values())
@@ -364,15 +367,16 @@ class LiveTwin:
                 self.on_output(base, out)
 
     def drop(self, base: str) -> None:
-        """Stop following car ``base`` (another worker took it): its twin and publishers
-        go, on the worker thread, between two batches."""
+        """Stop following car ``base`` (another worker took it): its subscription, twin
+        and publishers go, on the worker thread, between two batches."""
+        self._unsubscribe(f"{base}/**")
+
         def forget():
             rt = self.cars.pop(base, None)
             if rt is None:
                 return
             for pub in (rt.pub_pred, rt.pub_resid, rt.pub_health):
-                with contextlib.suppress(Exception):  # the session may be closing
-                    pub.undeclare()
+                self._undeclare(pub)
             log.info("%s: no longer followed here", base)
         self._do(forget)
 

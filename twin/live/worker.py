@@ -153,13 +153,12 @@ class Worker:
         self.owned = mine  # before subscribing: the live twin takes only what it owns
         now = time.time()
         for car in sorted(lost):
-            self.twin.unsubscribe(f"{car}/**")
             self.twin.drop(car)
             self.events.append({"t_s": now, "car": car, "change": "given",
                                 "workers": sorted(members)})
             log.info("worker %s gives %s (workers: %s)", self.id, car, ", ".join(sorted(members)))
         for car in sorted(gained):
-            self.twin.subscribe(f"{car}/**")
+            self.twin.follow(car)
             self.events.append({"t_s": now, "car": car, "change": "taken",
                                 "workers": sorted(members)})
             log.info("worker %s takes %s (workers: %s)", self.id, car, ", ".join(sorted(members)))
