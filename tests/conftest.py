@@ -10,6 +10,8 @@ import subprocess
 
 import pytest
 
+from twin.blas import limit_blas_threads
+
 # libraries that start a process when first imported, which is their doing, not a
 # test's: glfw (through mujoco) asks a Python process for its library's version, and
 # matplotlib's font manager runs fc-list to build its cache on a fresh machine
@@ -17,6 +19,9 @@ with contextlib.suppress(ImportError):
     import mujoco  # noqa: F401
 with contextlib.suppress(ImportError):
     import matplotlib.font_manager  # noqa: F401
+
+# the tests run the core in-process with BLAS as the command line runs it (twin/blas.py)
+limit_blas_threads()
 
 _ORIGINAL_POPEN_INIT = subprocess.Popen.__init__
 _unmarked: list[str] = []  # the node id of the test being set up or run without a mark

@@ -18,6 +18,7 @@ import json
 import sys
 import warnings
 
+from twin.blas import limit_blas_threads
 from twin.errors import InputError, output_path
 
 DISTRIBUTION = "multi-twin"
@@ -67,6 +68,7 @@ def print_json(obj) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    limit_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     with warnings.catch_warnings():

@@ -7,12 +7,13 @@ from pathlib import Path
 
 from twin.errors import InputError
 from twin.params import config_dir
-from twin.tomlconfig import Kind, Number, read_toml, validate_sections
+from twin.tomlconfig import Integer, Kind, Number, read_toml, validate_sections
 
 SCHEMA_NAME = "multi-twin.cli.v1"
 SCHEMA: dict[str, dict[str, Kind]] = {
     "progress": {"interval_s": Number()},
     "bus": {"no_data_warning_s": Number()},
+    "compute": {"blas_threads": Integer()},
 }
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from twin import params as params_mod
+from twin.blas import limit_blas_threads
 from twin.gap.accuracy_cases import (
     BEARING_KEYS,
     UNEXPLAINED,
@@ -337,7 +338,7 @@ def _generate(cases: list[Case], cfg: dict, plant: str, rec_dir: Path, jobs: int
     t0 = time.perf_counter()
     truths = {}
     log(f"[{0:6.0f} s] recording 0/{len(cases)}: {jobs} at a time")  # N before the first
-    with ProcessPoolExecutor(jobs) as pool:
+    with ProcessPoolExecutor(jobs, initializer=limit_blas_threads) as pool:
         futures = [pool.submit(_make, (c, cfg, plant, str(rec_dir / f"{c.name}.mcap"),
                                        c.name not in kept)) for c in cases]
         for done, fut in enumerate(as_completed(futures), 1):
@@ -351,7 +352,7 @@ def _generate(cases: list[Case], cfg: dict, plant: str, rec_dir: Path, jobs: int
 def _diagnose_all(paths: list[str], diag_dir: Path, jobs: int, log) -> None:
     t0 = time.perf_counter()
     log(f"[{0:6.0f} s] diagnosis 0/{len(paths)}: {jobs} at a time")
-    with ProcessPoolExecutor(jobs) as pool:
+    with ProcessPoolExecutor(jobs, initializer=limit_blas_threads) as pool:
         futures = {pool.submit(_diagnose, p): p for p in paths}
         for done, fut in enumerate(as_completed(futures), 1):
             stem, result = Path(futures[fut]).stem, fut.result()

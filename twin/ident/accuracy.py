@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from twin import params as params_mod
+from twin.blas import limit_blas_threads
 from twin.errors import InputError
 from twin.ident.fit import C_KEY, D_KEY, PARAM_NAMES
 from twin.params import config_dir
@@ -200,7 +201,7 @@ def run_benchmark(size: str, out_dir: str | Path, jobs: int | None = None,
             d.mkdir(parents=True, exist_ok=True)
         label_file.write_text(json.dumps({c.name: asdict(c) for c in cases}, indent=1))
         paths = [str(rec_dir / f"{c.name}.csv") for c in cases]
-        with ProcessPoolExecutor(jobs) as pool:
+        with ProcessPoolExecutor(jobs, initializer=limit_blas_threads) as pool:
             jobs_args = [(asdict(c), scenario, p) for c, p in zip(cases, paths, strict=True)]
             for k, path in enumerate(pool.map(_make, jobs_args)):
                 log(f"recording {k + 1} of {len(paths)}: {Path(path).name} "
@@ -208,7 +209,7 @@ def run_benchmark(size: str, out_dir: str | Path, jobs: int | None = None,
         del cases  # from here on nothing knows the labels until they are read back
     t_gen = time.perf_counter() - t0
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(jobs) as pool:
+    with ProcessPoolExecutor(jobs, initializer=limit_blas_threads) as pool:
         for k, (path, result) in enumerate(zip(paths, pool.map(_identify, paths),
                                                strict=True)):
             (fit_dir / (Path(path).stem + ".json")).write_text(json.dumps(result))
