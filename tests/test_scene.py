@@ -440,3 +440,43 @@ def test_set_params_redraws_with_the_new_bodies(scene, params):
     assert scene.params is heavier
     for i in ACTUATORS:
         assert rail_gap_m(scene.drawing, i) < 1e-9
+
+
+def test_the_driver_draws_only_while_a_browser_sees_the_view(server, params, scene_cfg,
+                                                              equilibrium_q):
+    """The scene driver on a real viser server: no pose is drawn while no client is
+    connected (``get_clients`` is the one thing replaced: a viser client here would be a
+    browser), the newest one within a few periods once one is."""
+    from types import SimpleNamespace
+
+    from twin.server.live_hub import CarPose
+    from twin.server.scene_driver import SceneDriver
+
+    poses = iter(range(1, 10**6))
+    buf = SimpleNamespace(car="rottweil/car1", pose=None)
+
+    def new_pose():
+        buf.pose = CarPose(float(next(poses)), np.r_[equilibrium_q, np.zeros(3)], np.zeros(6),
+                           np.zeros(2), np.zeros(2), np.zeros(3), np.zeros(3))
+
+    hub = SimpleNamespace(cars={"multi/rottweil/car1": buf}, car=lambda name: buf)
+    state = SimpleNamespace(hub=hub, params=SimpleNamespace(params=params,
+                                                            on_change=lambda fn: None),
+                            token="t", deflection_scale=1.0, scene_car=None)
+    viewers: dict = {}
+    server.get_clients = lambda: dict(viewers)
+    driver = SceneDriver(server, state, {**scene_cfg, "update_hz": 50.0})
+    drawn = []
+    original = driver.scene.show
+    driver.scene.show = lambda pose, **kw: (drawn.append(pose.t_s), original(pose, **kw))[1]
+    try:
+        new_pose()
+        time.sleep(0.3)  # 15 periods
+        assert drawn == []
+        viewers[0] = object()
+        deadline = time.monotonic() + 5
+        while not drawn and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert drawn == [buf.pose.t_s]
+    finally:
+        driver.close()

@@ -181,45 +181,37 @@ def throughput(seconds: float, keys: int, through_router: bool) -> dict:
 class OutputCounter:
     """The consumer of every car's two outputs (as the fleet estimate has one): counts
     the residual samples, the sensor time the twins covered. It takes them from zenoh's
-    channels every :data:`COUNT_PERIOD_S`, not in a Python callback per message, which
-    would cost the machine that the worker shares a wake-up per output."""
+    channels every :data:`COUNT_PERIOD_S` (:mod:`twin.bus.polled`), not in a Python
+    callback per message, which would cost the machine that the worker shares a wake-up
+    per output."""
 
     COUNT_PERIOD_S = 0.02
 
     def __init__(self, session):
-        import zenoh
-
         from twin.bus import wire
+        from twin.bus.polled import PolledSubscriptions
         self._peek = wire.peek
         self._lock = threading.Lock()
         self.samples = 0
         self.dt_ns = 0
-        self._subs = [session.declare_subscriber(f"twin/*/*/{out}/imu/cabin",
-                                                 zenoh.handlers.RingChannel(100_000))
-                      for out in ("predicted", "residual")]
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._count, daemon=True)
-        self._thread.start()
+        self._poller = PolledSubscriptions(
+            session, [f"twin/*/*/{out}/imu/cabin" for out in ("predicted", "residual")],
+            self._count, self.COUNT_PERIOD_S, 100_000, "bench-output-counter")
 
-    def _count(self) -> None:
-        predicted, residual = self._subs
-        while not self._stop.wait(self.COUNT_PERIOD_S):
-            while predicted.try_recv() is not None:
-                pass
-            while (sample := residual.try_recv()) is not None:
-                head = self._peek(sample.payload.to_bytes())
-                if head is not None:
-                    with self._lock:
-                        self.samples += head.n
-                        self.dt_ns = head.dt_ns
+    def _count(self, taken: list[list]) -> None:
+        for sample in taken[1]:  # the residuals; the predictions are only taken
+            head = self._peek(sample.payload.to_bytes())
+            if head is not None:
+                with self._lock:
+                    self.samples += head.n
+                    self.dt_ns = head.dt_ns
 
     def sensor_s(self) -> float:
         with self._lock:
             return self.samples * self.dt_ns * 1e-9
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
+        self._poller.close()
 
 
 def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder") -> dict:

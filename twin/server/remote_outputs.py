@@ -13,15 +13,18 @@ server's own cars).
 
 Every batch is checked as any consumer of the bus checks it (:class:`StreamGuard`); a
 bad one is dropped and counted in ``drops``, as is a residual whose prediction never
-came (``unpaired``).
+came (``unpaired``). The outputs are taken from ring channels every ``[live]
+remote_poll_s`` (:mod:`twin.bus.polled`), not in a callback per batch: a view's
+buffers need no sub-millisecond latency, and a callback costs a wake-up per batch, for
+the cars this server follows itself too. A channel that overflows loses its oldest
+batches, which the guards count as a gap.
 """
 
 from __future__ import annotations
 
-import threading
-
 from twin.bus import wire
 from twin.bus.keys import TOWER_ROOT, TWIN_ROOT
+from twin.bus.polled import PolledSubscriptions
 from twin.bus.stream import DropLog, StreamGuard, source_of
 
 PREDICTED, RESIDUAL = "/predicted/imu/cabin", "/residual/imu/cabin"
@@ -30,17 +33,23 @@ PREDICTED, RESIDUAL = "/predicted/imu/cabin", "/residual/imu/cabin"
 class RemoteOutputs:
     """Feeds ``hub`` (:class:`twin.server.live_hub.LiveHub`) with the outputs of the cars
     this server's twin does not follow (``hub.followed_here(base)`` false, ``base``:
-    ``multi/<tower>/<car>``)."""
+    ``multi/<tower>/<car>``), taken every ``poll_s`` (s) from channels of ``capacity``
+    batches each."""
 
-    def __init__(self, session, hub, cars: str = f"{TWIN_ROOT}/*/*"):
+    def __init__(self, session, hub, poll_s: float, capacity: int,
+                 cars: str = f"{TWIN_ROOT}/*/*"):
         self.hub = hub
         self.drops = DropLog()
         self._guards: dict[str, StreamGuard] = {}
-        self._predicted: dict[str, wire.Batch] = {}
-        self._lock = threading.Lock()
+        # per car, its predictions not paired yet, by first sample time: a round takes
+        # several blocks of a car, and a block's residual may come a round after it
+        self._predicted: dict[str, dict[int, wire.Batch]] = {}
         cars = cars.rstrip("/")
-        self._subs = [session.declare_subscriber(cars + PREDICTED, self._on_predicted),
-                      session.declare_subscriber(cars + RESIDUAL, self._on_residual)]
+        # the residuals first: a twin puts a block's prediction before its residual, so
+        # every residual taken has its prediction in the channel taken after it
+        self._poller = PolledSubscriptions(session, [cars + RESIDUAL, cars + PREDICTED],
+                                           self._on_round, poll_s, capacity,
+                                           "twin-remote-outputs")
 
     def _checked(self, sample, suffix: str, kind: str):
         """(car base, batch), or None: not a remote car's, or a bad batch."""
@@ -49,32 +58,34 @@ class RemoteOutputs:
         base = f"{TOWER_ROOT}/{twin_base.removeprefix(TWIN_ROOT + '/')}"
         if self.hub.followed_here(base):
             return None
-        source = source_of(sample)
-        with self._lock:
-            guard = self._guards.get(key)
-            if guard is None:
-                guard = self._guards[key] = StreamGuard(key, self.drops,
-                                                        wire.KIND_BY_NAME[kind])
-            # a restart: another worker took the car over, its stream starts afresh
-            batch, _ = guard.receive(sample.payload.to_bytes(), source)
+        guard = self._guards.get(key)
+        if guard is None:
+            guard = self._guards[key] = StreamGuard(key, self.drops, wire.KIND_BY_NAME[kind])
+        # a restart: another worker took the car over, its stream starts afresh
+        batch, _ = guard.receive(sample.payload.to_bytes(), source_of(sample))
         return None if batch is None else (base, batch)
 
-    def _on_predicted(self, sample) -> None:
-        got = self._checked(sample, PREDICTED, "imu")
-        if got is not None:
-            base, batch = got
-            with self._lock:
-                self._predicted[base] = batch
+    def _on_round(self, taken: list[list]) -> None:
+        residuals, predictions = taken
+        for sample in predictions:
+            got = self._checked(sample, PREDICTED, "imu")
+            if got is not None:
+                base, batch = got
+                self._predicted.setdefault(base, {})[batch.t0_ns] = batch
+        for sample in residuals:
+            got = self._checked(sample, RESIDUAL, "residual")
+            if got is not None:
+                self._pair(str(sample.key_expr), *got)
 
-    def _on_residual(self, sample) -> None:
-        got = self._checked(sample, RESIDUAL, "residual")
-        if got is None:
-            return
-        base, resid = got
-        with self._lock:
-            pred = self._predicted.pop(base, None)
-        if pred is None or pred.t0_ns != resid.t0_ns or pred.data.shape != resid.data.shape:
-            self.drops.add(str(sample.key_expr), "unpaired",
-                           "a residual without the prediction of its block")
+    def _pair(self, key: str, base: str, resid: wire.Batch) -> None:
+        pending = self._predicted.get(base, {})
+        pred = pending.pop(resid.t0_ns, None)
+        for t0 in [t for t in pending if t < resid.t0_ns]:
+            del pending[t0]  # blocks whose residual was lost: they will never pair
+        if pred is None or pred.data.shape != resid.data.shape:
+            self.drops.add(key, "unpaired", "a residual without the prediction of its block")
             return
         self.hub.append_outputs(base, resid.t0_ns, resid.dt_ns, pred.data, resid.data)
+
+    def close(self) -> None:
+        self._poller.close()

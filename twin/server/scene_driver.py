@@ -1,6 +1,6 @@
 """Feeds the 3D view: the newest pose of the chosen car, ``[scene] update_hz`` times a
-second, on a thread of its own (a viser update never waits on the twin, nor the twin
-on the browser)."""
+second while a browser is connected to it, on a thread of its own (a viser update never
+waits on the twin, nor the twin on the browser)."""
 
 from __future__ import annotations
 
@@ -40,6 +40,11 @@ class SceneDriver:
         from twin.server.scene_geometry import ScenePose
         last_t, applied_scale = None, None
         while not self.stop_event.wait(self.period_s):
+            if not self.server.get_clients():
+                # nobody sees the view: drawing a pose costs about 13 % of a core at
+                # 30 Hz; a browser that connects gets the scene as last drawn, then the
+                # newest pose a period later
+                continue
             buf = self._chosen_buffer()
             pose = None if buf is None else buf.pose
             if pose is None or pose.t_s == last_t:

@@ -206,6 +206,8 @@ def stop_parts(stop: Shutdown, state, emulator) -> None:
         drain_s = stop.settings["live_drain_s"]
         twin = state.worker or state.live  # a worker leaves the set first
         stop.part("live twin", lambda: twin.close(drain_s=min(drain_s, stop.remaining())))
+    if state.remote_outputs is not None:
+        stop.part("other workers' outputs", state.remote_outputs.close)
     if state.recordings.active is not None:
         stop.part("recorder", state.recordings.stop)
     if state.scene is not None:
@@ -362,7 +364,8 @@ def attach_bus(state, bus, cfg: dict, ident_cfg: dict) -> None:
             lambda params: state.live.set_params(params, state.params.active))
     from twin.server.remote_outputs import RemoteOutputs
     state.hub.follow(state.live, state.worker, state.fleet)
-    state.remote_outputs = RemoteOutputs(state.session, state.hub)
+    state.remote_outputs = RemoteOutputs(state.session, state.hub, cfg["live"]["remote_poll_s"],
+                                         cfg["live"]["remote_ring_batches"])
     state.ident = IdentRunManager(state.session, lambda: state.params.params, ident_cfg,
                                   state.recordings.dir, cfg["ident_runs"],
                                   store=RunStore(state.state_dir / "runs"))

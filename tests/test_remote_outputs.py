@@ -1,0 +1,74 @@
+"""The outputs of other workers' cars into the server's buffers
+(:mod:`twin.server.remote_outputs`), taken from ring channels every poll: each block's
+prediction paired with its residual, however many blocks a round takes; a residual
+without its prediction counted, never buffered. Real zenoh sessions on loopback."""
+
+import time
+
+import numpy as np
+
+from twin.bus import wire
+from twin.bus.session import load_bus_config, open_session
+from twin.bus.stream import BatchPublisher
+from twin.procs import free_port
+from twin.server.config import load_config
+from twin.server.remote_outputs import RemoteOutputs
+
+CAR = "rottweil/car7"
+
+
+class Hub:
+    """What RemoteOutputs needs of the live hub: whose car it is, and the buffer."""
+
+    def __init__(self):
+        self.blocks = []
+
+    def followed_here(self, base: str) -> bool:
+        return False
+
+    def append_outputs(self, car, t0_ns, dt_ns, predicted, residual):
+        self.blocks.append((car, t0_ns, predicted.copy(), residual.copy()))
+
+
+def _wait(cond, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline, f"no {what} within {timeout_s} s"
+        time.sleep(0.01)
+
+
+def test_every_block_is_paired_and_a_lone_residual_is_counted():
+    live = load_config()["live"]
+    hub_end = f"tcp/127.0.0.1:{free_port()}"
+    worker = open_session(load_bus_config().with_hub(hub_end), is_hub=True)
+    server = open_session(load_bus_config().with_hub(hub_end), is_hub=False)
+    hub, remote = Hub(), None
+    try:
+        remote = RemoteOutputs(server, hub, live["remote_poll_s"], live["remote_ring_batches"])
+        pred = BatchPublisher(worker, f"twin/{CAR}/predicted/imu/cabin", wire.KIND_BY_NAME["imu"])
+        resid = BatchPublisher(worker, f"twin/{CAR}/residual/imu/cabin",
+                               wire.KIND_BY_NAME["residual"])
+        _wait(lambda: pred.matched and resid.matched, 10, "route to the server")
+        rng = np.random.default_rng(7)
+        sent = []
+        for k in range(300):  # as fast as the twin's puts: many blocks a round
+            p, r = rng.standard_normal((10, 6)), rng.standard_normal((10, 6))
+            pred.publish(k * 10_000_000, 1_000_000, p)
+            resid.publish(k * 10_000_000, 1_000_000, r)
+            sent.append((k * 10_000_000, p, r))
+        _wait(lambda: len(hub.blocks) == 300, 10, "300 blocks buffered")
+        for (car, t0, p, r), (t0_sent, p_sent, r_sent) in zip(hub.blocks, sent, strict=True):
+            assert car == f"multi/{CAR}" and t0 == t0_sent
+            np.testing.assert_array_equal(p, p_sent)
+            np.testing.assert_array_equal(r, r_sent)
+        assert remote.drops.as_dict() == {}
+        resid.publish(300 * 10_000_000, 1_000_000, np.zeros((10, 6)))  # its prediction lost
+        key = f"twin/{CAR}/residual/imu/cabin"
+        _wait(lambda: remote.drops.as_dict().get(key, {}).get("unpaired") == 1, 10,
+              "the lone residual counted")
+        assert len(hub.blocks) == 300
+    finally:
+        if remote is not None:
+            remote.close()
+        server.close()
+        worker.close()
