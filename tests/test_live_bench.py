@@ -45,7 +45,7 @@ def test_bench_live_run_figures():
     assert raw["received"] == raw["sent"] == 500 and 0 < raw["median_ms"] < 1000
 
 
-def test_bench_fleet_tiny_measures_the_router_and_a_worker():
+def test_bench_fleet_tiny_measures_the_router_a_worker_and_a_recorder():
     """``twin bench fleet`` at a tiny size: every message through the router arrives,
     the worker follows every car, and the estimate follows from the measured figures."""
     r = subprocess.run([sys.executable, "-m", "twin.cli", "bench", "fleet", "--seconds", "2",
@@ -58,6 +58,9 @@ def test_bench_fleet_tiny_measures_the_router_and_a_worker():
     assert routed["router_cpu_us_per_msg"] > 0
     assert worker["cars_followed"] == 2 and worker["cars_per_core_end_to_end"] > 0
     assert fleet["worker_cores"] == math.ceil(1000 / worker["cars_per_core_end_to_end"])
+    rec = out["recorder"]  # 2 cars' five streams for at least the 2 s window, all kept
+    assert rec["dropped"] == 0 and rec["messages_recorded"] >= 2 * 5 * 100 * 2, rec
+    assert rec["recorder_cpu_us_per_msg"] > 0
 
 
 def test_bench_fleet_refuses_bad_sizes():

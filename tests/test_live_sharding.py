@@ -55,3 +55,11 @@ def test_the_fleet_estimate_counts_what_each_car_sends_through_the_router():
     assert est["routers"] == 3 and est["worker_cores"] == 100
     assert est["cars_per_router"] == 356
     assert est["first_bottleneck"] == "the workers' CPU per car"
+
+
+def test_the_fleet_estimate_counts_the_recorders_of_every_batch():
+    # 1000 cars' 7 streams at 100 batches/s: 700 000 batches/s at 30 us each is 21 cores
+    est = fleet_estimate(1000, cars_per_core=10.0, router_msgs_per_s=1e6,
+                         router_cpu_us_per_msg=2.0, recorder_cpu_us_per_msg=30.0)
+    assert est["recorder_cores"] == 21
+    assert fleet_estimate(1000, 10.0, 1e6, 2.0)["recorder_cores"] is None

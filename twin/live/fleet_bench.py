@@ -1,6 +1,7 @@
-"""``twin bench fleet``: what the router and a twin worker cost, and what 1000 cars need.
+"""``twin bench fleet``: what the router, a twin worker and a recorder cost, and what 1000
+cars need.
 
-Two measurements, separate processes on loopback:
+Three measurements, separate processes on loopback:
 
 1. The router. A publisher puts 10 x 6 IMU batches (the live twin's block, 0.5 kB) on
    ``--keys`` keys as fast as blocking congestion control lets it, for ``--seconds``; a
@@ -20,7 +21,10 @@ Two measurements, separate processes on loopback:
    batches as the data path sends them, a hundred a second per stream, far fewer at a
    time than the ceiling's, and the cost a fleet pays.
 
-:func:`fleet_estimate` turns the two into workers and routers for a fleet. The cost of
+3. A recorder of every key (``twin record``, as the server records), fed by the feeder
+   through a router with no worker: its CPU per car and sensor second and per message.
+
+:func:`fleet_estimate` turns the first two into workers and routers for a fleet. The cost of
 a car to the router counts its sensor batches in and out to its worker, its twin
 outputs in and out to one consumer, and the health; the workers learn of the cars from
 liveliness tokens, which cost nothing per batch.
@@ -270,13 +274,55 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder") -
                                            * 1e6, 2)}
 
 
+def recorder_cost(cars: int, seconds: float) -> dict:
+    """A ``twin record`` of every key (``multi/**`` and ``twin/**``, as the server records)
+    through a router, fed by the feeder's ``cars`` cars at 1 kHz and no worker: its CPU
+    per car and sensor second and per message, the messages counted from the file."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = feeder = recorder = None
+    warmup_s = 4.0
+    with tempfile.TemporaryDirectory() as tmp:
+        bus = _client_bus(Path(tmp), endpoint)
+        out = Path(tmp) / "bench.mcap"
+        try:
+            router = Child.twin("twin router", ["router", "--listen", endpoint])
+            router.wait_line("twin router:", 30)
+            recorder = Child.twin("twin record", ["record", str(out), "--bus", bus, "--json"])
+            recorder.wait_line("twin record: recording", 60)
+            feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3])
+            feeder.wait_line("feeding", 60)
+            time.sleep(warmup_s)
+            c0, t0 = recorder.cpu_s(), time.monotonic()
+            time.sleep(seconds)
+            c1, t1 = recorder.cpu_s(), time.monotonic()
+            feeder.wait(60)
+            recorder.interrupt_and_wait(60)
+            summary = json.loads(recorder.stdout)
+        finally:
+            _stop(feeder, recorder, router)
+    car_s = cars * (t1 - t0)
+    msgs = car_s * SENSOR_STREAMS * BATCHES_PER_S
+    dropped = sum(n for reasons in summary["dropped"].values() for n in reasons.values())
+    return {"cars": cars, "window_s": round(t1 - t0, 2),
+            "messages_recorded": summary["total_messages"], "dropped": dropped,
+            "recorder_cpu_ms_per_car_s": round((c1 - c0) / car_s * 1e3, 2),
+            "recorder_cpu_us_per_msg": round((c1 - c0) / msgs * 1e6, 2),
+            "cars_per_core": round(car_s / (c1 - c0), 1)}
+
+
 def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
-                   router_cpu_us_per_msg: float) -> dict:
+                   router_cpu_us_per_msg: float,
+                   recorder_cpu_us_per_msg: float | None = None) -> dict:
     """Worker cores and router cores for ``cars`` cars at 1 kHz from the measured costs.
     A car's traffic through the router: its sensor and output streams and its health,
     in and out once each (one consumer of the outputs). A router core forwards the
-    smaller of its measured ceiling and one second of CPU at ``router_cpu_us_per_msg``."""
+    smaller of its measured ceiling and one second of CPU at ``router_cpu_us_per_msg``.
+    With ``recorder_cpu_us_per_msg``, also the cores of recorders that keep every car's
+    sensor and output batches (their copy of the traffic is not in the routers')."""
     worker_cores = math.ceil(cars / cars_per_core)
+    recorded = cars * (SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S
+    recorder_cores = None if recorder_cpu_us_per_msg is None else \
+        math.ceil(recorded * recorder_cpu_us_per_msg * 1e-6)
     per_car = 2 * ((SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S + 1)  # in and out
     total = cars * per_car
     router_capacity = min(router_msgs_per_s, 1e6 / router_cpu_us_per_msg)
@@ -284,6 +330,7 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
     return {"cars": cars, "worker_cores": worker_cores, "router_msgs_per_s": round(total),
             "router_capacity_msgs_per_s": round(router_capacity), "routers": routers,
             "cars_per_router": math.floor(router_capacity / per_car),
+            "recorder_cores": recorder_cores,
             "first_bottleneck": "the workers' CPU per car" if worker_cores >= routers
             else "the router's forwarding"}
 
@@ -293,14 +340,18 @@ def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
     peer = throughput(seconds, keys, through_router=False)
     routed = throughput(seconds, keys, through_router=True)
     worker = worker_cost(cars, seconds, speed, load)
+    recorder = recorder_cost(cars, seconds)
     return {"peer_to_peer": peer, "through_router": routed, "worker": worker,
+            "recorder": recorder,
             "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
-                                    routed["msgs_per_s"], worker["router_cpu_us_per_msg"]),
+                                    routed["msgs_per_s"], worker["router_cpu_us_per_msg"],
+                                    recorder["recorder_cpu_us_per_msg"]),
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
 def format_report(r: dict) -> str:
     p, q, w, f = r["peer_to_peer"], r["through_router"], r["worker"], r["fleet"]
+    c = r["recorder"]
     return "\n".join([
         f"0.5 kB batches, one publisher to one subscriber ({r['machine']['cpus']} cpus):",
         f"  peer to peer     {p['msgs_per_s']:>9d} msgs/s",
@@ -313,10 +364,15 @@ def format_report(r: dict) -> str:
         f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
         f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
         f"{w['router_cpu_us_per_msg']:.1f} us per message",
+        f"a recorder of every key, {c['cars']} fed cars (no worker), {c['window_s']:g} s: "
+        f"{c['recorder_cpu_ms_per_car_s']:.1f} ms CPU per car-second, "
+        f"{c['recorder_cpu_us_per_msg']:.1f} us per message ({c['cars_per_core']:.0f} cars "
+        f"per core), {c['messages_recorded']} messages recorded, {c['dropped']} dropped",
         f"a fleet of {f['cars']} cars at 1 kHz: {f['worker_cores']} worker cores, "
         f"{f['routers']} router cores for {f['router_msgs_per_s']} msgs/s (one forwards "
-        f"{f['router_capacity_msgs_per_s']}, {f['cars_per_router']} cars); first "
-        f"bottleneck: {f['first_bottleneck']}",
+        f"{f['router_capacity_msgs_per_s']}, {f['cars_per_router']} cars), "
+        f"{f['recorder_cores']} recorder cores to keep all of it; first bottleneck: "
+        f"{f['first_bottleneck']}",
     ])
 
 
