@@ -29,10 +29,11 @@ class PolledSubscriptions:
     Parameters
     ----------
     session : an open zenoh session.
-    key_exprs : what to subscribe to; each has its own channel of ``capacity`` samples.
+    key_exprs : what to subscribe to, each through a channel of its own.
     on_round : called on the polling thread; an exception in it is logged, the polling
         goes on.
     period_s : s, the pause between two rounds.
+    capacity : samples each channel holds; beyond them it loses its oldest.
     name : the thread's name.
     """
 
