@@ -82,6 +82,13 @@ class CarKeys:
         return f"{self.base}/travel"
 
     @property
+    def frame(self) -> str:
+        """Every sensor stream of the car in one batch a block (``car_frame``,
+        :data:`twin.bus.wire.CAR_FRAME`): what a car's gateway publishes instead of the
+        five streams."""
+        return f"{self.base}/frame"
+
+    @property
     def abort(self) -> str:
         return f"{self.base}/abort"
 

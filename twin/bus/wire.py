@@ -77,7 +77,7 @@ class Kind:
         return f"multi.{self.name}.v{V1_VERSION}"
 
 
-KINDS = {k.code: k for k in (
+_ONE_STREAM_KINDS = (
     Kind(batch_pb2.STREAM_KIND_IMU, "imu", ("ax", "ay", "az", "gx", "gy", "gz"),
          ("m/s^2", "m/s^2", "m/s^2", "rad/s", "rad/s", "rad/s")),
     Kind(batch_pb2.STREAM_KIND_ACTUATOR_STATE, "actuator_state",
@@ -86,7 +86,24 @@ KINDS = {k.code: k for k in (
     Kind(batch_pb2.STREAM_KIND_TRAVEL, "travel", ("s", "v", "a"), ("m", "m/s", "m/s^2")),
     Kind(batch_pb2.STREAM_KIND_RESIDUAL, "residual", ("ax", "ay", "az", "gx", "gy", "gz"),
          ("m/s^2", "m/s^2", "m/s^2", "rad/s", "rad/s", "rad/s")),
-)}
+)
+# a car's sensor streams and their kinds, in the order a car frame holds them side by side
+SENSOR_STREAM_KINDS = {"cabin": "imu", "sledge": "imu", "actuator1": "actuator_state",
+                       "actuator2": "actuator_state", "travel": "travel"}
+
+
+def _car_frame(by_name: dict[str, Kind]) -> Kind:
+    """Every sensor stream of a car in one batch: the streams' channels side by side,
+    named ``<stream>_<channel>`` (``STREAM_KIND_CAR_FRAME`` in batch.proto)."""
+    parts = [(stream, by_name[kind]) for stream, kind in SENSOR_STREAM_KINDS.items()]
+    return Kind(batch_pb2.STREAM_KIND_CAR_FRAME, "car_frame",
+                tuple(f"{stream}_{ch}" for stream, k in parts for ch in k.channels),
+                tuple(u for _, k in parts for u in k.units))
+
+
+CAR_FRAME = _car_frame({k.name: k for k in _ONE_STREAM_KINDS})
+CAR_FRAME_STREAM = "frame"  # a car frame's stream name (over UDP, and the twin's)
+KINDS = {k.code: k for k in (*_ONE_STREAM_KINDS, CAR_FRAME)}
 KIND_BY_NAME = {k.name: k for k in KINDS.values()}
 
 
@@ -145,6 +162,9 @@ def encode(batch: Batch) -> bytes:
     if len(batch.stream) > MAX_STREAM_CHARS:
         raise WireError(f"{kind.name}: stream name of {len(batch.stream)} characters "
                         f"(at most {MAX_STREAM_CHARS})")
+    if 8 * n * nch > MAX_PAYLOAD_BYTES - 128 - MAX_STREAM_CHARS:
+        raise WireError(f"{kind.name}: {n} samples x {nch} channels exceed the "
+                        f"{MAX_PAYLOAD_BYTES} bytes a batch may have: send fewer samples")
     samples = data.tobytes()
     t1, t2, t3, t4, t5, t6, t7, t8 = _FIXED_TAGS
     try:

@@ -5,14 +5,20 @@ index k = (t - t_ref) / dt. A sample is released when every stream has it; when 
 stream has fallen more than ``max_wait`` samples behind the newest one (it lost a
 message, or stopped), the sample is released anyway and the missing values are bridged
 by holding that stream's last value. Bridged samples are counted per stream.
+
+A car frame (:data:`twin.bus.wire.CAR_FRAME`, stream :data:`FRAME`) brings every stream's
+samples of a block at once: one write of all columns.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-STREAMS = ("cabin", "sledge", "actuator1", "actuator2", "travel")
-WIDTHS = {"cabin": 6, "sledge": 6, "actuator1": 5, "actuator2": 5, "travel": 3}
+from twin.bus import wire
+
+# the car's sensor streams and their channels, in the order a car frame has them
+STREAMS = tuple(wire.SENSOR_STREAM_KINDS)
+WIDTHS = {s: len(wire.KIND_BY_NAME[k].channels) for s, k in wire.SENSOR_STREAM_KINDS.items()}
 # a released block holds every stream side by side: its columns of each stream
 COLUMNS = {}
 _first = 0
@@ -21,6 +27,9 @@ for _s in STREAMS:
     _first += WIDTHS[_s]
 N_COLUMNS = _first
 STREAM_INDEX = {s: i for i, s in enumerate(STREAMS)}
+FRAME = wire.CAR_FRAME_STREAM  # every stream's columns, in STREAMS order
+COLUMNS[FRAME] = slice(0, N_COLUMNS)
+STREAM_INDEX[FRAME] = slice(0, len(STREAMS))
 
 
 class Aligner:
@@ -65,7 +74,9 @@ class Aligner:
             slots = np.arange(k0 + skip, k0 + n) % self.cap
             self.buf[slots, cols] = data[skip:]
             self.have[slots, si] = True
-        if last > self.newest[si]:
+        if stream == FRAME:
+            self.newest = [max(v, last) for v in self.newest]
+        elif last > self.newest[si]:
             self.newest[si] = last
 
     def release(self) -> tuple[int, np.ndarray] | None:

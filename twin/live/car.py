@@ -71,7 +71,9 @@ class CarTwin:
 
     def process(self) -> TwinOutput | None:
         """Step over every released sample but the last ``LOOKAHEAD`` (the sledge's
-        angular acceleration needs them); None when nothing is ready."""
+        angular acceleration needs them); None when nothing is ready. One call takes
+        everything the aligner can release, so a second one before the next
+        :meth:`add` returns None."""
         ready = self.aligner.release()
         if ready is not None:
             k0, rows = ready

@@ -76,7 +76,7 @@ def run_recording(path: str | Path, params: Params, car: str | None = None,
         if batch.dt_ns != twin.dt_ns:
             continue
         twin.add(stream, batch.t0_ns, batch.data)
-        while (out := twin.process()) is not None:
+        if (out := twin.process()) is not None:
             outputs.append(out)
     if not outputs:
         raise InputError(f"{path}: car {car} has too little aligned data for the twin")

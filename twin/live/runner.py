@@ -60,12 +60,13 @@ POLL_IDLE_S = 0.01  # ... and once nothing has come for IDLE_AFTER_S
 IDLE_AFTER_S = 0.5
 MAX_ROUTES = 100_000  # parsed sensor keys kept (20 000 cars' five streams)
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
+# a car's sensor streams by key (under multi/<tower>/<car>/), or one car frame a block
 STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
                  "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
-                 "travel": "travel"}
-STREAM_KIND = {stream: wire.KIND_BY_NAME[kind] for stream, kind in (
-    ("cabin", "imu"), ("sledge", "imu"), ("actuator1", "actuator_state"),
-    ("actuator2", "actuator_state"), ("travel", "travel"))}
+                 "travel": "travel", "frame": wire.CAR_FRAME_STREAM}
+STREAM_KIND = {**{stream: wire.KIND_BY_NAME[kind]
+                  for stream, kind in wire.SENSOR_STREAM_KINDS.items()},
+               wire.CAR_FRAME_STREAM: wire.CAR_FRAME}
 
 
 @dataclass
@@ -350,21 +351,21 @@ class LiveTwin:
         self._outputs(rt, arrival_s)
 
     def _outputs(self, rt: CarRuntime, arrival_s: float) -> None:
-        """Step the car over what its aligner releases and publish the outputs; the
-        latency counts from ``arrival_s``, the newest batch's arrival."""
+        """Step the car over what its aligner releases (one output at most: a step takes
+        every sample released) and publish it; the latency counts from ``arrival_s``,
+        the newest batch's arrival."""
         base = rt.keys.base
-        while True:
-            faults.check("car_step", base)  # a no-op unless TWIN_FAULT_INJECT (tests)
-            out = rt.twin.process()
-            if out is None:
-                break
-            rt.pub_pred.publish(out.t0_ns, out.dt_ns, out.predicted)
-            rt.pub_resid.publish(out.t0_ns, out.dt_ns, out.residual)
-            rt.latencies_s.append(time.perf_counter() - arrival_s)
-            rt.processed_ns = out.t_end_ns
-            rt.outputs += 1
-            if self.on_output is not None:
-                self.on_output(base, out)
+        faults.check("car_step", base)  # a no-op unless TWIN_FAULT_INJECT (tests)
+        out = rt.twin.process()
+        if out is None:
+            return
+        rt.pub_pred.publish(out.t0_ns, out.dt_ns, out.predicted)
+        rt.pub_resid.publish(out.t0_ns, out.dt_ns, out.residual)
+        rt.latencies_s.append(time.perf_counter() - arrival_s)
+        rt.processed_ns = out.t_end_ns
+        rt.outputs += 1
+        if self.on_output is not None:
+            self.on_output(base, out)
 
     def drop(self, base: str) -> None:
         """Stop following car ``base`` (another worker took it): its subscription, twin

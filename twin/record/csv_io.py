@@ -24,7 +24,9 @@ Export writes the tower streams of one car back to interchange columns, aligned 
 sample times: the rows are the sample times of the first stream present (cabin IMU,
 sledge IMU, actuators, travel), and every other stream contributes the sample nearest
 in time, within half an interval; rows where a stream has no such sample are left out.
-All exported streams must run at the same rate.
+All exported streams must run at the same rate. A car whose gateway sent one car frame a
+block (``multi/T/C/frame``, :data:`twin.bus.wire.CAR_FRAME`) exports the same columns
+from it.
 
 ``twin=True`` adds the twin's outputs for the cabin IMU, ``predicted_ax .. _gz`` and
 ``residual_ax .. _gz`` (columns outside the interchange list, kept by its readers), on
@@ -61,6 +63,17 @@ def _streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
             for i in (1, 2)]
     out.append((car.travel, TRAVEL, {c: c for c in TRAVEL.channels}))
     return out
+
+
+def _frame_stream(car: CarKeys) -> tuple[str, wire.Kind, dict[str, str]]:
+    """(key, kind, {channel: CSV column}) of the car's frames, which carry the channels
+    of :func:`_streams`, each named ``<stream>_<channel>`` (export reads them too)."""
+    stream_of = {car.imu("cabin"): "cabin", car.imu("sledge"): "sledge",
+                 car.actuator_state(1): "actuator1", car.actuator_state(2): "actuator2",
+                 car.travel: "travel"}
+    return car.frame, wire.CAR_FRAME, {f"{stream_of[key]}_{ch}": col
+                                       for key, _, cols in _streams(car)
+                                       for ch, col in cols.items()}
 
 
 def _twin_streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
@@ -202,7 +215,7 @@ def aligned_columns(mcap_path: str | Path, car: str | None = None,
     rec = mcap_io.read_recording(mcap_path)
     ck = _car_of(rec, mcap_path, car)
     streams, columns = [], {}
-    for key, kind, cols in _streams(ck):
+    for key, kind, cols in [*_streams(ck), _frame_stream(ck)]:
         s = _collect(rec, key)
         if s is not None:
             streams.append((s, kind, cols))

@@ -1,5 +1,6 @@
 """The bus adapter of a live identification run's samples: a zenoh subscriber per sensor
-stream of the car, each batch checked by :class:`~twin.bus.stream.StreamGuard`, added to
+stream of the car, and one on its car frames (a gateway that sends one a block instead
+of the streams), each batch checked by :class:`~twin.bus.stream.StreamGuard`, added to
 a :class:`~twin.ident.sample_store.SampleStore` under a condition the run's thread waits
 on."""
 
@@ -17,6 +18,8 @@ from twin.ident.sample_store import SampleStore
 _STATE = wire.KIND_BY_NAME["actuator_state"]
 _IMU = wire.KIND_BY_NAME["imu"]
 _TRAVEL = wire.KIND_BY_NAME["travel"]
+_FRAME = wire.CAR_FRAME
+_SPEED = 1  # the travel's channel of the speed (m/s)
 
 
 class SensorCollector:
@@ -42,6 +45,16 @@ class SensorCollector:
         tguard = StreamGuard(keys.travel, drops, _TRAVEL)
         self._subs.append(session.declare_subscriber(
             keys.travel, lambda sample: self._on_travel(tguard, sample)))
+        # the same columns in a car frame: each stream's offset in it, named <stream>_<ch>
+        frame_streams = {"f1": "actuator1", "f2": "actuator2", "cabin": "cabin",
+                         "sledge": "sledge"}
+        self._frame_parts = [
+            (name, [_FRAME.channels.index(f"{frame_streams[name]}_{kind.channels[c]}")
+                    for c in cols]) for name, _, kind, cols in streams]
+        self._frame_speed = _FRAME.channels.index(f"travel_{_TRAVEL.channels[_SPEED]}")
+        fguard = StreamGuard(keys.frame, drops, _FRAME)
+        self._subs.append(session.declare_subscriber(
+            keys.frame, lambda sample: self._on_frame(fguard, sample)))
         self._subs.append(session.declare_subscriber(keys.abort, self._on_abort))
 
     def _on_data(self, name, guard, cols, sample) -> None:
@@ -57,8 +70,19 @@ class SensorCollector:
         batch = guard.check(bytes(sample.payload.to_bytes()))
         if batch is not None:
             with self.cond:
-                self.store.note_travel(batch.data[:, 1])
+                self.store.note_travel(batch.data[:, _SPEED])
                 self.cond.notify_all()
+
+    def _on_frame(self, guard, sample) -> None:
+        batch = guard.check(bytes(sample.payload.to_bytes()))
+        if batch is None:
+            return
+        now = time.monotonic()
+        with self.cond:
+            for name, cols in self._frame_parts:
+                self.store.add(name, batch.t0_ns, batch.dt_ns, batch.data[:, cols], now)
+            self.store.note_travel(batch.data[:, self._frame_speed])
+            self.cond.notify_all()
 
     def _on_abort(self, sample) -> None:
         if bytes(sample.payload.to_bytes()).strip().lower() != b"reset":

@@ -20,7 +20,7 @@ from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config
 from twin.bus.stream import BatchPublisher, announce_car
 from twin.tower import udp
-from twin.tower.emulator import stream_keys, stream_kind
+from twin.tower.emulator import FRAME, stream_keys, stream_kind
 
 log = logging.getLogger("twin.bridge")
 
@@ -50,7 +50,7 @@ class Bridge:
         self.sock = udp.listening_socket(*bind, where)
         self.sock.settimeout(0.2)
         self.publishers = {name: BatchPublisher(session, key, stream_kind(name))
-                           for name, key in stream_keys(keys).items()}
+                           for name, key in {**stream_keys(keys), FRAME: keys.frame}.items()}
         self.token = announce_car(session, keys.base)
         self.expected: dict[str, int] = {}
         self.counts = Counter()

@@ -12,6 +12,7 @@ from twin.bus.keys import CarKeys
 from twin.bus.session import open_session
 from twin.commands.common import help_text, load_params
 from twin.errors import InputError
+from twin.tower.scenario import LAYOUTS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--plant", choices=("native", "mujoco"), default=None,
                    help="the plant's mechanics: the native free-sledge model or the car "
                         "built in MuJoCo (default: the scenario's [plant] model)")
+    e.add_argument("--layout", choices=LAYOUTS, default=None,
+                   help="a block as five batches, one per sensor stream, or as one car "
+                        "frame (default: the scenario's [bridge] layout)")
     e.add_argument("--speed", type=float, default=1.0,
                    help="times real time (0: as fast as possible)")
     e.add_argument("--udp", default=None, metavar="[HOST:]PORT",
@@ -77,6 +81,8 @@ def run_emulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.plant is not None:
         scenario.values["plant"]["model"] = args.plant
+    if args.layout is not None:
+        scenario.values["bridge"]["layout"] = args.layout
     params = load_params(args)
     if args.to_file:
         if not args.duration:

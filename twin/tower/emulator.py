@@ -27,8 +27,8 @@ from twin.tower.scenario import Scenario
 log = logging.getLogger("twin.tower")
 
 
-STREAM_KINDS = {"cabin": "imu", "sledge": "imu", "actuator1": "actuator_state",
-                "actuator2": "actuator_state", "travel": "travel"}
+FRAME = wire.CAR_FRAME_STREAM  # every sensor stream side by side, one batch a block
+STREAM_KINDS = {**wire.SENSOR_STREAM_KINDS, FRAME: wire.CAR_FRAME.name}
 
 
 def stream_kind(name: str) -> wire.Kind:
@@ -41,10 +41,25 @@ def block_streams(block: SensorBlock) -> dict[str, np.ndarray]:
             "actuator2": block.actuator[:, 1], "travel": block.travel}
 
 
+def block_frame(block: SensorBlock) -> np.ndarray:
+    """The samples of one block as one car frame (:data:`twin.bus.wire.CAR_FRAME`)."""
+    return np.hstack(list(block_streams(block).values()))
+
+
+def block_parts(block: SensorBlock, layout: str) -> dict[str, np.ndarray]:
+    """What one block is sent as in ``layout`` (``[bridge] layout``), by stream name."""
+    return block_streams(block) if layout == "streams" else {FRAME: block_frame(block)}
+
+
 def stream_keys(keys: CarKeys) -> dict[str, str]:
     return {"cabin": keys.imu("cabin"), "sledge": keys.imu("sledge"),
             "actuator1": keys.actuator_state(1), "actuator2": keys.actuator_state(2),
             "travel": keys.travel}
+
+
+def layout_keys(keys: CarKeys, layout: str) -> dict[str, str]:
+    """The keys a car publishes on in ``layout``, by stream name."""
+    return stream_keys(keys) if layout == "streams" else {FRAME: keys.frame}
 
 
 class Emulator:
@@ -64,6 +79,7 @@ class Emulator:
         self.batch = scenario["sensors"]["batch_samples"]
         self.jitter_s = scenario["bridge"]["jitter_ms"] * 1e-3
         self.dropout = scenario["bridge"]["dropout_probability"]
+        self.layout = scenario["bridge"]["layout"]  # one of LAYOUTS
         self.rng = np.random.default_rng(scenario.seed + 1000)
         self.session = session
         self.udp_target = udp_target
@@ -77,7 +93,7 @@ class Emulator:
             self.sock, self.udp_target = udp.sending_socket(*udp_target, "--udp")
         if session is not None:
             if udp_target is None:
-                for name, key in stream_keys(self.keys).items():
+                for name, key in layout_keys(self.keys, self.layout).items():
                     self.publishers[name] = BatchPublisher(session, key, stream_kind(name))
                 self._subs.append(announce_car(session, self.keys.base))
             self._subscribe_commands()
@@ -117,7 +133,7 @@ class Emulator:
 
     def emit(self, block: SensorBlock) -> None:
         """Publish one block (or send it to the bridge), with the bridge's dropouts."""
-        for name, data in block_streams(block).items():
+        for name, data in block_parts(block, self.layout).items():
             if self.dropout and self.rng.random() < self.dropout:
                 self.dropped_by_bridge += 1
                 self._skip(name)

@@ -28,6 +28,8 @@ from twin.tomlconfig import (
 )
 
 SCENARIO_SCHEMA = "multi-twin.scenario.v1"
+# [bridge] layout: a block as five batches (one per sensor stream), or as one car frame
+LAYOUTS = ("streams", "frames")
 
 PLANT_MODELS = ("native", "mujoco")
 DELAY_STREAMS = ("cabin", "sledge", "actuator")
@@ -47,7 +49,8 @@ SCHEMA: dict[str, dict[str, Kind]] = {
                 "accel_bias_m_s2": VEC3, "gyro_bias_rad_s": VEC3, "accel_lsb_m_s2": NONNEG,
                 "gyro_lsb_rad_s": NONNEG, "force_noise_N": NONNEG, "clock_offset_s": SIGNED,
                 "clock_drift_ppm": SIGNED},
-    "bridge": {"jitter_ms": NONNEG, "dropout_probability": NONNEG},
+    "bridge": {"jitter_ms": NONNEG, "dropout_probability": NONNEG,
+               "layout": Choice(LAYOUTS)},
     "rail": {"roughness_m": NONNEG, "correlation_length_m": POS, "shaft_length_m": POS},
     "ride": {"trips": TRIPS, "period_s": POS},
     "excitation": {"actuator": ACTUATOR, "amplitude_N": NONNEG,
