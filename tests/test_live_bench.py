@@ -41,26 +41,35 @@ def test_bench_live_run_figures():
     from twin.live import bench
     cap = bench.cars_per_core(0.5)
     assert cap["cars_per_core"] > 0 and math.isfinite(cap["cars_per_core_with_wire"])
+    assert math.isfinite(cap["cars_per_core_frames"]) and cap["cars_per_core_frames"] > 0
     raw = bench.raw_zenoh_latency(0.5)
     assert raw["received"] == raw["sent"] == 500 and 0 < raw["median_ms"] < 1000
 
 
 def test_bench_fleet_tiny_measures_the_router_a_worker_and_a_recorder():
     """``twin bench fleet`` at a tiny size: every message through the router arrives,
-    the worker follows every car, and the estimate follows from the measured figures."""
+    in both sensor layouts the worker follows every car and the recorder keeps every
+    message, and the estimate follows from the measured figures."""
     r = subprocess.run([sys.executable, "-m", "twin.cli", "bench", "fleet", "--seconds", "2",
-                        "--keys", "5", "--cars", "2", "--json"], cwd=ROOT, env=ENV,
-                       capture_output=True, text=True, timeout=300)
+                        "--keys", "5", "--cars", "2", "--frame-cars", "3", "--json"],
+                       cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    routed, worker, fleet = out["through_router"], out["worker"], out["fleet"]
+    routed = out["through_router"]
     assert 0.99 * routed["sent"] <= routed["received"] <= routed["sent"]  # blocking puts
     assert routed["router_cpu_us_per_msg"] > 0
-    assert worker["cars_followed"] == 2 and worker["cars_per_core_end_to_end"] > 0
-    assert fleet["worker_cores"] == math.ceil(1000 / worker["cars_per_core_end_to_end"])
-    rec = out["recorder"]  # 2 cars' five streams for at least the 2 s window, all kept
-    assert rec["dropped"] == 0 and rec["messages_recorded"] >= 2 * 5 * 100 * 2, rec
-    assert rec["recorder_cpu_us_per_msg"] > 0
+    assert list(out["layouts"]) == ["streams", "frames"]
+    for layout, per_block in (("streams", 5), ("frames", 1)):
+        worker, rec, fleet = (out["layouts"][layout][k] for k in ("worker", "recorder",
+                                                                  "fleet"))
+        assert worker["layout"] == rec["layout"] == fleet["layout"] == layout
+        assert worker["cars_followed"] == worker["cars"] == (3 if layout == "frames" else 2)
+        assert worker["cars_per_core_end_to_end"] > 0
+        assert fleet["worker_cores"] == math.ceil(1000 / worker["cars_per_core_end_to_end"])
+        # 2 cars' sensor messages for at least the 2 s window, all kept
+        assert rec["dropped"] == 0, rec
+        assert rec["messages_recorded"] >= 2 * per_block * 100 * 2, rec
+        assert rec["recorder_cpu_us_per_msg"] > 0
 
 
 def test_bench_fleet_refuses_bad_sizes():

@@ -57,6 +57,16 @@ def test_the_fleet_estimate_counts_what_each_car_sends_through_the_router():
     assert est["first_bottleneck"] == "the workers' CPU per car"
 
 
+def test_a_fleet_of_car_frames_sends_a_car_s_sensors_as_one_message_a_block():
+    # per car: 1 frame + 2 output streams at 100 batches/s and a health message, in and out
+    est = fleet_estimate(1000, cars_per_core=10.0, router_msgs_per_s=1e6,
+                         router_cpu_us_per_msg=2.0, recorder_cpu_us_per_msg=30.0,
+                         layout="frames")
+    assert est["router_msgs_per_s"] == 1000 * 2 * 301
+    assert est["routers"] == 2 and est["cars_per_router"] == 830
+    assert est["recorder_cores"] == 9  # 300 000 batches/s at 30 us
+
+
 def test_the_fleet_estimate_counts_the_recorders_of_every_batch():
     # 1000 cars' 7 streams at 100 batches/s: 700 000 batches/s at 30 us each is 21 cores
     est = fleet_estimate(1000, cars_per_core=10.0, router_msgs_per_s=1e6,

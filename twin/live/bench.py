@@ -30,8 +30,11 @@ Three figures from one run, on this machine:
    of one car's sensor data (made beforehand by the emulator's plant, offline; not
    timed). "twin core" holds alignment, sledge motion, the 3-DOF model step (exponential
    integrator, compiled) and the residual; "with wire" adds decoding and checking every
-   input batch (StreamGuard) and encoding both output batches, as ``twin live`` does.
-   Cars per core = sensor seconds / wall seconds. Not included: zenoh's own threads.
+   input batch (StreamGuard) and encoding both output batches, as ``twin live`` does;
+   "one car frame a block" the same with the block's five streams sent as one car frame
+   (``[bridge] layout = "frames"``). Cars per core = sensor seconds / wall seconds. Not
+   included: zenoh's own threads and the receiving of the messages, which ``twin bench
+   fleet`` measures end to end.
 
 Aim (issue 16): the twin adds under 1 ms to the p99, and at least 50 cars per core.
 """
@@ -272,7 +275,7 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     from twin.bus import wire
     from twin.bus.stream import DropLog, StreamGuard
     from twin.live.car import CarTwin
-    from twin.tower.emulator import Emulator, block_streams, stream_kind
+    from twin.tower.emulator import Emulator, block_parts, block_streams, stream_kind
     from twin.tower.scenario import load_scenario
     if params is None:
         params = params_mod.load()
@@ -284,16 +287,17 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
         for name, data in block_streams(b).items():
             warm.add(name, b.t0_ns, data)
         warm.process()
-    seqs = {}
-    payloads = []
-    for b in blocks:
-        row = []
-        for name, data in block_streams(b).items():
-            seq = seqs.get(name, 0)
-            seqs[name] = seq + 1
-            row.append((name, wire.encode(wire.Batch(stream_kind(name), seq, b.t0_ns,
-                                                     b.dt_ns, data))))
-        payloads.append(row)
+    def payloads(layout: str) -> list[list[tuple[str, bytes]]]:
+        seqs, rows = {}, []
+        for b in blocks:
+            row = []
+            for name, data in block_parts(b, layout).items():
+                seq = seqs.get(name, 0)
+                seqs[name] = seq + 1
+                row.append((name, wire.encode(wire.Batch(stream_kind(name), seq, b.t0_ns,
+                                                         b.dt_ns, data))))
+            rows.append(row)
+        return rows
 
     def core() -> float:
         twin = CarTwin(params, blocks[0].dt_ns)
@@ -304,14 +308,13 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
             twin.process()
         return time.perf_counter() - t
 
-    def with_wire() -> float:
+    def with_wire(rows) -> float:
         twin = CarTwin(params, blocks[0].dt_ns)
         drops = DropLog()
-        guards = {name: StreamGuard(name, drops, stream_kind(name)) for name, _ in
-                  payloads[0]}
+        guards = {name: StreamGuard(name, drops, stream_kind(name)) for name, _ in rows[0]}
         imu, res = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
         t = time.perf_counter()
-        for row in payloads:
+        for row in rows:
             for name, payload in row:
                 batch = guards[name].check(payload)
                 twin.add(name, batch.t0_ns, batch.data)
@@ -322,11 +325,15 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
         return time.perf_counter() - t
 
     t_core = min(core() for _ in range(2))
-    t_wire = min(with_wire() for _ in range(2))
+    streams, frames = payloads("streams"), payloads("frames")
+    t_wire = min(with_wire(streams) for _ in range(2))
+    t_frames = min(with_wire(frames) for _ in range(2))
     return {"sensor_s": sim_seconds, "core_wall_s": round(t_core, 4),
             "cars_per_core": round(sim_seconds / t_core, 1),
             "with_wire_wall_s": round(t_wire, 4),
             "cars_per_core_with_wire": round(sim_seconds / t_wire, 1),
+            "frames_wall_s": round(t_frames, 4),
+            "cars_per_core_frames": round(sim_seconds / t_frames, 1),
             **wire_cost_us(blocks[0].dt_ns)}
 
 
@@ -390,6 +397,8 @@ def format_report(r: dict) -> str:
         f" -> {cap['cars_per_core']:.0f} cars per core",
         f"  with wire decode/check/encode:                         "
         f"{cap['with_wire_wall_s']:.3f} s -> {cap['cars_per_core_with_wire']:.0f} cars per core",
+        f"  the same, one car frame a block:                       "
+        f"{cap['frames_wall_s']:.3f} s -> {cap['cars_per_core_frames']:.0f} cars per core",
         f"  wire per 10 x 6 batch: check {cap['wire_check_us']:.2f} us, encode "
         f"{cap['wire_encode_us']:.2f} us",
         f"  (aim: at least {r['aim']['cars_per_core']} cars per core)",

@@ -11,7 +11,7 @@ Three measurements, separate processes on loopback:
    zenoh batching many messages into one write.
 2. A worker, end to end. A ``twin router``, a load and one ``twin live --worker``, all
    clients of the router, and this process as the consumer of the outputs. The load is
-   either a feeder (the default: ``--cars`` cars' five sensor streams at 1 kHz, as a
+   either a feeder (the default: ``--cars`` cars' sensors at 1 kHz, as a
    tower's bridge publishes them, with no plant behind them, so that the worker has a
    core of its own on a 2-core machine) or ``twin emulate --cars C --speed S`` (the
    plant, which costs as much CPU as the twin). The figures are the worker's CPU time
@@ -22,12 +22,16 @@ Three measurements, separate processes on loopback:
    time than the ceiling's, and the cost a fleet pays.
 
 3. A recorder of every key (``twin record``, as the server records), fed by the feeder
-   through a router with no worker: its CPU per car and sensor second and per message.
+   through a router with no worker: a car's sensor messages and the twin's two output
+   streams, as a fleet's recorder keeps them. Its CPU per car and sensor second and per
+   message.
 
-:func:`fleet_estimate` turns the first two into workers and routers for a fleet. The cost of
-a car to the router counts its sensor batches in and out to its worker, its twin
-outputs in and out to one consumer, and the health; the workers learn of the cars from
-liveliness tokens, which cost nothing per batch.
+The second and third run once per sensor layout (``[bridge] layout``): the five streams a
+block (today's tower path, the baseline), then one car frame a block, in the same run.
+:func:`fleet_estimate` turns the three into workers, routers and recorders for a fleet.
+The cost of a car to the router counts its sensor messages in and out to its worker, its
+twin outputs in and out to one consumer, and the health; the workers learn of the cars
+from liveliness tokens, which cost nothing per batch.
 """
 
 from __future__ import annotations
@@ -44,12 +48,19 @@ from pathlib import Path
 
 from twin.procs import Child, free_port
 
-SENSOR_STREAMS = 5  # cabin and sledge IMU, two actuator states, travel
+# sensor messages a car sends a block: cabin and sledge IMU, two actuator states and the
+# travel as five batches, or one car frame ([bridge] layout)
+SENSOR_MESSAGES = {"streams": 5, "frames": 1}
+LAYOUTS = tuple(SENSOR_MESSAGES)
 OUTPUT_STREAMS = 2  # predicted and residual cabin IMU
 BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
-# what one car's traffic is in the worker measurement: sensors in and out to the worker,
-# outputs in and out to the bench's counter, health in (nobody subscribes to it there)
-MSGS_PER_CAR_S_MEASURED = 2 * (SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S + 1
+
+
+def msgs_per_car_s_measured(layout: str) -> int:
+    """One car's traffic through the router in the worker measurement: sensors in and out
+    to the worker, outputs in and out to the bench's counter, health in (nobody
+    subscribes to it there)."""
+    return 2 * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S + 1
 
 PUBLISHER = r"""
 import json, sys, time
@@ -105,26 +116,38 @@ s.close()
 
 
 # The load of the worker measurement: ``cars`` cars' five sensor streams at 1 kHz in
-# batches of 10, as a tower's bridge publishes them (a BatchPublisher and a liveliness
-# token per car), but with no plant behind them: the emulator's plant costs as much CPU
+# batches of 10, as a tower's bridge publishes them (layout "streams"), or one car frame
+# a block (layout "frames"), a BatchPublisher per key and a liveliness token per car, but
+# with no plant behind them: the emulator's plant costs as much CPU
 # as the twin, and on a 2-core machine it would leave the worker no core of its own.
 # Standstill readings with noise: the twin's cost hardly depends on the values (a
 # fixed number of operations a sample).
 FEEDER = r"""
 import sys, time
 import numpy as np
+from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
 from twin.bus.stream import BatchPublisher, announce_car
 from twin.live.runner import STREAM_KIND, STREAM_OF_KEY
-bus, cars, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+bus, cars, seconds, layout = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
+outputs = sys.argv[5] == "outputs"  # the twin's two output streams too, as a worker's
 ROWS = {"cabin": [0, 0, 9.81, 0, 0, 0], "sledge": [0, 0, 9.81, 0, 0, 0],
         "actuator1": [0] * 5, "actuator2": [0] * 5, "travel": [0] * 3}
+ROWS["frame"] = sum(ROWS.values(), [])
 DT_NS, N = 1_000_000, 10
 s = open_session(load_bus_config(bus))
-noise = 1e-3 * np.random.default_rng(1).standard_normal((64, N, 6))
+noise = 1e-3 * np.random.default_rng(1).standard_normal((64, N, len(ROWS["frame"])))
 bases = [f"multi/bench/car{i}" for i in range(cars)]
+paths = [(path, st) for path, st in STREAM_OF_KEY.items()
+         if (st == "frame") == (layout == "frames")]
 pubs = [[(BatchPublisher(s, f"{b}/{path}", STREAM_KIND[st]), np.array(ROWS[st], float))
-         for path, st in STREAM_OF_KEY.items()] for b in bases]
+         for path, st in paths] for b in bases]
+if outputs:
+    for b, car in zip(bases, pubs):
+        twin = b.replace("multi/", "twin/", 1)
+        car += [(BatchPublisher(s, f"{twin}/{out}/imu/cabin", wire.KIND_BY_NAME[kind]),
+                 np.array(ROWS["cabin"], float))
+                for out, kind in (("predicted", "imu"), ("residual", "residual"))]
 tokens = [announce_car(s, b) for b in bases]  # held: how the worker learns of the cars
 print("feeding", file=sys.stderr, flush=True)
 start = time.monotonic()
@@ -218,16 +241,17 @@ class OutputCounter:
         self._poller.close()
 
 
-def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder") -> dict:
+def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
+                layout: str = "streams") -> dict:
     """One ``twin live --worker`` following ``cars`` cars through a router, fed by
-    ``load`` (``feeder`` at 1 kHz, or ``emulator`` at ``speed``): its CPU per car and
-    sensor second, and the router's. The sensor seconds are those the twins' outputs
-    covered in the window (a load that falls behind on a busy machine makes fewer than
-    ``cars`` times its speed per second)."""
+    ``load`` (``feeder`` at 1 kHz, or ``emulator`` at ``speed``) in ``layout``
+    (:data:`LAYOUTS`): its CPU per car and sensor second, and the router's. The sensor
+    seconds are those the twins' outputs covered in the window (a load that falls behind
+    on a busy machine makes fewer than ``cars`` times its speed per second)."""
     from twin.bus.session import load_bus_config, open_session
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = em = worker = session = counter = None
-    warmup_s = 6.0
+    warmup_s = min(6.0, 1.5 * seconds)  # the cars' start-up; a short run needs less
     with tempfile.TemporaryDirectory() as tmp:
         bus = _client_bus(Path(tmp), endpoint)
         try:
@@ -241,9 +265,11 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder") -
             if load == "emulator":
                 em = Child.twin("twin emulate", ["emulate", "--cars", cars, "--bus", bus,
                                                  "--join", "--speed", speed, "--step-batches",
-                                                 2, "--duration", warmup_s + seconds + 5])
+                                                 2, "--layout", layout, "--duration",
+                                                 warmup_s + seconds + 5])
             else:
-                em = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 5])
+                em = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 5,
+                                      layout, "sensors"])
                 em.wait_line("feeding", 60)
             time.sleep(warmup_s)
             w0, r0, t0, s0 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
@@ -263,24 +289,25 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder") -
     if car_s <= 0:
         raise RuntimeError("the worker produced no outputs in the measurement window")
     followed = sum(h["outputs"] > 0 for h in summary["cars"].values())
-    return {"cars": cars, "cars_followed": followed, "load": load,
+    return {"cars": cars, "cars_followed": followed, "load": load, "layout": layout,
             "speed": speed if load == "emulator" else 1.0,
             "window_s": round(t1 - t0, 2),
             "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
             "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
             "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
             "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
-            "router_cpu_us_per_msg": round((r1 - r0) / (car_s * MSGS_PER_CAR_S_MEASURED)
-                                           * 1e6, 2)}
+            "router_cpu_us_per_msg": round((r1 - r0) / (car_s * msgs_per_car_s_measured(
+                layout)) * 1e6, 2)}
 
 
-def recorder_cost(cars: int, seconds: float) -> dict:
+def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
     """A ``twin record`` of every key (``multi/**`` and ``twin/**``, as the server records)
-    through a router, fed by the feeder's ``cars`` cars at 1 kHz and no worker: its CPU
-    per car and sensor second and per message, the messages counted from the file."""
+    through a router, fed by the feeder's ``cars`` cars at 1 kHz in ``layout`` with the
+    twin's two output streams of each (the feeder publishes them, no worker): its CPU per
+    car and sensor second and per message, the messages counted from the file."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = feeder = recorder = None
-    warmup_s = 4.0
+    warmup_s = min(4.0, 1.5 * seconds)
     with tempfile.TemporaryDirectory() as tmp:
         bus = _client_bus(Path(tmp), endpoint)
         out = Path(tmp) / "bench.mcap"
@@ -289,7 +316,8 @@ def recorder_cost(cars: int, seconds: float) -> dict:
             router.wait_line("twin router:", 30)
             recorder = Child.twin("twin record", ["record", str(out), "--bus", bus, "--json"])
             recorder.wait_line("twin record: recording", 60)
-            feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3])
+            feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3,
+                                      layout, "outputs"])
             feeder.wait_line("feeding", 60)
             time.sleep(warmup_s)
             c0, t0 = recorder.cpu_s(), time.monotonic()
@@ -301,9 +329,9 @@ def recorder_cost(cars: int, seconds: float) -> dict:
         finally:
             _stop(feeder, recorder, router)
     car_s = cars * (t1 - t0)
-    msgs = car_s * SENSOR_STREAMS * BATCHES_PER_S
+    msgs = car_s * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S
     dropped = sum(n for reasons in summary["dropped"].values() for n in reasons.values())
-    return {"cars": cars, "window_s": round(t1 - t0, 2),
+    return {"cars": cars, "layout": layout, "window_s": round(t1 - t0, 2),
             "messages_recorded": summary["total_messages"], "dropped": dropped,
             "recorder_cpu_ms_per_car_s": round((c1 - c0) / car_s * 1e3, 2),
             "recorder_cpu_us_per_msg": round((c1 - c0) / msgs * 1e6, 2),
@@ -312,22 +340,25 @@ def recorder_cost(cars: int, seconds: float) -> dict:
 
 def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
                    router_cpu_us_per_msg: float,
-                   recorder_cpu_us_per_msg: float | None = None) -> dict:
+                   recorder_cpu_us_per_msg: float | None = None,
+                   layout: str = "streams") -> dict:
     """Worker cores and router cores for ``cars`` cars at 1 kHz from the measured costs.
-    A car's traffic through the router: its sensor and output streams and its health,
-    in and out once each (one consumer of the outputs). A router core forwards the
-    smaller of its measured ceiling and one second of CPU at ``router_cpu_us_per_msg``.
+    A car's traffic through the router: its sensor messages (``layout``) and output
+    streams and its health, in and out once each (one consumer of the outputs). A router
+    core forwards the smaller of its measured ceiling and one second of CPU at
+    ``router_cpu_us_per_msg``.
     With ``recorder_cpu_us_per_msg``, also the cores of recorders that keep every car's
     sensor and output batches (their copy of the traffic is not in the routers')."""
     worker_cores = math.ceil(cars / cars_per_core)
-    recorded = cars * (SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S
+    recorded = cars * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S
     recorder_cores = None if recorder_cpu_us_per_msg is None else \
         math.ceil(recorded * recorder_cpu_us_per_msg * 1e-6)
-    per_car = 2 * ((SENSOR_STREAMS + OUTPUT_STREAMS) * BATCHES_PER_S + 1)  # in and out
+    per_car = 2 * ((SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S + 1)  # in, out
     total = cars * per_car
     router_capacity = min(router_msgs_per_s, 1e6 / router_cpu_us_per_msg)
     routers = math.ceil(total / router_capacity)
-    return {"cars": cars, "worker_cores": worker_cores, "router_msgs_per_s": round(total),
+    return {"cars": cars, "layout": layout, "worker_cores": worker_cores,
+            "router_msgs_per_s": round(total),
             "router_capacity_msgs_per_s": round(router_capacity), "routers": routers,
             "cars_per_router": math.floor(router_capacity / per_car),
             "recorder_cores": recorder_cores,
@@ -336,51 +367,72 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
 
 
 def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
-        load: str = "feeder") -> dict:
+        load: str = "feeder", layouts: tuple[str, ...] = LAYOUTS,
+        frame_cars: int | None = None) -> dict:
+    """The router's ceiling, then per layout (today's five streams first, the baseline)
+    a worker's and a recorder's cost and the fleet they make. The worker follows
+    ``cars`` cars of five streams and ``frame_cars`` (None: ``cars``) of frames: a
+    worker's fixed costs (its polling, its zenoh threads) spread over the cars a core
+    carries, and the five streams of 50 cars need more than one core; the recorders
+    keep ``cars`` cars in both."""
     peer = throughput(seconds, keys, through_router=False)
     routed = throughput(seconds, keys, through_router=True)
-    worker = worker_cost(cars, seconds, speed, load)
-    recorder = recorder_cost(cars, seconds)
-    return {"peer_to_peer": peer, "through_router": routed, "worker": worker,
-            "recorder": recorder,
+    per_layout = {}
+    for layout in layouts:
+        followed = frame_cars if layout == "frames" and frame_cars else cars
+        worker = worker_cost(followed, seconds, speed, load, layout)
+        recorder = recorder_cost(cars, seconds, layout)
+        per_layout[layout] = {
+            "worker": worker, "recorder": recorder,
             "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
                                     routed["msgs_per_s"], worker["router_cpu_us_per_msg"],
-                                    recorder["recorder_cpu_us_per_msg"]),
+                                    recorder["recorder_cpu_us_per_msg"], layout)}
+    return {"peer_to_peer": peer, "through_router": routed, "layouts": per_layout,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
 def format_report(r: dict) -> str:
-    p, q, w, f = r["peer_to_peer"], r["through_router"], r["worker"], r["fleet"]
-    c = r["recorder"]
-    return "\n".join([
+    p, q = r["peer_to_peer"], r["through_router"]
+    lines = [
         f"0.5 kB batches, one publisher to one subscriber ({r['machine']['cpus']} cpus):",
         f"  peer to peer     {p['msgs_per_s']:>9d} msgs/s",
         f"  through a router {q['msgs_per_s']:>9d} msgs/s, router "
-        f"{q['router_cpu_us_per_msg']:.2f} us CPU per message",
-        f"one twin worker, {w['cars']} cars at {w['speed']:g}x real time through a router "
-        f"({w['cars_followed']} followed, {w['window_s']:g} s, the {w['load']} kept "
-        f"{w['achieved_speed']:g}x):",
-        f"  worker {w['worker_cpu_ms_per_car_s']:.1f} ms CPU per car-second -> "
-        f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
-        f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
-        f"{w['router_cpu_us_per_msg']:.1f} us per message",
-        f"a recorder of every key, {c['cars']} fed cars (no worker), {c['window_s']:g} s: "
-        f"{c['recorder_cpu_ms_per_car_s']:.1f} ms CPU per car-second, "
-        f"{c['recorder_cpu_us_per_msg']:.1f} us per message ({c['cars_per_core']:.0f} cars "
-        f"per core), {c['messages_recorded']} messages recorded, {c['dropped']} dropped",
-        f"a fleet of {f['cars']} cars at 1 kHz: {f['worker_cores']} worker cores, "
-        f"{f['routers']} router cores for {f['router_msgs_per_s']} msgs/s (one forwards "
-        f"{f['router_capacity_msgs_per_s']}, {f['cars_per_router']} cars), "
-        f"{f['recorder_cores']} recorder cores to keep all of it; first bottleneck: "
-        f"{f['first_bottleneck']}",
-    ])
+        f"{q['router_cpu_us_per_msg']:.2f} us CPU per message"]
+    for layout, m in r["layouts"].items():
+        w, c, f = m["worker"], m["recorder"], m["fleet"]
+        lines += [
+            f"sensor layout {layout} ({SENSOR_MESSAGES[layout]} message(s) per car and "
+            "block):",
+            f"  one twin worker, {w['cars']} cars at {w['speed']:g}x real time through a "
+            f"router ({w['cars_followed']} followed, {w['window_s']:g} s, the {w['load']} "
+            f"kept {w['achieved_speed']:g}x):",
+            f"    worker {w['worker_cpu_ms_per_car_s']:.1f} ms CPU per car-second -> "
+            f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
+            f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
+            f"{w['router_cpu_us_per_msg']:.1f} us per message",
+            f"  a recorder of every key, {c['cars']} fed cars (no worker), "
+            f"{c['window_s']:g} s: {c['recorder_cpu_ms_per_car_s']:.1f} ms CPU per "
+            f"car-second, {c['recorder_cpu_us_per_msg']:.1f} us per message "
+            f"({c['cars_per_core']:.0f} cars per core), {c['messages_recorded']} messages "
+            f"recorded, {c['dropped']} dropped",
+            f"  a fleet of {f['cars']} cars at 1 kHz: {f['worker_cores']} worker cores, "
+            f"{f['routers']} router cores for {f['router_msgs_per_s']} msgs/s (one forwards "
+            f"{f['router_capacity_msgs_per_s']}, {f['cars_per_router']} cars), "
+            f"{f['recorder_cores']} recorder cores to keep all of it; first bottleneck: "
+            f"{f['first_bottleneck']}"]
+    return "\n".join(lines)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=10.0,
                    help="seconds of each measurement (default 10)")
     p.add_argument("--keys", type=int, default=50, help="keys of the router test (default 50)")
-    p.add_argument("--cars", type=int, default=24, help="cars of the worker test (default 24)")
+    p.add_argument("--cars", type=int, default=24,
+                   help="cars of the worker test with five streams, and of the recorder "
+                        "tests (default 24: the worker needs about 0.8 of a core)")
+    p.add_argument("--frame-cars", type=int, default=48,
+                   help="cars of the worker test with car frames (default 48: about the 50 "
+                        "a core is aimed to carry)")
     p.add_argument("--load", choices=("feeder", "emulator"), default="feeder",
                    help="what feeds the worker: standstill readings with noise at 1 kHz, no "
                         "plant (default), or the emulator's plant at --speed")
@@ -388,6 +440,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the emulator's speed, with --load emulator (default 0.5: two cores "
                         "carry 8 emulated cars and the worker)")
     p.add_argument("--fleet", type=int, default=1000, help="cars of the estimate (default 1000)")
+    p.add_argument("--layout", choices=(*LAYOUTS, "both"), default="both",
+                   help="how the cars' sensors come: five batches a block, one car frame a "
+                        "block, or both, one after the other in the same run (default)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -396,9 +451,11 @@ def report(args: argparse.Namespace) -> int:
     for name in ("seconds", "speed"):
         if getattr(args, name) <= 0:
             raise InputError(f"--{name} must be > 0")
-    for name in ("keys", "cars", "fleet"):
+    for name in ("keys", "cars", "frame_cars", "fleet"):
         if getattr(args, name) < 1:
-            raise InputError(f"--{name} must be at least 1")
-    r = run(args.seconds, args.keys, args.cars, args.speed, args.fleet, args.load)
+            raise InputError(f"--{name.replace('_', '-')} must be at least 1")
+    layouts = LAYOUTS if args.layout == "both" else (args.layout,)
+    r = run(args.seconds, args.keys, args.cars, args.speed, args.fleet, args.load, layouts,
+            args.frame_cars)
     print(json.dumps(r, indent=2) if args.json else format_report(r))
     return 0

@@ -3,7 +3,8 @@
 One run on this machine, every part its own process as in production:
 
 - the tower: one ``twin emulate --cars N`` (default 20 cars, car1..carN, the hub on a
-  free loopback port), each car's five 1 kHz streams in batches of 10;
+  free loopback port), each car's five 1 kHz streams in batches of 10 (or, with
+  ``--layout frames``, one car frame of the five a block);
 - the server: a real ``twin serve --no-emulator`` following every car on the bus;
 - the browsers: this process, one WebSocket client on ``/api/stream`` per car for the
   first K cars (default 10), and one client loop that GETs ``/api/cars``,
@@ -46,16 +47,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twin.procs import Child, free_port, process_cpu_s
+from twin.tower.scenario import LAYOUTS
 
 TOWER = "rottweil"
 ENDPOINTS = ("/api/cars", "/api/params", "/api/model/modes", "/api/comfort")
 
 
 
-def start_emulator(hub: str, cars: int, step_batches: int) -> Child:
+def start_emulator(hub: str, cars: int, step_batches: int, layout: str = "streams") -> Child:
     em = Child.twin("twin emulate", ["emulate", "--cars", str(cars), "--step-batches",
-                                str(step_batches), "--hub", hub, "--wait", "180",
-                                "--peers", "1", "--json"])
+                                str(step_batches), "--layout", layout, "--hub", hub,
+                                "--wait", "180", "--peers", "1", "--json"])
     em.wait_line("twin emulate:", 120)
     return em
 
@@ -296,6 +298,7 @@ class Settings:
     api_rate_hz: float = 10.0
     comfort_window_s: float = 10.0
     step_batches: int = 10
+    layout: str = "streams"  # the emulator's [bridge] layout: five streams, or frames
 
     @property
     def car_names(self) -> list[str]:
@@ -319,7 +322,7 @@ def start_system(s: Settings, data_dir: str, started: list[Child]) -> System:
     them for the clean-up."""
     hub = f"tcp/127.0.0.1:{free_port()}"
     port = free_port()
-    em = start_emulator(hub, s.cars, s.step_batches)
+    em = start_emulator(hub, s.cars, s.step_batches, s.layout)
     started.append(em)
     srv = start_server(hub, port, free_port(), data_dir, secrets.token_hex(8))
     started.append(srv)
@@ -404,7 +407,7 @@ def run(s: Settings) -> dict:
     return {"setup": {"cars": s.cars, "streams": s.streams, "duration_s": s.duration_s,
                       "baseline_s": s.baseline_s, "api_rate_hz": s.api_rate_hz,
                       "comfort_window_s": s.comfort_window_s,
-                      "emulator_step_batches": s.step_batches},
+                      "emulator_step_batches": s.step_batches, "layout": s.layout},
             **figures, "server_errors": server_errors(system.server.err),
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
@@ -497,6 +500,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="window_s of the /api/comfort requests (default 10)")
     p.add_argument("--step-batches", type=int, default=10, metavar="K",
                    help="the emulator's --step-batches (default 10)")
+    p.add_argument("--layout", choices=LAYOUTS, default="streams",
+                   help="the cars' sensors as five streams a block (default) or one car "
+                        "frame a block")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -505,7 +511,7 @@ def report(args: argparse.Namespace) -> int:
         from twin.errors import InputError
         raise InputError(f"--streams {args.streams} > --cars {args.cars}: one stream per car")
     r = run(Settings(args.duration, args.baseline, args.cars, args.streams, args.api_rate,
-                     args.comfort_window, args.step_batches))
+                     args.comfort_window, args.step_batches, args.layout))
     print(json.dumps(r, indent=2) if args.json else format_report(r))
     return 0
 
