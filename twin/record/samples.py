@@ -7,7 +7,8 @@ order, each named ``<channel>_<unit>`` (``ax_m_per_s2``, ``force_N``).
 
 Every field has explicit presence and a fixed width, so protobuf writes a message of a
 kind always as the same tags at the same offsets: ``0x09`` + 8 bytes of time, then for
-field k ``8k + 1`` + 8 bytes of a little-endian double. :func:`encode_samples` builds the
+field k its tag ``8k + 1`` (a varint: one byte up to field 15, two from 16) + 8 bytes of
+a little-endian double. :func:`encode_samples` builds the
 messages of a whole batch with one numpy assignment into that layout, and
 :func:`decode_samples` reads many back the same way; both are checked against protobuf's
 own serializer and parser in the tests.
@@ -26,7 +27,6 @@ MESSAGE_ENCODING = "protobuf"
 PACKAGE = "multi_twin.v2"
 _UNIT_SUFFIX = {"m/s^2": "m_per_s2", "rad/s": "rad_per_s", "m/s": "m_per_s", "m": "m",
                 "N": "N", "A": "A", "V": "V"}
-_TAG_TIME = 0x09  # field 1, wire type 1 (64-bit)
 
 
 def message_name(kind: wire.Kind) -> str:
@@ -65,23 +65,42 @@ def file_descriptor_set() -> bytes:
     return fds.SerializeToString()
 
 
-@functools.cache
-def sample_dtype(n_channels: int) -> np.dtype:
-    """The packed numpy record of one message: (tag, value) pairs, little-endian."""
-    fields = [("tag0", "u1"), ("sensor_time_ns", "<i8")]
-    for j in range(n_channels):
-        fields += [(f"tag{j + 1}", "u1"), (f"v{j}", "<f8")]
-    return np.dtype(fields)
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
 
 
 @functools.cache
-def _tags(n_channels: int) -> tuple[int, ...]:
-    return (_TAG_TIME, *(((j + 2) << 3) | 1 for j in range(n_channels)))
+def _layout(n_channels: int) -> tuple[np.ndarray, tuple[tuple[int, int, int, int], ...]]:
+    """One message of ``n_channels`` values in the fixed layout: its bytes with every
+    tag in place and zeros for the 64-bit words, and its runs of fields whose tags have
+    the same width, each as (first byte, tag bytes, first word, words). A tag is one
+    byte up to field 15 and two from field 16 (a car frame's 26 fields): one run or two."""
+    row, runs = bytearray(), []
+    for word, number in enumerate(range(1, n_channels + 2)):  # 1: the time, 2..: values
+        tag = _varint((number << 3) | 1)  # wire type 1: 64 bits
+        if runs and runs[-1][1] == len(tag):
+            start, width, first, count = runs[-1]
+            runs[-1] = (start, width, first, count + 1)
+        else:
+            runs.append((len(row), len(tag), word, 1))
+        row += tag + bytes(8)
+    return np.frombuffer(bytes(row), dtype=np.uint8), tuple(runs)
+
+
+def _cells(rows: np.ndarray, run: tuple[int, int, int, int]) -> np.ndarray:
+    """The (n, words, tag + 8) view of one run of fields in the messages ``rows``."""
+    start, width, _, count = run
+    return rows[:, start:start + count * (width + 8)].reshape(len(rows), count, width + 8)
 
 
 def message_size(kind: wire.Kind) -> int:
     """Bytes of every message of a kind."""
-    return sample_dtype(len(kind.channels)).itemsize
+    return len(_layout(len(kind.channels))[0])
 
 
 def encode_samples(times_ns: np.ndarray, data: np.ndarray) -> np.ndarray:
@@ -89,22 +108,21 @@ def encode_samples(times_ns: np.ndarray, data: np.ndarray) -> np.ndarray:
 
     ``data`` has shape (n, channels); row i of the result is the serialized message
     of sample i, byte for byte what ``SerializeToString`` gives with every field set.
-    The fields are 9-byte (tag, 8 bytes) cells: the tags are broadcast, the time and
-    values copied in as their 64-bit patterns (integers: no float rounding of any bit).
+    The tags are broadcast from the layout's template, the time and values copied in as
+    their 64-bit patterns (integers: no float rounding of any bit).
     """
     n, nch = data.shape
+    template, runs = _layout(nch)
     words = np.empty((n, 1 + nch), dtype="<u8")
     words[:, 0] = np.asarray(times_ns, dtype="<i8").view("<u8")
     words[:, 1:] = np.ascontiguousarray(data, dtype="<f8").view("<u8")
-    cells = np.empty((n, 1 + nch, 9), dtype=np.uint8)
-    cells[:, :, 0] = _tag_row(nch)
-    cells[:, :, 1:] = words.view(np.uint8).reshape(n, 1 + nch, 8)
-    return cells.reshape(n, -1)
-
-
-@functools.cache
-def _tag_row(n_channels: int) -> np.ndarray:
-    return np.array(_tags(n_channels), dtype=np.uint8)
+    octets = words.view(np.uint8).reshape(n, 1 + nch, 8)
+    rows = np.empty((n, len(template)), dtype=np.uint8)
+    rows[:] = template
+    for run in runs:
+        _, width, first, count = run
+        _cells(rows, run)[:, :, width:] = octets[:, first:first + count]
+    return rows
 
 
 def decode_samples(rows: np.ndarray, kind: wire.Kind) -> tuple[np.ndarray, np.ndarray] | None:
@@ -112,13 +130,18 @@ def decode_samples(rows: np.ndarray, kind: wire.Kind) -> tuple[np.ndarray, np.nd
     in the fixed layout; None if any message has other tags (written by another
     serializer: then :func:`parse_message` reads them one by one)."""
     nch = len(kind.channels)
-    rec = np.ascontiguousarray(rows).view(sample_dtype(nch)).reshape(-1)
-    for j, tag in enumerate(_tags(nch)):
-        if not (rec[f"tag{j}"] == tag).all():
+    template, runs = _layout(nch)
+    rows = np.ascontiguousarray(rows, dtype=np.uint8).reshape(-1, len(template))
+    words = np.empty((len(rows), 1 + nch, 8), dtype=np.uint8)
+    for run in runs:
+        _, width, first, count = run
+        cells = _cells(rows, run)
+        if not (cells[:, :, :width] == _cells(template[None, :], run)[:, :, :width]).all():
             return None
-    values = np.column_stack([rec[f"v{j}"] for j in range(nch)]) if nch else \
-        np.empty((len(rec), 0))
-    return rec["sensor_time_ns"].astype(np.int64), values.astype(np.float64)
+        words[:, first:first + count] = cells[:, :, width:]
+    words = words.reshape(len(rows), -1).view("<u8")
+    return words[:, 0].view("<i8").astype(np.int64), \
+        words[:, 1:].view("<f8").astype(np.float64)
 
 
 def parse_message(data: bytes, kind: wire.Kind) -> tuple[int, np.ndarray]:
