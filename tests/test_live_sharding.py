@@ -65,6 +65,10 @@ def test_a_fleet_of_car_frames_sends_a_car_s_sensors_as_one_message_a_block():
     assert est["router_msgs_per_s"] == 1000 * 2 * 301
     assert est["routers"] == 2 and est["cars_per_router"] == 830
     assert est["recorder_cores"] == 9  # 300 000 batches/s at 30 us
+    assert est["first_bottleneck"] == "the workers' CPU per car"  # 100 worker cores
+    slow_recorder = fleet_estimate(1000, 100.0, 1e6, 2.0, 90.0, "frames")
+    assert (slow_recorder["worker_cores"], slow_recorder["recorder_cores"]) == (10, 27)
+    assert slow_recorder["first_bottleneck"] == "the recorders' CPU per message"
 
 
 def test_the_fleet_estimate_counts_the_recorders_of_every_batch():

@@ -348,7 +348,8 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
     core forwards the smaller of its measured ceiling and one second of CPU at
     ``router_cpu_us_per_msg``.
     With ``recorder_cpu_us_per_msg``, also the cores of recorders that keep every car's
-    sensor and output batches (their copy of the traffic is not in the routers')."""
+    sensor and output batches (their copy of the traffic is not in the routers'). The
+    first bottleneck is the part that needs the most cores."""
     worker_cores = math.ceil(cars / cars_per_core)
     recorded = cars * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S
     recorder_cores = None if recorder_cpu_us_per_msg is None else \
@@ -362,8 +363,11 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
             "router_capacity_msgs_per_s": round(router_capacity), "routers": routers,
             "cars_per_router": math.floor(router_capacity / per_car),
             "recorder_cores": recorder_cores,
-            "first_bottleneck": "the workers' CPU per car" if worker_cores >= routers
-            else "the router's forwarding"}
+            "first_bottleneck": max(
+                [(worker_cores, "the workers' CPU per car"),
+                 (routers, "the router's forwarding"),
+                 (recorder_cores or 0, "the recorders' CPU per message")],
+                key=lambda part: part[0])[1]}
 
 
 def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
