@@ -69,6 +69,10 @@ def test_a_fleet_of_car_frames_sends_a_car_s_sensors_as_one_message_a_block():
     slow_recorder = fleet_estimate(1000, 100.0, 1e6, 2.0, 90.0, "frames")
     assert (slow_recorder["worker_cores"], slow_recorder["recorder_cores"]) == (10, 27)
     assert slow_recorder["first_bottleneck"] == "the recorders' CPU per message"
+    with_view = fleet_estimate(1000, 100.0, 1e6, 2.0, 30.0, "frames",
+                               view_cpu_ms_per_car_s=12.5)
+    assert with_view["view_cores"] == 13 and with_view["first_bottleneck"] == \
+        "the views' CPU per car"
 
 
 def test_the_fleet_estimate_counts_the_recorders_of_every_batch():

@@ -19,7 +19,10 @@ Three measurements, separate processes on loopback:
    readings after the start-up, the sensor seconds counted from the outputs (cars per
    core is its inverse), and the router's CPU time per message it forwarded meanwhile:
    batches as the data path sends them, a hundred a second per stream, far fewer at a
-   time than the ceiling's, and the cost a fleet pays.
+   time than the ceiling's, and the cost a fleet pays. With car frames a ``twin serve``
+   runs beside them as the server as a view (its own twin follows no car; it keeps every
+   car's buffers from the workers' outputs): its CPU per car, and the cars per core of
+   worker and view together.
 
 3. A recorder of every key (``twin record``, as the server records), fed by the feeder
    through a router with no worker: a car's sensor messages and the twin's two output
@@ -53,14 +56,18 @@ from twin.procs import Child, free_port
 SENSOR_MESSAGES = {"streams": 5, "frames": 1}
 LAYOUTS = tuple(SENSOR_MESSAGES)
 OUTPUT_STREAMS = 2  # predicted and residual cabin IMU
+VIEW_ONLY_CARS = "multi/no-tower/*"  # the view server's own twin follows none of the cars
 BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
 
 
-def msgs_per_car_s_measured(layout: str) -> int:
+def msgs_per_car_s_measured(layout: str, view: bool = False) -> int:
     """One car's traffic through the router in the worker measurement: sensors in and out
     to the worker, outputs in and out to the bench's counter, health in (nobody
-    subscribes to it there)."""
-    return 2 * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S + 1
+    subscribes to it there); with a server's ``view``, its copy of the outputs and the
+    health out to it too."""
+    consumers = 2 if view else 1
+    return 2 * SENSOR_MESSAGES[layout] * BATCHES_PER_S + \
+        (1 + consumers) * OUTPUT_STREAMS * BATCHES_PER_S + 1 + int(view)
 
 PUBLISHER = r"""
 import json, sys, time
@@ -242,15 +249,18 @@ class OutputCounter:
 
 
 def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
-                layout: str = "streams") -> dict:
+                layout: str = "streams", view: bool = False) -> dict:
     """One ``twin live --worker`` following ``cars`` cars through a router, fed by
     ``load`` (``feeder`` at 1 kHz, or ``emulator`` at ``speed``) in ``layout``
     (:data:`LAYOUTS`): its CPU per car and sensor second, and the router's. The sensor
     seconds are those the twins' outputs covered in the window (a load that falls behind
-    on a busy machine makes fewer than ``cars`` times its speed per second)."""
+    on a busy machine makes fewer than ``cars`` times its speed per second). With
+    ``view``, a ``twin serve`` that follows no car itself shows every car from the
+    workers' outputs (its buffers, as the server as a view keeps them, with no browser
+    open): its CPU per car too, and the cars per core of worker and view together."""
     from twin.bus.session import load_bus_config, open_session
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = em = worker = session = counter = None
+    router = em = worker = session = counter = server = None
     warmup_s = min(6.0, 1.5 * seconds)  # the cars' start-up; a short run needs less
     with tempfile.TemporaryDirectory() as tmp:
         bus = _client_bus(Path(tmp), endpoint)
@@ -262,6 +272,8 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
             worker = Child.twin("twin live --worker", ["live", "--worker", "--worker-id",
                                                        "bench", "--bus", bus, "--json"])
             worker.wait_line("worker bench following", 60)
+            if view:
+                server = _view_server(bus, Path(tmp))
             if load == "emulator":
                 em = Child.twin("twin emulate", ["emulate", "--cars", cars, "--bus", bus,
                                                  "--join", "--speed", speed, "--step-batches",
@@ -272,15 +284,17 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
                                       layout, "sensors"])
                 em.wait_line("feeding", 60)
             time.sleep(warmup_s)
+            v0 = server.cpu_s() if server else 0.0
             w0, r0, t0, s0 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
                 counter.sensor_s()
             time.sleep(seconds)
             w1, r1, t1, s1 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
                 counter.sensor_s()
+            v1 = server.cpu_s() if server else 0.0
             worker.interrupt_and_wait(60)
             summary = json.loads(worker.stdout)
         finally:
-            _stop(em, worker, router)
+            _stop(em, server, worker, router)
             if counter is not None:
                 counter.close()
             if session is not None:
@@ -289,15 +303,31 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
     if car_s <= 0:
         raise RuntimeError("the worker produced no outputs in the measurement window")
     followed = sum(h["outputs"] > 0 for h in summary["cars"].values())
-    return {"cars": cars, "cars_followed": followed, "load": load, "layout": layout,
-            "speed": speed if load == "emulator" else 1.0,
-            "window_s": round(t1 - t0, 2),
-            "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
-            "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
-            "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
-            "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
-            "router_cpu_us_per_msg": round((r1 - r0) / (car_s * msgs_per_car_s_measured(
-                layout)) * 1e6, 2)}
+    out = {"cars": cars, "cars_followed": followed, "load": load, "layout": layout,
+           "speed": speed if load == "emulator" else 1.0,
+           "window_s": round(t1 - t0, 2),
+           "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
+           "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
+           "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
+           "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
+           "router_cpu_us_per_msg": round((r1 - r0) / (car_s * msgs_per_car_s_measured(
+               layout, view)) * 1e6, 2)}
+    if view:
+        out |= {"view_cpu_ms_per_car_s": round((v1 - v0) / car_s * 1e3, 2),
+                "cars_per_core_with_view": round(car_s / (w1 - w0 + v1 - v0), 1)}
+    return out
+
+
+def _view_server(bus: Path, tmp: Path) -> Child:
+    """``twin serve`` as a view only: no emulator, no 3D view, its own twin following a
+    key expression no car has, so every car it shows comes from the workers' outputs."""
+    import secrets
+    server = Child.twin("twin serve", [
+        "serve", "--no-emulator", "--no-viser", "--cars", f"{VIEW_ONLY_CARS}", "--bus",
+        bus, "--port", free_port(), "--data-dir", tmp / "view-data",
+        "--token", secrets.token_hex(8)])
+    server.wait_line("dashboard:", 120)
+    return server
 
 
 def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
@@ -341,19 +371,23 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
 def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
                    router_cpu_us_per_msg: float,
                    recorder_cpu_us_per_msg: float | None = None,
-                   layout: str = "streams") -> dict:
+                   layout: str = "streams",
+                   view_cpu_ms_per_car_s: float | None = None) -> dict:
     """Worker cores and router cores for ``cars`` cars at 1 kHz from the measured costs.
     A car's traffic through the router: its sensor messages (``layout``) and output
     streams and its health, in and out once each (one consumer of the outputs). A router
     core forwards the smaller of its measured ceiling and one second of CPU at
     ``router_cpu_us_per_msg``.
     With ``recorder_cpu_us_per_msg``, also the cores of recorders that keep every car's
-    sensor and output batches (their copy of the traffic is not in the routers'). The
-    first bottleneck is the part that needs the most cores."""
+    sensor and output batches (their copy of the traffic is not in the routers'); with
+    ``view_cpu_ms_per_car_s``, the cores of servers that show every car (the server as a
+    view). The first bottleneck is the part that needs the most cores."""
     worker_cores = math.ceil(cars / cars_per_core)
     recorded = cars * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S
     recorder_cores = None if recorder_cpu_us_per_msg is None else \
         math.ceil(recorded * recorder_cpu_us_per_msg * 1e-6)
+    view_cores = None if view_cpu_ms_per_car_s is None else \
+        math.ceil(cars * view_cpu_ms_per_car_s * 1e-3)
     per_car = 2 * ((SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S + 1)  # in, out
     total = cars * per_car
     router_capacity = min(router_msgs_per_s, 1e6 / router_cpu_us_per_msg)
@@ -362,11 +396,12 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
             "router_msgs_per_s": round(total),
             "router_capacity_msgs_per_s": round(router_capacity), "routers": routers,
             "cars_per_router": math.floor(router_capacity / per_car),
-            "recorder_cores": recorder_cores,
+            "recorder_cores": recorder_cores, "view_cores": view_cores,
             "first_bottleneck": max(
                 [(worker_cores, "the workers' CPU per car"),
                  (routers, "the router's forwarding"),
-                 (recorder_cores or 0, "the recorders' CPU per message")],
+                 (recorder_cores or 0, "the recorders' CPU per message"),
+                 (view_cores or 0, "the views' CPU per car")],
                 key=lambda part: part[0])[1]}
 
 
@@ -384,13 +419,16 @@ def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
     per_layout = {}
     for layout in layouts:
         followed = frame_cars if layout == "frames" and frame_cars else cars
-        worker = worker_cost(followed, seconds, speed, load, layout)
+        # the view costs the same whatever the sensors' layout: measured with the frames
+        worker = worker_cost(followed, seconds, speed, load, layout,
+                             view=layout == "frames")
         recorder = recorder_cost(cars, seconds, layout)
         per_layout[layout] = {
             "worker": worker, "recorder": recorder,
             "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
                                     routed["msgs_per_s"], worker["router_cpu_us_per_msg"],
-                                    recorder["recorder_cpu_us_per_msg"], layout)}
+                                    recorder["recorder_cpu_us_per_msg"], layout,
+                                    worker.get("view_cpu_ms_per_car_s"))}
     return {"peer_to_peer": peer, "through_router": routed, "layouts": per_layout,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
@@ -414,6 +452,10 @@ def format_report(r: dict) -> str:
             f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
             f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
             f"{w['router_cpu_us_per_msg']:.1f} us per message",
+            *([f"    the server as a view of them: {w['view_cpu_ms_per_car_s']:.1f} ms CPU "
+               f"per car-second; worker and view together "
+               f"{w['cars_per_core_with_view']:.0f} cars per core"]
+              if "view_cpu_ms_per_car_s" in w else []),
             f"  a recorder of every key, {c['cars']} fed cars (no worker), "
             f"{c['window_s']:g} s: {c['recorder_cpu_ms_per_car_s']:.1f} ms CPU per "
             f"car-second, {c['recorder_cpu_us_per_msg']:.1f} us per message "
@@ -422,8 +464,10 @@ def format_report(r: dict) -> str:
             f"  a fleet of {f['cars']} cars at 1 kHz: {f['worker_cores']} worker cores, "
             f"{f['routers']} router cores for {f['router_msgs_per_s']} msgs/s (one forwards "
             f"{f['router_capacity_msgs_per_s']}, {f['cars_per_router']} cars), "
-            f"{f['recorder_cores']} recorder cores to keep all of it; first bottleneck: "
-            f"{f['first_bottleneck']}"]
+            f"{f['recorder_cores']} recorder cores to keep all of it"
+            + (f", {f['view_cores']} view cores to show every car"
+               if f["view_cores"] is not None else "")
+            + f"; first bottleneck: {f['first_bottleneck']}"]
     return "\n".join(lines)
 
 
