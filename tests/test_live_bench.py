@@ -70,9 +70,11 @@ def test_bench_fleet_tiny_measures_the_router_a_worker_and_a_recorder():
         assert rec["dropped"] == 0, rec
         assert rec["messages_recorded"] >= 2 * per_block * 100 * 2, rec
         assert rec["recorder_cpu_us_per_msg"] > 0
-    frames = out["layouts"]["frames"]["worker"]  # the server as a view beside the worker
-    assert frames["view_cpu_ms_per_car_s"] > 0
-    assert frames["cars_per_core_with_view"] < frames["cars_per_core_end_to_end"]
+    view = out["view"]  # the server as a view of the frame cars' outputs, every one shown
+    assert view["cars"] == view["cars_shown"] == 3 and view["view_cpu_ms_per_car_s"] > 0
+    both = out["layouts"]["frames"]["worker_and_view"]
+    assert both["cars_per_core"] < out["layouts"]["frames"]["worker"][
+        "cars_per_core_end_to_end"]
 
 
 def test_bench_fleet_refuses_bad_sizes():

@@ -19,15 +19,16 @@ Three measurements, separate processes on loopback:
    readings after the start-up, the sensor seconds counted from the outputs (cars per
    core is its inverse), and the router's CPU time per message it forwarded meanwhile:
    batches as the data path sends them, a hundred a second per stream, far fewer at a
-   time than the ceiling's, and the cost a fleet pays. With car frames a ``twin serve``
-   runs beside them as the server as a view (its own twin follows no car; it keeps every
-   car's buffers from the workers' outputs): its CPU per car, and the cars per core of
-   worker and view together.
+   time than the ceiling's, and the cost a fleet pays.
 
 3. A recorder of every key (``twin record``, as the server records), fed by the feeder
    through a router with no worker: a car's sensor messages and the twin's two output
    streams, as a fleet's recorder keeps them. Its CPU per car and sensor second and per
    message.
+4. The server as a view: a ``twin serve`` whose own twin follows no car, fed the twin's
+   two output streams of ``--cars`` cars by the feeder through a router (no worker, no
+   browser): what keeping a car's buffers from the workers' outputs costs, per car and
+   sensor second. Worker and view together give the cars per core end to end.
 
 The second and third run once per sensor layout (``[bridge] layout``): the five streams a
 block (today's tower path, the baseline), then one car frame a block, in the same run.
@@ -60,14 +61,11 @@ VIEW_ONLY_CARS = "multi/no-tower/*"  # the view server's own twin follows none o
 BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
 
 
-def msgs_per_car_s_measured(layout: str, view: bool = False) -> int:
+def msgs_per_car_s_measured(layout: str) -> int:
     """One car's traffic through the router in the worker measurement: sensors in and out
     to the worker, outputs in and out to the bench's counter, health in (nobody
-    subscribes to it there); with a server's ``view``, its copy of the outputs and the
-    health out to it too."""
-    consumers = 2 if view else 1
-    return 2 * SENSOR_MESSAGES[layout] * BATCHES_PER_S + \
-        (1 + consumers) * OUTPUT_STREAMS * BATCHES_PER_S + 1 + int(view)
+    subscribes to it there)."""
+    return 2 * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S + 1
 
 PUBLISHER = r"""
 import json, sys, time
@@ -130,14 +128,14 @@ s.close()
 # Standstill readings with noise: the twin's cost hardly depends on the values (a
 # fixed number of operations a sample).
 FEEDER = r"""
-import sys, time
+import json, sys, time
 import numpy as np
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
 from twin.bus.stream import BatchPublisher, announce_car
 from twin.live.runner import STREAM_KIND, STREAM_OF_KEY
 bus, cars, seconds, layout = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
-outputs = sys.argv[5] == "outputs"  # the twin's two output streams too, as a worker's
+what = sys.argv[5]  # "sensors", "outputs" (the twin's two, as a worker's) or "both"
 ROWS = {"cabin": [0, 0, 9.81, 0, 0, 0], "sledge": [0, 0, 9.81, 0, 0, 0],
         "actuator1": [0] * 5, "actuator2": [0] * 5, "travel": [0] * 3}
 ROWS["frame"] = sum(ROWS.values(), [])
@@ -146,10 +144,14 @@ s = open_session(load_bus_config(bus))
 noise = 1e-3 * np.random.default_rng(1).standard_normal((64, N, len(ROWS["frame"])))
 bases = [f"multi/bench/car{i}" for i in range(cars)]
 paths = [(path, st) for path, st in STREAM_OF_KEY.items()
-         if (st == "frame") == (layout == "frames")]
+         if (st == "frame") == (layout == "frames") and what != "outputs"]
 pubs = [[(BatchPublisher(s, f"{b}/{path}", STREAM_KIND[st]), np.array(ROWS[st], float))
          for path, st in paths] for b in bases]
-if outputs:
+healths = []  # with the outputs, a worker's health of each car once a second
+if what != "sensors":
+    healths = [(s.declare_publisher(b.replace("multi/", "twin/", 1) + "/health"),
+                json.dumps({"car": b, "worker": "bench-feeder", "status": "running",
+                            "reason": None, "stale_s": 0.0}).encode()) for b in bases]
     for b, car in zip(bases, pubs):
         twin = b.replace("multi/", "twin/", 1)
         car += [(BatchPublisher(s, f"{twin}/{out}/imu/cabin", wire.KIND_BY_NAME[kind]),
@@ -165,6 +167,9 @@ for k in range(int(seconds * 1e9 / (N * DT_NS))):
     for car in pubs:
         for j, (pub, row) in enumerate(car):
             pub.publish(k * N * DT_NS, DT_NS, row + noise[(k + j) % 64, :, :len(row)])
+    if k % 100 == 0:
+        for pub, doc in healths:
+            pub.put(doc)
 time.sleep(1.0)
 s.close()
 """
@@ -249,18 +254,15 @@ class OutputCounter:
 
 
 def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
-                layout: str = "streams", view: bool = False) -> dict:
+                layout: str = "streams") -> dict:
     """One ``twin live --worker`` following ``cars`` cars through a router, fed by
     ``load`` (``feeder`` at 1 kHz, or ``emulator`` at ``speed``) in ``layout``
     (:data:`LAYOUTS`): its CPU per car and sensor second, and the router's. The sensor
     seconds are those the twins' outputs covered in the window (a load that falls behind
-    on a busy machine makes fewer than ``cars`` times its speed per second). With
-    ``view``, a ``twin serve`` that follows no car itself shows every car from the
-    workers' outputs (its buffers, as the server as a view keeps them, with no browser
-    open): its CPU per car too, and the cars per core of worker and view together."""
+    on a busy machine makes fewer than ``cars`` times its speed per second)."""
     from twin.bus.session import load_bus_config, open_session
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = em = worker = session = counter = server = None
+    router = em = worker = session = counter = None
     warmup_s = min(6.0, 1.5 * seconds)  # the cars' start-up; a short run needs less
     with tempfile.TemporaryDirectory() as tmp:
         bus = _client_bus(Path(tmp), endpoint)
@@ -272,8 +274,6 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
             worker = Child.twin("twin live --worker", ["live", "--worker", "--worker-id",
                                                        "bench", "--bus", bus, "--json"])
             worker.wait_line("worker bench following", 60)
-            if view:
-                server = _view_server(bus, Path(tmp))
             if load == "emulator":
                 em = Child.twin("twin emulate", ["emulate", "--cars", cars, "--bus", bus,
                                                  "--join", "--speed", speed, "--step-batches",
@@ -284,17 +284,15 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
                                       layout, "sensors"])
                 em.wait_line("feeding", 60)
             time.sleep(warmup_s)
-            v0 = server.cpu_s() if server else 0.0
             w0, r0, t0, s0 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
                 counter.sensor_s()
             time.sleep(seconds)
             w1, r1, t1, s1 = worker.cpu_s(), router.cpu_s(), time.monotonic(), \
                 counter.sensor_s()
-            v1 = server.cpu_s() if server else 0.0
             worker.interrupt_and_wait(60)
             summary = json.loads(worker.stdout)
         finally:
-            _stop(em, server, worker, router)
+            _stop(em, worker, router)
             if counter is not None:
                 counter.close()
             if session is not None:
@@ -303,31 +301,55 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
     if car_s <= 0:
         raise RuntimeError("the worker produced no outputs in the measurement window")
     followed = sum(h["outputs"] > 0 for h in summary["cars"].values())
-    out = {"cars": cars, "cars_followed": followed, "load": load, "layout": layout,
-           "speed": speed if load == "emulator" else 1.0,
-           "window_s": round(t1 - t0, 2),
-           "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
-           "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
-           "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
-           "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
-           "router_cpu_us_per_msg": round((r1 - r0) / (car_s * msgs_per_car_s_measured(
-               layout, view)) * 1e6, 2)}
-    if view:
-        out |= {"view_cpu_ms_per_car_s": round((v1 - v0) / car_s * 1e3, 2),
-                "cars_per_core_with_view": round(car_s / (w1 - w0 + v1 - v0), 1)}
-    return out
+    return {"cars": cars, "cars_followed": followed, "load": load, "layout": layout,
+            "speed": speed if load == "emulator" else 1.0,
+            "window_s": round(t1 - t0, 2),
+            "achieved_speed": round(car_s / (cars * (t1 - t0)), 3),
+            "worker_cpu_ms_per_car_s": round((w1 - w0) / car_s * 1e3, 2),
+            "cars_per_core_end_to_end": round(car_s / (w1 - w0), 1),
+            "router_cpu_ms_per_car_s": round((r1 - r0) / car_s * 1e3, 2),
+            "router_cpu_us_per_msg": round((r1 - r0) / (car_s * msgs_per_car_s_measured(
+                layout)) * 1e6, 2)}
 
 
-def _view_server(bus: Path, tmp: Path) -> Child:
-    """``twin serve`` as a view only: no emulator, no 3D view, its own twin following a
-    key expression no car has, so every car it shows comes from the workers' outputs."""
+def view_cost(cars: int, seconds: float) -> dict:
+    """A ``twin serve`` as a view only (no emulator, no 3D view, its own twin following
+    a key expression no car has) fed the two output streams of ``cars`` cars at 1 kHz by
+    the feeder through a router: its CPU per car and sensor second, and the cars it
+    shows (``/api/cars`` with samples buffered) at the end."""
     import secrets
-    server = Child.twin("twin serve", [
-        "serve", "--no-emulator", "--no-viser", "--cars", f"{VIEW_ONLY_CARS}", "--bus",
-        bus, "--port", free_port(), "--data-dir", tmp / "view-data",
-        "--token", secrets.token_hex(8)])
-    server.wait_line("dashboard:", 120)
-    return server
+    import urllib.request
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = feeder = server = None
+    warmup_s = min(4.0, 1.5 * seconds)
+    token, port = secrets.token_hex(8), free_port()
+    with tempfile.TemporaryDirectory() as tmp:
+        bus = _client_bus(Path(tmp), endpoint)
+        try:
+            router = Child.twin("twin router", ["router", "--listen", endpoint])
+            router.wait_line("twin router:", 30)
+            server = Child.twin("twin serve", [
+                "serve", "--no-emulator", "--no-viser", "--cars", VIEW_ONLY_CARS, "--bus",
+                bus, "--port", port, "--data-dir", Path(tmp) / "view-data", "--token", token])
+            server.wait_line("dashboard:", 120)
+            feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3,
+                                      "frames", "outputs"])
+            feeder.wait_line("feeding", 60)
+            time.sleep(warmup_s)
+            c0, t0 = server.cpu_s(), time.monotonic()
+            time.sleep(seconds)
+            c1, t1 = server.cpu_s(), time.monotonic()
+            req = urllib.request.Request(f"http://127.0.0.1:{port}/api/cars",
+                                         headers={"Authorization": f"Bearer {token}"})
+            with urllib.request.urlopen(req, timeout=30) as resp:
+                shown = json.loads(resp.read())
+        finally:
+            _stop(feeder, server, router)
+    car_s = cars * (t1 - t0)
+    return {"cars": cars, "window_s": round(t1 - t0, 2),
+            "cars_shown": sum(c["samples_buffered"] > 0 for c in shown),
+            "view_cpu_ms_per_car_s": round((c1 - c0) / car_s * 1e3, 2),
+            "cars_per_core": round(car_s / (c1 - c0), 1)}
 
 
 def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
@@ -347,7 +369,7 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
             recorder = Child.twin("twin record", ["record", str(out), "--bus", bus, "--json"])
             recorder.wait_line("twin record: recording", 60)
             feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3,
-                                      layout, "outputs"])
+                                      layout, "both"])
             feeder.wait_line("feeding", 60)
             time.sleep(warmup_s)
             c0, t0 = recorder.cpu_s(), time.monotonic()
@@ -408,38 +430,45 @@ def fleet_estimate(cars: int, cars_per_core: float, router_msgs_per_s: float,
 def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
         load: str = "feeder", layouts: tuple[str, ...] = LAYOUTS,
         frame_cars: int | None = None) -> dict:
-    """The router's ceiling, then per layout (today's five streams first, the baseline)
-    a worker's and a recorder's cost and the fleet they make. The worker follows
-    ``cars`` cars of five streams and ``frame_cars`` (None: ``cars``) of frames: a
-    worker's fixed costs (its polling, its zenoh threads) spread over the cars a core
-    carries, and the five streams of 50 cars need more than one core; the recorders
-    keep ``cars`` cars in both."""
+    """The router's ceiling and the server as a view, then per layout (today's five
+    streams first, the baseline) a worker's and a recorder's cost, the cars per core of
+    worker and view together, and the fleet they make. The worker follows ``cars`` cars
+    of five streams and ``frame_cars`` (None: ``cars``) of frames: a worker's fixed costs
+    (its polling, its zenoh threads) spread over the cars a core carries, and the five
+    streams of 50 cars need more than one core; the view shows ``frame_cars`` cars, the
+    recorders keep ``cars`` cars in both layouts."""
     peer = throughput(seconds, keys, through_router=False)
     routed = throughput(seconds, keys, through_router=True)
+    view = view_cost(frame_cars or cars, seconds)
     per_layout = {}
     for layout in layouts:
         followed = frame_cars if layout == "frames" and frame_cars else cars
-        # the view costs the same whatever the sensors' layout: measured with the frames
-        worker = worker_cost(followed, seconds, speed, load, layout,
-                             view=layout == "frames")
+        worker = worker_cost(followed, seconds, speed, load, layout)
         recorder = recorder_cost(cars, seconds, layout)
+        both_ms = worker["worker_cpu_ms_per_car_s"] + view["view_cpu_ms_per_car_s"]
         per_layout[layout] = {
             "worker": worker, "recorder": recorder,
+            "worker_and_view": {"cpu_ms_per_car_s": round(both_ms, 2),
+                                "cars_per_core": round(1e3 / both_ms, 1)},
             "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
                                     routed["msgs_per_s"], worker["router_cpu_us_per_msg"],
                                     recorder["recorder_cpu_us_per_msg"], layout,
-                                    worker.get("view_cpu_ms_per_car_s"))}
-    return {"peer_to_peer": peer, "through_router": routed, "layouts": per_layout,
+                                    view["view_cpu_ms_per_car_s"])}
+    return {"peer_to_peer": peer, "through_router": routed, "view": view,
+            "layouts": per_layout,
             "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
 
 
 def format_report(r: dict) -> str:
-    p, q = r["peer_to_peer"], r["through_router"]
+    p, q, v = r["peer_to_peer"], r["through_router"], r["view"]
     lines = [
         f"0.5 kB batches, one publisher to one subscriber ({r['machine']['cpus']} cpus):",
         f"  peer to peer     {p['msgs_per_s']:>9d} msgs/s",
         f"  through a router {q['msgs_per_s']:>9d} msgs/s, router "
-        f"{q['router_cpu_us_per_msg']:.2f} us CPU per message"]
+        f"{q['router_cpu_us_per_msg']:.2f} us CPU per message",
+        f"the server as a view of {v['cars']} cars' outputs ({v['cars_shown']} shown, "
+        f"{v['window_s']:g} s): {v['view_cpu_ms_per_car_s']:.1f} ms CPU per car-second "
+        f"({v['cars_per_core']:.0f} cars per core)"]
     for layout, m in r["layouts"].items():
         w, c, f = m["worker"], m["recorder"], m["fleet"]
         lines += [
@@ -452,10 +481,8 @@ def format_report(r: dict) -> str:
             f"{w['cars_per_core_end_to_end']:.0f} cars per core end to end; router "
             f"{w['router_cpu_ms_per_car_s']:.1f} ms per car-second, "
             f"{w['router_cpu_us_per_msg']:.1f} us per message",
-            *([f"    the server as a view of them: {w['view_cpu_ms_per_car_s']:.1f} ms CPU "
-               f"per car-second; worker and view together "
-               f"{w['cars_per_core_with_view']:.0f} cars per core"]
-              if "view_cpu_ms_per_car_s" in w else []),
+            f"    worker and view together {m['worker_and_view']['cpu_ms_per_car_s']:.1f} ms "
+            f"per car-second -> {m['worker_and_view']['cars_per_core']:.0f} cars per core",
             f"  a recorder of every key, {c['cars']} fed cars (no worker), "
             f"{c['window_s']:g} s: {c['recorder_cpu_ms_per_car_s']:.1f} ms CPU per "
             f"car-second, {c['recorder_cpu_us_per_msg']:.1f} us per message "
