@@ -19,10 +19,11 @@ MODULE_BENCHES = (
      "Latency of zenoh alone and of the live twin on the bus, side by side, and how many "
      "cars one core follows.",
      "twin bench live --bus-seconds 2 --sim-seconds 5"),
-    ("fleet", "twin.live.fleet_bench", "the router's, a twin worker's and a recorder's "
-                                       "cost, and what a fleet of 1000 cars needs",
+    ("fleet", "twin.live.fleet_bench", "the router's, a twin worker's, a view's and a "
+                                       "recorder's cost, and what 1000 cars need",
      "Messages a second through a zenoh router against peer to peer, a twin worker's CPU "
-     "per car end to end, a recorder's per car, and the workers and routers a fleet needs "
+     "per car end to end with five sensor streams and with car frames, the server's as a "
+     "view, a recorder's, and the workers, routers, views and recorders a fleet needs "
      "from them.",
      "twin bench fleet --seconds 5 --cars 4"),
     ("serve", "twin.server.bench", "cars on the bus, twin serve, browser streams: API "
