@@ -147,3 +147,54 @@ def test_a_tower_of_car_frames_through_the_bus_the_recorder_and_back(tmp_path):
     assert np.array_equal(cols["f2"], frames[:, wire.CAR_FRAME.channels.index(
         "actuator2_force")])
     assert np.array_equal(cols["sledge_gz"], frames[:, 11])
+
+
+def test_a_live_identification_run_takes_its_samples_from_car_frames():
+    """The collector of a live identification run (on a real zenoh session) takes the
+    forces, the cabin and sledge IMUs and the travel speed out of a car's frames."""
+    from twin.bus.stream import BatchPublisher, DropLog
+    from twin.server.ident_collector import SensorCollector
+    session = _session()
+    collector = SensorCollector(session, KEYS, DropLog())
+    pub = BatchPublisher(session, KEYS.frame, wire.CAR_FRAME)
+    rng = np.random.default_rng(3)
+    frames = [rng.standard_normal((10, 25)) for _ in range(3)]
+    try:
+        wait_for(lambda: pub.matched, 10.0, "the collector's subscription")
+        for k, data in enumerate(frames):
+            pub.publish(1_000_000_000 + k * 10_000_000, 1_000_000, data)
+        wait_for(lambda: collector.newest() == 30, 10.0, "three frames collected")
+    finally:
+        collector.close()
+        pub.undeclare()
+        session.close()
+    sent = np.vstack(frames)
+    col = wire.CAR_FRAME.channels.index
+    store = collector.store
+    assert np.array_equal(store.window("f1", 0, 30)[:, 0], sent[:, col("actuator1_force")])
+    assert np.array_equal(store.window("f2", 0, 30)[:, 0], sent[:, col("actuator2_force")])
+    assert np.array_equal(store.window("cabin", 0, 30), sent[:, 0:3])
+    assert np.array_equal(store.window("sledge", 0, 30), sent[:, 6:12])
+    speeds = frames[-1][:, col("travel_v")]
+    assert store.speed_m_s == speeds[np.argmax(np.abs(speeds))]
+    assert collector.missing() == []
+
+
+def test_a_scenario_of_car_frames_reads_back_as_the_same_columns(tmp_path):
+    """``write_scenario_mcap`` of the demo in both layouts: the gap diagnosis's reader
+    (the CSV export's alignment) gives the same columns, to the bit, from either file."""
+    from twin.gap.data import read_gap_data
+    from twin.tower.offline import write_scenario_mcap
+    columns = {}
+    for layout in ("streams", "frames"):
+        scenario = load_scenario()
+        scenario.values["bridge"]["layout"] = layout
+        path = write_scenario_mcap(scenario, 2.0, tmp_path / f"{layout}.mcap")
+        keys = set(batches(path))
+        assert (f"{CAR}/frame" in keys) == (layout == "frames")
+        data = read_gap_data(path)
+        columns[layout] = {name: getattr(data, name) for name in
+                           ("t_s", "cabin", "sledge", "forces_N", "travel")}
+    assert len(columns["frames"]["t_s"]) == 2000
+    for name, values in columns["streams"].items():
+        assert np.array_equal(columns["frames"][name], values), name
