@@ -47,22 +47,17 @@ class PolledSubscriptions:
         self._on_round = on_round
         self._subs = [session.declare_subscriber(k, zenoh.handlers.RingChannel(capacity))
                       for k in key_exprs]
-        self._lock = threading.Lock()  # one round at a time: the thread's or a caller's
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         while not self._stop.wait(self.period_s):
-            self.poll()
-        self.poll()  # what came before close
-
-    def poll(self) -> int:
-        """Take what every channel holds and hand it to ``on_round``: how many samples."""
-        with self._lock:
-            return self._round()
+            self._round()
+        self._round()  # what came before close
 
     def _round(self) -> int:
+        """Take what every channel holds and hand it to ``on_round``: how many samples."""
         taken = []
         for sub in self._subs:
             got = []
