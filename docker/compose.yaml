@@ -9,7 +9,9 @@
 #   router    the zenoh router (eclipse/zenoh); the only door between the containers,
 #             and for a tower bridge or another twin on 7447
 #   emulator  the tower emulator: plays the car's hardware (`twin emulate`); add
-#             "--cars", "N" to its command for N cars
+#             "--cars", "N" to its command for N cars, and "--layout", "frames" for
+#             one car frame a block instead of five sensor streams (a fifth of the
+#             messages: what a worker carries most cars with)
 #   twin      the twin server (`twin serve`): REST API, dashboard, 3D view; one of the
 #             twin workers, so alone it follows every car on the bus
 #   worker    more twin workers (`twin live --worker`), none by default: with
