@@ -50,7 +50,7 @@ def test_bench_fleet_tiny_measures_the_router_a_worker_and_a_recorder():
     """``twin bench fleet`` at a tiny size: every message through the router arrives,
     in both sensor layouts the worker follows every car and the recorder keeps every
     message, and the estimate follows from the measured figures."""
-    r = subprocess.run([sys.executable, "-m", "twin.cli", "bench", "fleet", "--seconds", "2",
+    r = subprocess.run([sys.executable, "-m", "twin.cli", "bench", "fleet", "--seconds", "1",
                         "--keys", "5", "--cars", "2", "--frame-cars", "3", "--json"],
                        cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -66,9 +66,9 @@ def test_bench_fleet_tiny_measures_the_router_a_worker_and_a_recorder():
         assert worker["cars_followed"] == worker["cars"] == (3 if layout == "frames" else 2)
         assert worker["cars_per_core_end_to_end"] > 0
         assert fleet["worker_cores"] == math.ceil(1000 / worker["cars_per_core_end_to_end"])
-        # 2 cars' sensor messages for at least the 2 s window, all kept
+        # 2 cars' sensor messages for at least the 1 s window, all kept
         assert rec["dropped"] == 0, rec
-        assert rec["messages_recorded"] >= 2 * per_block * 100 * 2, rec
+        assert rec["messages_recorded"] >= 2 * per_block * 100 * 1, rec
         assert rec["recorder_cpu_us_per_msg"] > 0
     view = out["view"]  # the server as a view of the frame cars' outputs, every one shown
     assert view["cars"] == view["cars_shown"] == 3 and view["view_cpu_ms_per_car_s"] > 0

@@ -85,7 +85,8 @@ SUBSCRIBER = r"""
 import json, sys, threading, time
 from dataclasses import replace
 from twin.bus.session import load_bus_config, open_session
-hub, mode, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+hub, mode, cap_s = sys.argv[1], sys.argv[2], float(sys.argv[3])
+QUIET_S = 1.0  # the publisher is done once nothing came for this long after the first
 cfg = replace(load_bus_config(), mode=mode, hub=hub)
 s = open_session(cfg, is_hub=False)
 lock = threading.Lock()
@@ -98,7 +99,12 @@ def on(sample):
         got["last"] = now
 sub = s.declare_subscriber("bench/fleet/*", on)
 print("subscribed", file=sys.stderr, flush=True)
-time.sleep(seconds)
+end = time.monotonic() + cap_s
+while time.monotonic() < end:
+    time.sleep(0.1)
+    with lock:
+        if got["last"] is not None and time.monotonic() - got["last"] > QUIET_S:
+            break
 with lock:
     span = (got["last"] - got["first"]) if got["n"] > 1 else float("nan")
     print(json.dumps({"received": got["n"], "span_s": span}))
@@ -186,7 +192,7 @@ def throughput(seconds: float, keys: int, through_router: bool) -> dict:
         pub = Child("publisher", ["-c", PUBLISHER, endpoint, mode, keys, seconds])
         if not through_router:
             time.sleep(1.0)  # the publisher is the hub: it listens first
-        sub = Child("subscriber", ["-c", SUBSCRIBER, endpoint, mode, seconds + 8])
+        sub = Child("subscriber", ["-c", SUBSCRIBER, endpoint, mode, seconds + 40])
         sub.wait_line("subscribed", 30)
         cpu0 = router.cpu_s() if router else 0.0
         pub.wait(seconds + 60)
@@ -361,7 +367,7 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
             c0, t0 = recorder.cpu_s(), time.monotonic()
             time.sleep(seconds)
             c1, t1 = recorder.cpu_s(), time.monotonic()
-            feeder.wait(60)
+            feeder.stop()  # the window is over: the recorder writes what it has taken
             recorder.interrupt_and_wait(60)
             summary = json.loads(recorder.stdout)
         finally:
