@@ -26,8 +26,8 @@ class Hub:
     def followed_here(self, base: str) -> bool:
         return False
 
-    def append_outputs(self, car, t0_ns, dt_ns, predicted, residual):
-        self.blocks.append((car, t0_ns, predicted.copy(), residual.copy()))
+    def append_outputs(self, car, blocks):
+        self.blocks += [(car, t0_ns, p.copy(), r.copy()) for t0_ns, _, p, r in blocks]
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:

@@ -24,9 +24,13 @@ from twin.bus.keys import CarKeys
 from twin.errors import InputError
 from twin.live.car import N_INPUTS, TwinOutput
 
-# what a gap diagnosis of a live window needs besides time: cabin IMU (6) and the twin's
-# inputs (sledge IMU 6, forces 2, travel 3), one ring so one append per batch
+# the columns of a car's ring (float32), one append a block: the cabin IMU measured (6)
+# and the twin's inputs (sledge IMU 6, forces 2, travel 3), which a gap diagnosis of a
+# live window reads; the predicted and residual cabin specific force (3 each)
 GAP_WIDTH = 6 + N_INPUTS
+PREDICTED = slice(GAP_WIDTH, GAP_WIDTH + 3)
+RESIDUAL = slice(GAP_WIDTH + 3, GAP_WIDTH + 6)
+ROW_WIDTH = GAP_WIDTH + 6
 
 
 class SampleRing:
@@ -86,12 +90,9 @@ class CarBuffer:
         self.fs_hz = fs_hz
         self.name = name
         self.t_s = SampleRing(capacity, 1, np.float64)
-        self.measured = SampleRing(capacity, 3)
-        self.predicted = SampleRing(capacity, 3)
-        self.residual = SampleRing(capacity, 3)
         # float32 is ample: IMU noise is far above its 1e-6 m/s^2 step at 9.81, and a travel
         # position of 500 m keeps 3e-5 m (force ripple's pole pitch is 24 mm)
-        self.gap_rows = SampleRing(capacity, GAP_WIDTH)
+        self.rows = SampleRing(capacity, ROW_WIDTH)
         self.pose: CarPose | None = None
         # its newest block came from another worker's outputs on the bus, without inputs
         self.remote = False
@@ -100,30 +101,29 @@ class CarBuffer:
     def append(self, out: TwinOutput) -> None:
         pose = CarPose(out.t_end_ns * 1e-9, out.x_end, out.sledge_q_end, out.forces_end_N,
                        out.stroke_end_m, out.travel_end, out.residual[-1, :3])
-        self.append_rows(out.t0_ns, out.dt_ns, out.predicted, out.residual, out.measured,
-                         out.inputs, pose)
+        t_s = (out.t0_ns + out.dt_ns * np.arange(len(out.measured))) * 1e-9
+        self.append_rows(t_s, out.predicted, out.residual, out.measured, out.inputs, pose)
         self.remote = False
 
-    def append_rows(self, t0_ns: int, dt_ns: int, predicted: np.ndarray,
-                    residual: np.ndarray, measured: np.ndarray,
-                    inputs: np.ndarray | None = None, pose: CarPose | None = None) -> None:
-        """One block: predicted, residual and measured cabin IMU (n, 6), the twin's inputs
-        (n, 11; None: not known here, nothing to diagnose from) and the pose at its end
-        (None: the one before stays)."""
+    def append_rows(self, t_s: np.ndarray, predicted: np.ndarray, residual: np.ndarray,
+                    measured: np.ndarray, inputs: np.ndarray | None = None,
+                    pose: CarPose | None = None) -> None:
+        """Samples at times ``t_s`` (n,) in s, one block or several: predicted, residual
+        and measured cabin IMU (n, 6), the twin's inputs (n, 11; None: not known here,
+        nothing to diagnose from) and the pose at their end (None: the one before
+        stays)."""
         n = len(measured)
-        t = (t0_ns + dt_ns * np.arange(n)) * 1e-9
-        rows = np.empty((n, GAP_WIDTH), np.float32)
+        rows = np.empty((n, ROW_WIDTH), np.float32)
         rows[:, :6] = measured
         if inputs is not None and inputs.shape == (n, N_INPUTS):
-            rows[:, 6:] = inputs
+            rows[:, 6:GAP_WIDTH] = inputs
         else:
-            rows[:, 6:] = np.nan
+            rows[:, 6:GAP_WIDTH] = np.nan
+        rows[:, PREDICTED] = predicted[:, :3]
+        rows[:, RESIDUAL] = residual[:, :3]
         with self.lock:
-            self.t_s.append(t[:, None])
-            self.measured.append(measured[:, :3])
-            self.predicted.append(predicted[:, :3])
-            self.residual.append(residual[:, :3])
-            self.gap_rows.append(rows)
+            self.t_s.append(t_s[:, None])
+            self.rows.append(rows)
             if pose is not None:
                 self.pose = pose
 
@@ -142,8 +142,8 @@ class CarBuffer:
         with self.lock:
             begin = max(begin, self.t_s.oldest)
             end = self.total if end is None else end
-            return (begin, self.t_s.read(begin, end)[:, 0], self.measured.read(begin, end),
-                    self.predicted.read(begin, end), self.residual.read(begin, end))
+            t, rows = self.t_s.read(begin, end)[:, 0], self.rows.read(begin, end)
+        return begin, t, rows[:, :3], rows[:, PREDICTED], rows[:, RESIDUAL]
 
     def last_seconds(self, window_s: float):
         """(t_s, measured, predicted, residual) of the last ``window_s`` seconds."""
@@ -159,8 +159,8 @@ class CarBuffer:
         with self.lock:
             begin = max(self.total - n, self.t_s.oldest)
             t = self.t_s.read(begin)[:, 0]
-            rows = self.gap_rows.read(begin)
-        rows = rows.astype(np.float64)
+            rows = self.rows.read(begin)
+        rows = rows[:, :GAP_WIDTH].astype(np.float64)
         dt = 1.0 / self.fs_hz
         # a row is a break after a jump in time or when its inputs are missing (NaN)
         bad = np.zeros(len(t), bool)
@@ -253,13 +253,18 @@ class LiveHub:
         """An output of the server's own twin (``car``: the key base)."""
         self._buffer(car, out.dt_ns).append(out)
 
-    def append_outputs(self, car: str, t0_ns: int, dt_ns: int, predicted: np.ndarray,
-                       residual: np.ndarray) -> None:
-        """A block of a car another worker follows: its outputs from the bus (measured
-        is their sum), without the twin's inputs or pose
-        (:mod:`twin.server.remote_outputs`)."""
+    def append_outputs(self, car: str, blocks: list[tuple[int, int, np.ndarray, np.ndarray]]
+                       ) -> None:
+        """Blocks of a car another worker follows, in time order: (t0 ns, dt ns,
+        predicted, residual (n, 6)) from the bus (measured is their sum), without the
+        twin's inputs or pose (:mod:`twin.server.remote_outputs`). One append for all of
+        them: a view takes several blocks of a car a round."""
+        dt_ns = blocks[0][1]
         buf = self._buffer(car, dt_ns)
-        buf.append_rows(t0_ns, dt_ns, predicted, residual, predicted + residual)
+        t_s = np.concatenate([t0 + dt * np.arange(len(p)) for t0, dt, p, _ in blocks]) * 1e-9
+        predicted = np.concatenate([p for _, _, p, _ in blocks])
+        residual = np.concatenate([r for _, _, _, r in blocks])
+        buf.append_rows(t_s, predicted, residual, predicted + residual)
         buf.remote = True
 
     def _buffer(self, car: str, dt_ns: int) -> CarBuffer:

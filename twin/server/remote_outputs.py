@@ -4,9 +4,9 @@ A server that is one worker among several (``twin serve --worker``) steps only i
 of the cars; the others' twins publish their prediction and residual on
 ``twin/<tower>/<car>/{predicted,residual}/imu/cabin``. :class:`RemoteOutputs` subscribes
 to both, pairs each car's two batches of one block (the same first sample and length:
-a twin publishes the prediction just before the residual), and appends them to the
-car's buffer in the hub (measured as predicted plus residual): the dashboard's plots,
-streams and comfort figures then cover every car.
+a twin publishes the prediction just before the residual), and appends a round's blocks
+of a car to its buffer in the hub at once (measured as predicted plus residual): the
+dashboard's plots, streams and comfort figures then cover every car.
 What the outputs do not carry stays with the worker: the twin's inputs (a live gap
 diagnosis of such a car needs a recording of it) and its pose (the 3D view shows the
 server's own cars).
@@ -40,7 +40,8 @@ class RemoteOutputs:
                  cars: str = f"{TWIN_ROOT}/*/*"):
         self.hub = hub
         self.drops = DropLog()
-        self._guards: dict[str, StreamGuard] = {}
+        # per output key, its car's key base and the guard of its batches
+        self._keys: dict[str, tuple[str, StreamGuard]] = {}
         # per car, its predictions not paired yet, by first sample time: a round takes
         # several blocks of a car, and a block's residual may come a round after it
         self._predicted: dict[str, dict[int, wire.Batch]] = {}
@@ -54,13 +55,15 @@ class RemoteOutputs:
     def _checked(self, sample, suffix: str, kind: str):
         """(car base, batch), or None: not a remote car's, or a bad batch."""
         key = str(sample.key_expr)
-        twin_base = key.removesuffix(suffix)
-        base = f"{TOWER_ROOT}/{twin_base.removeprefix(TWIN_ROOT + '/')}"
+        known = self._keys.get(key)
+        if known is None:
+            twin_base = key.removesuffix(suffix)
+            base = f"{TOWER_ROOT}/{twin_base.removeprefix(TWIN_ROOT + '/')}"
+            known = self._keys[key] = (base, StreamGuard(key, self.drops,
+                                                         wire.KIND_BY_NAME[kind]))
+        base, guard = known
         if self.hub.followed_here(base):
             return None
-        guard = self._guards.get(key)
-        if guard is None:
-            guard = self._guards[key] = StreamGuard(key, self.drops, wire.KIND_BY_NAME[kind])
         # a restart: another worker took the car over, its stream starts afresh
         batch, _ = guard.receive(sample.payload.to_bytes(), source_of(sample))
         return None if batch is None else (base, batch)
@@ -72,20 +75,27 @@ class RemoteOutputs:
             if got is not None:
                 base, batch = got
                 self._predicted.setdefault(base, {})[batch.t0_ns] = batch
+        paired: dict[str, list] = {}  # per car, its blocks of the round in time order
         for sample in residuals:
             got = self._checked(sample, RESIDUAL, "residual")
             if got is not None:
-                self._pair(str(sample.key_expr), *got)
+                block = self._pair(str(sample.key_expr), *got)
+                if block is not None:
+                    paired.setdefault(got[0], []).append(block)
+        for base, blocks in paired.items():
+            self.hub.append_outputs(base, blocks)
 
-    def _pair(self, key: str, base: str, resid: wire.Batch) -> None:
+    def _pair(self, key: str, base: str, resid: wire.Batch):
+        """(t0 ns, dt ns, predicted, residual) of the block, or None (counted) when its
+        prediction never came."""
         pending = self._predicted.get(base, {})
         pred = pending.pop(resid.t0_ns, None)
         for t0 in [t for t in pending if t < resid.t0_ns]:
             del pending[t0]  # blocks whose residual was lost: they will never pair
         if pred is None or pred.data.shape != resid.data.shape:
             self.drops.add(key, "unpaired", "a residual without the prediction of its block")
-            return
-        self.hub.append_outputs(base, resid.t0_ns, resid.dt_ns, pred.data, resid.data)
+            return None
+        return resid.t0_ns, resid.dt_ns, pred.data, resid.data
 
     def close(self) -> None:
         self._poller.close()
