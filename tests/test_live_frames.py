@@ -17,7 +17,7 @@ from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config, open_session
 from twin.live.runner import LiveTwin
 from twin.procs import free_port, wait_for
-from twin.tower.emulator import Emulator, block_frame, block_parts, layout_keys, stream_kind
+from twin.tower.emulator import Emulator, block_batches, block_frame, layout_keys, stream_kind
 from twin.tower.scenario import load_scenario
 
 KEYS = CarKeys("rottweil", "car1")
@@ -30,14 +30,9 @@ def _session():
 
 def _payloads(blocks, layout: str) -> list[tuple[str, bytes]]:
     """The blocks as a car's gateway sends them in ``layout``: (key, payload) in order."""
-    keys, seqs, out = layout_keys(KEYS, layout), {}, []
-    for b in blocks:
-        for name, data in block_parts(b, layout).items():
-            seq = seqs.get(name, 0)
-            seqs[name] = seq + 1
-            out.append((keys[name], wire.encode(wire.Batch(stream_kind(name), seq, b.t0_ns,
-                                                           b.dt_ns, data))))
-    return out
+    keys = layout_keys(KEYS, layout)
+    return [(keys[name], wire.encode(batch)) for seq, b in enumerate(blocks)
+            for name, batch in block_batches(b, layout, seq).items()]
 
 
 def test_a_car_frame_holds_the_five_streams_side_by_side():

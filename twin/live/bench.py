@@ -275,7 +275,7 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     from twin.bus import wire
     from twin.bus.stream import DropLog, StreamGuard
     from twin.live.car import CarTwin
-    from twin.tower.emulator import Emulator, block_parts, block_streams, stream_kind
+    from twin.tower.emulator import Emulator, block_batches, block_streams, stream_kind
     from twin.tower.scenario import load_scenario
     if params is None:
         params = params_mod.load()
@@ -288,16 +288,9 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
             warm.add(name, b.t0_ns, data)
         warm.process()
     def payloads(layout: str) -> list[list[tuple[str, bytes]]]:
-        seqs, rows = {}, []
-        for b in blocks:
-            row = []
-            for name, data in block_parts(b, layout).items():
-                seq = seqs.get(name, 0)
-                seqs[name] = seq + 1
-                row.append((name, wire.encode(wire.Batch(stream_kind(name), seq, b.t0_ns,
-                                                         b.dt_ns, data))))
-            rows.append(row)
-        return rows
+        return [[(name, wire.encode(batch))
+                 for name, batch in block_batches(b, layout, seq).items()]
+                for seq, b in enumerate(blocks)]
 
     def core() -> float:
         twin = CarTwin(params, blocks[0].dt_ns)

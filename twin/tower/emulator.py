@@ -51,6 +51,16 @@ def block_parts(block: SensorBlock, layout: str) -> dict[str, np.ndarray]:
     return block_streams(block) if layout == "streams" else {FRAME: block_frame(block)}
 
 
+def block_batches(block: SensorBlock, layout: str, seq: int, publish_ns: int = 0
+                  ) -> dict[str, wire.Batch]:
+    """One block as the wire batches ``layout`` sends it in, by stream name, each numbered
+    ``seq`` (a gateway numbers each stream's batches, one a block) and stamped
+    ``publish_ns``."""
+    return {name: wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
+                             publish_ns)
+            for name, data in block_parts(block, layout).items()}
+
+
 def stream_keys(keys: CarKeys) -> dict[str, str]:
     return {"cabin": keys.imu("cabin"), "sledge": keys.imu("sledge"),
             "actuator1": keys.actuator_state(1), "actuator2": keys.actuator_state(2),

@@ -46,23 +46,18 @@ def write_scenario_mcap(scenario: Scenario, duration_s: float, path: str | Path,
     recorder would have written them from the bus: one wire batch per stream and
     bridge batch (or one car frame, with the scenario's ``[bridge] layout = "frames"``),
     stamped on the sensor clock (no jitter, no dropouts: no bus)."""
-    from twin.bus import wire
     from twin.record.mcap_io import RecordingWriter
-    from twin.tower.emulator import block_parts, layout_keys, stream_kind
+    from twin.tower.emulator import block_batches, layout_keys
     em = Emulator(scenario, params=params, tower=tower, car=car)
     keys = layout_keys(em.keys, em.layout)
     writer = RecordingWriter(path, info={"recorder": "twin.tower.offline",
                                          "scenario": scenario.name})
-    seq = 0
     try:
-        for _ in range(int(round(duration_s * em.plant.fs_hz / em.batch))):
+        for seq in range(int(round(duration_s * em.plant.fs_hz / em.batch))):
             block = em.step_block()
             publish_ns = block.t0_ns + block.dt_ns * (len(block.cabin) - 1)
-            for name, data in block_parts(block, em.layout).items():
-                batch = wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
-                                   publish_ns)
+            for name, batch in block_batches(block, em.layout, seq, publish_ns).items():
                 writer.add(keys[name], batch, now_s=0.0)
-            seq += 1
     finally:
         writer.close()
     return Path(path)
