@@ -44,7 +44,7 @@ from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config, open_session
 from twin.bus.stream import BatchPublisher
-from twin.tower.emulator import Emulator, block_streams, stream_keys, stream_kind
+from twin.tower.emulator import Emulator, block_streams, stream_keys
 from twin.tower.scenario import load_scenario
 hub, out, n_blocks, go = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 params = pm.load()
@@ -52,7 +52,7 @@ em = Emulator(load_scenario(), params=params)
 blocks = [em.step_block() for _ in range(n_blocks)]
 keys = stream_keys(CarKeys("rottweil", "car2"))
 session = open_session(load_bus_config().with_hub(hub), is_hub=True)
-pubs = {name: BatchPublisher(session, key, stream_kind(name)) for name, key in keys.items()}
+pubs = {name: BatchPublisher(session, key, wire.STREAM_KIND[name]) for name, key in keys.items()}
 print("listening", file=sys.stderr, flush=True)
 deadline = time.monotonic() + 60
 # the test writes ``go`` once the twin and the recorder both say they are subscribed

@@ -17,7 +17,7 @@ from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config, open_session
 from twin.live.runner import LiveTwin
 from twin.procs import free_port, wait_for
-from twin.tower.emulator import Emulator, block_batches, block_frame, layout_keys, stream_kind
+from twin.tower.emulator import Emulator, block_batches, block_frame, layout_keys
 from twin.tower.scenario import load_scenario
 
 KEYS = CarKeys("rottweil", "car1")
@@ -39,7 +39,7 @@ def test_a_car_frame_holds_the_five_streams_side_by_side():
     em = Emulator(load_scenario())
     block = em.step_block()
     frame = block_frame(block)
-    kinds = [stream_kind(s) for s in wire.SENSOR_STREAM_KINDS]
+    kinds = [wire.STREAM_KIND[s] for s in wire.SENSOR_STREAM_KINDS]
     assert frame.shape == (10, sum(len(k.channels) for k in kinds)) == (10, 25)
     assert wire.CAR_FRAME.channels[:6] == tuple(f"cabin_{c}" for c in kinds[0].channels)
     assert wire.CAR_FRAME.channels[-3:] == ("travel_s", "travel_v", "travel_a")

@@ -11,9 +11,15 @@ import re
 from dataclasses import dataclass
 from functools import cached_property
 
+from twin.bus.wire import CAR_FRAME_STREAM
 from twin.errors import InputError
 
 TOWER_ROOT = "multi"
+# the key of each stream a car's gateway may send (twin.bus.wire.STREAM_KIND), as its
+# path under the car's base
+SENSOR_PATHS = {"cabin": "imu/cabin", "sledge": "imu/sledge",
+                "actuator1": "actuator/1/state", "actuator2": "actuator/2/state",
+                "travel": "travel", CAR_FRAME_STREAM: "frame"}
 TWIN_ROOT = "twin"
 # a twin worker's liveliness token and health: twin/@workers/<id>[/health]. A chunk that
 # starts with "@" is verbatim in zenoh: no wildcard matches it, so neither twin/*/*/health
@@ -65,6 +71,10 @@ class CarKeys:
         if len(parts) != 2:
             raise InputError(f"car {text[:60]!r}: a car is 'tower/car'")
         return cls(*parts)
+
+    def sensor(self, stream: str) -> str:
+        """The key of sensor stream ``stream`` (:data:`SENSOR_PATHS`)."""
+        return f"{self.base}/{SENSOR_PATHS[stream]}"
 
     def imu(self, where: str) -> str:
         if where not in ("cabin", "sledge"):

@@ -105,6 +105,10 @@ CAR_FRAME = _car_frame({k.name: k for k in _ONE_STREAM_KINDS})
 CAR_FRAME_STREAM = "frame"  # a car frame's stream name (over UDP, and the twin's)
 KINDS = {k.code: k for k in (*_ONE_STREAM_KINDS, CAR_FRAME)}
 KIND_BY_NAME = {k.name: k for k in KINDS.values()}
+# the kind of each stream a car's gateway may send, by stream name: the five sensor
+# streams, and the car frame that holds them side by side
+STREAM_KIND = {**{stream: KIND_BY_NAME[kind] for stream, kind in SENSOR_STREAM_KINDS.items()},
+               CAR_FRAME_STREAM: CAR_FRAME}
 
 
 class WireError(ValueError):

@@ -275,7 +275,7 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     from twin.bus import wire
     from twin.bus.stream import DropLog, StreamGuard
     from twin.live.car import CarTwin
-    from twin.tower.emulator import Emulator, block_batches, block_streams, stream_kind
+    from twin.tower.emulator import Emulator, block_batches, block_streams
     from twin.tower.scenario import load_scenario
     if params is None:
         params = params_mod.load()
@@ -304,7 +304,7 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     def with_wire(rows) -> float:
         twin = CarTwin(params, blocks[0].dt_ns)
         drops = DropLog()
-        guards = {name: StreamGuard(name, drops, stream_kind(name)) for name, _ in rows[0]}
+        guards = {name: StreamGuard(name, drops, wire.STREAM_KIND[name]) for name, _ in rows[0]}
         imu, res = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
         t = time.perf_counter()
         for row in rows:

@@ -125,7 +125,7 @@ import numpy as np
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
 from twin.bus.stream import BatchPublisher, announce_car
-from twin.live.runner import STREAM_KIND, STREAM_OF_KEY
+from twin.live.runner import STREAM_OF_KEY
 bus, cars, seconds, layout = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
 what = sys.argv[5]  # "sensors", "outputs" (the twin's two, as a worker's) or "both"
 ROWS = {"cabin": [0, 0, 9.81, 0, 0, 0], "sledge": [0, 0, 9.81, 0, 0, 0],
@@ -137,7 +137,7 @@ noise = 1e-3 * np.random.default_rng(1).standard_normal((64, N, len(ROWS["frame"
 bases = [f"multi/bench/car{i}" for i in range(cars)]
 paths = [(path, st) for path, st in STREAM_OF_KEY.items()
          if (st == "frame") == (layout == "frames") and what != "outputs"]
-pubs = [[(BatchPublisher(s, f"{b}/{path}", STREAM_KIND[st]), np.array(ROWS[st], float))
+pubs = [[(BatchPublisher(s, f"{b}/{path}", wire.STREAM_KIND[st]), np.array(ROWS[st], float))
          for path, st in paths] for b in bases]
 healths = []  # with the outputs, a worker's health of each car once a second
 if what != "sensors":

@@ -17,7 +17,7 @@ from twin.bus import wire
 from twin.bus.keys import parse_sensor_key
 from twin.errors import InputError
 from twin.live.car import CarTwin, TwinOutput
-from twin.live.runner import STREAM_KIND, STREAM_OF_KEY
+from twin.live.runner import STREAM_OF_KEY
 from twin.params import Params
 
 
@@ -69,7 +69,7 @@ def run_recording(path: str | Path, params: Params, car: str | None = None,
             batch = msg.batch
         except wire.WireError:
             continue  # the recorder wrote it, so the recorder's drop log had it
-        if batch is None or batch.kind.code != STREAM_KIND[stream].code:
+        if batch is None or batch.kind.code != wire.STREAM_KIND[stream].code:
             continue
         if twin is None:
             twin = CarTwin(params, batch.dt_ns, max_wait)

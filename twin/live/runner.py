@@ -46,7 +46,7 @@ import numpy as np
 
 from twin import params as params_mod
 from twin.bus import wire
-from twin.bus.keys import CarKeys, parse_sensor_key
+from twin.bus.keys import SENSOR_PATHS, CarKeys, parse_sensor_key
 from twin.bus.stream import BatchPublisher, DropLog, StreamGuard, source_of
 from twin.live import faults, params_bus
 from twin.live.car import CarTwin
@@ -61,12 +61,7 @@ IDLE_AFTER_S = 0.5
 MAX_ROUTES = 100_000  # parsed sensor keys kept (20 000 cars' five streams)
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
 # a car's sensor streams by key (under multi/<tower>/<car>/), or one car frame a block
-STREAM_OF_KEY = {"imu/cabin": "cabin", "imu/sledge": "sledge",
-                 "actuator/1/state": "actuator1", "actuator/2/state": "actuator2",
-                 "travel": "travel", "frame": wire.CAR_FRAME_STREAM}
-STREAM_KIND = {**{stream: wire.KIND_BY_NAME[kind]
-                  for stream, kind in wire.SENSOR_STREAM_KINDS.items()},
-               wire.CAR_FRAME_STREAM: wire.CAR_FRAME}
+STREAM_OF_KEY = {path: stream for stream, path in SENSOR_PATHS.items()}
 
 
 @dataclass
@@ -295,7 +290,7 @@ class LiveTwin:
         rt = self.cars.get(base)
         guard = rt.guards.get(key) if rt else None
         if guard is None:
-            guard = StreamGuard(key, self.drops, STREAM_KIND[stream])
+            guard = StreamGuard(key, self.drops, wire.STREAM_KIND[stream])
         batch, restarted = guard.receive(payload, source)
         if restarted:
             # the source started again (its clock with it): a new twin on the new stream

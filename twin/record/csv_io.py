@@ -68,9 +68,7 @@ def _streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
 def _frame_stream(car: CarKeys) -> tuple[str, wire.Kind, dict[str, str]]:
     """(key, kind, {channel: CSV column}) of the car's frames, which carry the channels
     of :func:`_streams`, each named ``<stream>_<channel>`` (export reads them too)."""
-    stream_of = {car.imu("cabin"): "cabin", car.imu("sledge"): "sledge",
-                 car.actuator_state(1): "actuator1", car.actuator_state(2): "actuator2",
-                 car.travel: "travel"}
+    stream_of = {car.sensor(stream): stream for stream in wire.SENSOR_STREAM_KINDS}
     return car.frame, wire.CAR_FRAME, {f"{stream_of[key]}_{ch}": col
                                        for key, _, cols in _streams(car)
                                        for ch, col in cols.items()}

@@ -15,8 +15,6 @@ from twin.bus.keys import CarKeys
 from twin.bus.stream import DropLog, StreamGuard
 from twin.ident.sample_store import SampleStore
 
-_STATE = wire.KIND_BY_NAME["actuator_state"]
-_IMU = wire.KIND_BY_NAME["imu"]
 _TRAVEL = wire.KIND_BY_NAME["travel"]
 _FRAME = wire.CAR_FRAME
 _SPEED = 1  # the travel's channel of the speed (m/s)
@@ -34,23 +32,22 @@ class SensorCollector:
         self.cond = threading.Condition()
         self.store = SampleStore()
         self._subs = []
-        streams = [("f1", keys.actuator_state(1), _STATE, [0]),
-                   ("f2", keys.actuator_state(2), _STATE, [0]),
-                   ("cabin", keys.imu("cabin"), _IMU, [0, 1, 2]),
-                   ("sledge", keys.imu("sledge"), _IMU, [0, 1, 2, 3, 4, 5])]
-        for name, key, kind, cols in streams:
-            guard = StreamGuard(key, drops, kind)
+        # name in the store, sensor stream, its channels kept
+        streams = [("f1", "actuator1", [0]), ("f2", "actuator2", [0]),
+                   ("cabin", "cabin", [0, 1, 2]), ("sledge", "sledge", [0, 1, 2, 3, 4, 5])]
+        for name, stream, cols in streams:
+            key = keys.sensor(stream)
+            guard = StreamGuard(key, drops, wire.STREAM_KIND[stream])
             self._subs.append(session.declare_subscriber(
                 key, lambda sample, n=name, g=guard, c=cols: self._on_data(n, g, c, sample)))
         tguard = StreamGuard(keys.travel, drops, _TRAVEL)
         self._subs.append(session.declare_subscriber(
             keys.travel, lambda sample: self._on_travel(tguard, sample)))
         # the same columns in a car frame: each stream's offset in it, named <stream>_<ch>
-        frame_streams = {"f1": "actuator1", "f2": "actuator2", "cabin": "cabin",
-                         "sledge": "sledge"}
         self._frame_parts = [
-            (name, [_FRAME.channels.index(f"{frame_streams[name]}_{kind.channels[c]}")
-                    for c in cols]) for name, _, kind, cols in streams]
+            (name, [_FRAME.channels.index(
+                f"{stream}_{wire.STREAM_KIND[stream].channels[c]}") for c in cols])
+            for name, stream, cols in streams]
         self._frame_speed = _FRAME.channels.index(f"travel_{_TRAVEL.channels[_SPEED]}")
         fguard = StreamGuard(keys.frame, drops, _FRAME)
         self._subs.append(session.declare_subscriber(

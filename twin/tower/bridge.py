@@ -20,7 +20,7 @@ from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config
 from twin.bus.stream import BatchPublisher, announce_car
 from twin.tower import udp
-from twin.tower.emulator import FRAME, stream_keys, stream_kind
+from twin.tower.emulator import FRAME, stream_keys
 
 log = logging.getLogger("twin.bridge")
 
@@ -49,7 +49,7 @@ class Bridge:
             max_datagram_bytes, "[bridge] max_datagram_bytes")
         self.sock = udp.listening_socket(*bind, where)
         self.sock.settimeout(0.2)
-        self.publishers = {name: BatchPublisher(session, key, stream_kind(name))
+        self.publishers = {name: BatchPublisher(session, key, wire.STREAM_KIND[name])
                            for name, key in {**stream_keys(keys), FRAME: keys.frame}.items()}
         self.token = announce_car(session, keys.base)
         self.expected: dict[str, int] = {}
@@ -92,9 +92,9 @@ class Bridge:
         if name not in self.publishers:
             raise wire.WireError(f"unknown stream {name!r} (known: "
                                  f"{', '.join(self.publishers)})")
-        if batch.kind != stream_kind(name):
+        if batch.kind != wire.STREAM_KIND[name]:
             raise wire.WireError(f"stream {name}: a batch of kind {batch.kind.name}, the "
-                                 f"stream carries {stream_kind(name).name}")
+                                 f"stream carries {wire.STREAM_KIND[name].name}")
         return name
 
     def _drop(self, reason: str, sender, detail: str) -> None:

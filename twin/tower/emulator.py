@@ -28,11 +28,6 @@ log = logging.getLogger("twin.tower")
 
 
 FRAME = wire.CAR_FRAME_STREAM  # every sensor stream side by side, one batch a block
-STREAM_KINDS = {**wire.SENSOR_STREAM_KINDS, FRAME: wire.CAR_FRAME.name}
-
-
-def stream_kind(name: str) -> wire.Kind:
-    return wire.KIND_BY_NAME[STREAM_KINDS[name]]
 
 
 def block_streams(block: SensorBlock) -> dict[str, np.ndarray]:
@@ -56,15 +51,14 @@ def block_batches(block: SensorBlock, layout: str, seq: int, publish_ns: int = 0
     """One block as the wire batches ``layout`` sends it in, by stream name, each numbered
     ``seq`` (a gateway numbers each stream's batches, one a block) and stamped
     ``publish_ns``."""
-    return {name: wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
+    return {name: wire.Batch(wire.STREAM_KIND[name], seq, block.t0_ns, block.dt_ns, data,
                              publish_ns)
             for name, data in block_parts(block, layout).items()}
 
 
 def stream_keys(keys: CarKeys) -> dict[str, str]:
-    return {"cabin": keys.imu("cabin"), "sledge": keys.imu("sledge"),
-            "actuator1": keys.actuator_state(1), "actuator2": keys.actuator_state(2),
-            "travel": keys.travel}
+    """The keys of a car's five sensor streams, by stream name."""
+    return {stream: keys.sensor(stream) for stream in wire.SENSOR_STREAM_KINDS}
 
 
 def layout_keys(keys: CarKeys, layout: str) -> dict[str, str]:
@@ -104,7 +98,7 @@ class Emulator:
         if session is not None:
             if udp_target is None:
                 for name, key in layout_keys(self.keys, self.layout).items():
-                    self.publishers[name] = BatchPublisher(session, key, stream_kind(name))
+                    self.publishers[name] = BatchPublisher(session, key, wire.STREAM_KIND[name])
                 self._subs.append(announce_car(session, self.keys.base))
             self._subscribe_commands()
 
@@ -150,7 +144,7 @@ class Emulator:
                 continue
             if self.udp_target is not None:
                 seq = self.udp_seq.get(name, 0)
-                batch = wire.Batch(stream_kind(name), seq, block.t0_ns, block.dt_ns, data,
+                batch = wire.Batch(wire.STREAM_KIND[name], seq, block.t0_ns, block.dt_ns, data,
                                    time.time_ns(), stream=name)
                 self.sock.sendto(wire.encode(batch), self.udp_target)
                 self.udp_seq[name] = (seq + 1) & 0xFFFFFFFF
