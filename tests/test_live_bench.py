@@ -70,6 +70,11 @@ def test_bench_fleet_tiny_measures_the_router_a_worker_and_a_recorder():
         assert rec["dropped"] == 0, rec
         assert rec["messages_recorded"] >= 2 * per_block * 100 * 1, rec
         assert rec["recorder_cpu_us_per_msg"] > 0
+        core = out["layouts"][layout]["core"]  # the twin alone, quiet and under the load
+        assert core["cars"] == worker["cars"] and core["layout"] == layout
+        assert core["quiet_cpu_us_per_block"] > 0 and core["loaded_cpu_us_per_block"] > 0
+        # the bus side without a twin took the feeder's traffic while the core ran
+        assert core["bus_side_batches_taken"] >= core["cars"] * per_block * 100, core
     view = out["view"]  # the server as a view of the frame cars' outputs, every one shown
     assert view["cars"] == view["cars_shown"] == 3 and view["view_cpu_ms_per_car_s"] > 0
     both = out["layouts"]["frames"]["worker_and_view"]

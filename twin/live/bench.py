@@ -273,7 +273,6 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
     """Wall time of one car's twin over ``sim_seconds`` of 1 kHz data, in-process."""
     from twin import params as params_mod
     from twin.bus import wire
-    from twin.bus.stream import DropLog, StreamGuard
     from twin.live.car import CarTwin
     from twin.tower.emulator import Emulator, block_batches, block_streams
     from twin.tower.scenario import load_scenario
@@ -303,18 +302,8 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
 
     def with_wire(rows) -> float:
         twin = CarTwin(params, blocks[0].dt_ns)
-        drops = DropLog()
-        guards = {name: StreamGuard(name, drops, wire.STREAM_KIND[name]) for name, _ in rows[0]}
-        imu, res = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
         t = time.perf_counter()
-        for row in rows:
-            for name, payload in row:
-                batch = guards[name].check(payload)
-                twin.add(name, batch.t0_ns, batch.data)
-                out = twin.process()
-                if out is not None:
-                    wire.encode(wire.Batch(imu, 0, out.t0_ns, out.dt_ns, out.predicted))
-                    wire.encode(wire.Batch(res, 0, out.t0_ns, out.dt_ns, out.residual))
+        step_with_wire([twin], rows)
         return time.perf_counter() - t
 
     t_core = min(core() for _ in range(2))
@@ -328,6 +317,28 @@ def cars_per_core(sim_seconds: float, params=None) -> dict:
             "frames_wall_s": round(t_frames, 4),
             "cars_per_core_frames": round(sim_seconds / t_frames, 1),
             **wire_cost_us(blocks[0].dt_ns)}
+
+
+def step_with_wire(twins: list, rows: list[list[tuple[str, bytes]]]) -> None:
+    """Step every twin (:class:`~twin.live.car.CarTwin`) on the same blocks as ``twin
+    live`` does, its payloads per block ``(stream name, payload)``: each input batch
+    decoded and checked (a StreamGuard per twin and stream), added, the twin stepped and
+    both output batches encoded."""
+    from twin.bus import wire
+    from twin.bus.stream import DropLog, StreamGuard
+    drops = DropLog()
+    guards = [{name: StreamGuard(name, drops, wire.STREAM_KIND[name]) for name, _ in rows[0]}
+              for _ in twins]
+    imu, res = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
+    for row in rows:
+        for twin, guard in zip(twins, guards, strict=True):
+            for name, payload in row:
+                batch = guard[name].check(payload)
+                twin.add(name, batch.t0_ns, batch.data)
+                out = twin.process()
+                if out is not None:
+                    wire.encode(wire.Batch(imu, 0, out.t0_ns, out.dt_ns, out.predicted))
+                    wire.encode(wire.Batch(res, 0, out.t0_ns, out.dt_ns, out.residual))
 
 
 def wire_cost_us(dt_ns: int, batches: int = 10_000, runs: int = 7) -> dict:

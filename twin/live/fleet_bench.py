@@ -4,8 +4,9 @@ recorder cost, and what 1000 cars need.
 The measurements are :mod:`twin.live.fleet_measure`'s. The worker and the recorder run
 once per sensor layout (``[bridge] layout``): the five streams a block (today's tower
 path, the baseline), then one car frame a block, in the same run. Worker and view
-together give the cars per core end to end. :func:`fleet_estimate` turns them into
-workers, routers, views and recorders for a fleet. The cost of a car to the router
+together give the cars per core end to end; the twin core alone, on a quiet machine and
+under the same load, says how much of a worker's cost is the twin. :func:`fleet_estimate`
+turns them into workers, routers, views and recorders for a fleet. The cost of a car to the router
 counts its sensor messages in and out to its worker, its twin outputs in and out to one
 consumer, and the health; the workers learn of the cars from liveliness tokens, which
 cost nothing per batch.
@@ -24,6 +25,7 @@ from twin.live.fleet_measure import (
     LAYOUTS,
     OUTPUT_STREAMS,
     SENSOR_MESSAGES,
+    core_cost,
     recorder_cost,
     throughput,
     view_cost,
@@ -85,10 +87,11 @@ def run(seconds: float, keys: int, cars: int, speed: float, fleet: int,
     for layout in layouts:
         followed = frame_cars if layout == "frames" and frame_cars else cars
         worker = worker_cost(followed, seconds, speed, load, layout)
+        core = core_cost(followed, seconds, layout)
         recorder = recorder_cost(cars, seconds, layout)
         both_ms = worker["worker_cpu_ms_per_car_s"] + view["view_cpu_ms_per_car_s"]
         per_layout[layout] = {
-            "worker": worker, "recorder": recorder,
+            "worker": worker, "core": core, "recorder": recorder,
             "worker_and_view": {"cpu_ms_per_car_s": round(both_ms, 2),
                                 "cars_per_core": round(1e3 / both_ms, 1)},
             "fleet": fleet_estimate(fleet, worker["cars_per_core_end_to_end"],
@@ -111,7 +114,7 @@ def format_report(r: dict) -> str:
         f"{v['window_s']:g} s): {v['view_cpu_ms_per_car_s']:.1f} ms CPU per car-second "
         f"({v['cars_per_core']:.0f} cars per core)"]
     for layout, m in r["layouts"].items():
-        w, c, f = m["worker"], m["recorder"], m["fleet"]
+        w, k, c, f = m["worker"], m["core"], m["recorder"], m["fleet"]
         lines += [
             f"sensor layout {layout} ({SENSOR_MESSAGES[layout]} message(s) per car and "
             "block):",
@@ -124,6 +127,13 @@ def format_report(r: dict) -> str:
             f"{w['router_cpu_us_per_msg']:.1f} us per message",
             f"    worker and view together {m['worker_and_view']['cpu_ms_per_car_s']:.1f} ms "
             f"per car-second -> {m['worker_and_view']['cars_per_core']:.0f} cars per core",
+            f"  the twin core of {k['cars']} cars in one thread (decode, twin, encode; no "
+            f"zenoh): {k['quiet_cpu_us_per_block']:.0f} us CPU per block on a quiet machine "
+            f"({k['quiet_cars_per_core']:.0f} cars per core), "
+            f"{k['loaded_cpu_us_per_block']:.0f} us while a router, the feeder and a "
+            f"worker's bus side without its twin run ({k['loaded_cars_per_core']:.0f} cars "
+            f"per core); that bus side {k['bus_side_cpu_ms_per_car_s']:.1f} ms per "
+            "car-second",
             f"  a recorder of every key, {c['cars']} fed cars (no worker), "
             f"{c['window_s']:g} s: {c['recorder_cpu_ms_per_car_s']:.1f} ms CPU per "
             f"car-second, {c['recorder_cpu_us_per_msg']:.1f} us per message "

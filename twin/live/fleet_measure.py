@@ -26,6 +26,12 @@ processes on loopback:
    two output streams and a health of each car by the feeder through a router (no
    worker, no browser): what keeping a car's buffers from the workers' outputs costs,
    per car and sensor second.
+5. The twin core of the worker's cars in this process (:func:`core_cost`), on a quiet
+   machine and again while a router, the feeder and a worker's bus side without its
+   twin carry the same traffic: what the twin costs under the load the worker sees, and
+   what the bus side costs alone. On a 2-core machine the core's CPU per block rises
+   under that load (by 15 to 60 % in the runs of 2026-12-25); the worker's end-to-end
+   figure is to be read against it.
 """
 
 from __future__ import annotations
@@ -165,6 +171,35 @@ for k in range(int(seconds * 1e9 / (N * DT_NS))):
 time.sleep(1.0)
 s.close()
 """
+
+# A worker's bus side without its twin: the cars' sensor keys through ring channels,
+# polled as the live twin polls them, each sample's payload taken, nothing stepped
+DRAINER = r"""
+import json, sys, time, zenoh
+from twin.bus.session import load_bus_config, open_session
+from twin.live.runner import POLL_BUSY_S
+bus, cars, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+s = open_session(load_bus_config(bus))
+subs = [s.declare_subscriber(f"multi/bench/car{i}/**", zenoh.handlers.RingChannel(1000))
+        for i in range(cars)]
+print("draining", file=sys.stderr, flush=True)
+end, taken = time.monotonic() + seconds, 0
+try:
+    while time.monotonic() < end:
+        took = 0
+        for sub in subs:
+            while (sample := sub.try_recv()) is not None:
+                sample.payload.to_bytes()
+                took += 1
+        taken += took
+        if not took:
+            time.sleep(POLL_BUSY_S)
+except KeyboardInterrupt:
+    pass
+print(json.dumps({"taken": taken}))
+s.close()
+"""
+
 
 def _client_bus(directory: Path, endpoint: str) -> Path:
     bus = directory / "bus.toml"
@@ -380,3 +415,63 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
             "recorder_cpu_ms_per_car_s": round((c1 - c0) / car_s * 1e3, 2),
             "recorder_cpu_us_per_msg": round((c1 - c0) / msgs * 1e6, 2),
             "cars_per_core": round(car_s / (c1 - c0), 1)}
+
+
+def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
+    """The twin core of ``cars`` cars in this process, one thread, stepped as ``twin live``
+    steps them (:func:`twin.live.bench.step_with_wire`) on emulator blocks in ``layout``:
+    first on a quiet machine, then while a router, the feeder and a worker's bus side
+    without its twin (:data:`DRAINER`) carry the cars' sensor traffic on the machine. The
+    figures are this thread's CPU per block and cars per core both times, and the bus
+    side's CPU per car-second: on two cores the other processes share the caches and
+    the host's time with the twin, which a figure on a quiet machine does not hold."""
+    from twin import params as params_mod
+    from twin.bus import wire
+    from twin.live.bench import step_with_wire
+    from twin.live.car import CarTwin
+    from twin.tower.emulator import Emulator, block_batches
+    from twin.tower.scenario import load_scenario
+    params = params_mod.load()
+    em = Emulator(load_scenario(), params=params)
+    blocks = [em.step_block() for _ in range(max(50, int(seconds * 20)))]
+    rows = [[(name, wire.encode(b)) for name, b in block_batches(blk, layout, seq).items()]
+            for seq, blk in enumerate(blocks)]
+    dt_ns = blocks[0].dt_ns
+    step_with_wire([CarTwin(params, dt_ns)], rows[:20])  # the numba cache loaded
+
+    def cpu_us_per_block() -> float:
+        twins = [CarTwin(params, dt_ns) for _ in range(cars)]
+        c = time.thread_time()
+        step_with_wire(twins, rows)
+        return (time.thread_time() - c) / (cars * len(rows)) * 1e6
+
+    quiet = min(cpu_us_per_block() for _ in range(2))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = feeder = drainer = None
+    with tempfile.TemporaryDirectory() as tmp:
+        bus = _client_bus(Path(tmp), endpoint)
+        try:
+            router = Child.twin("twin router", ["router", "--listen", endpoint])
+            router.wait_line("twin router:", 30)
+            drainer = Child("drainer", ["-c", DRAINER, bus, cars, 8 * seconds + 60])
+            drainer.wait_line("draining", 60)
+            feeder = Child("feeder", ["-c", FEEDER, bus, cars, 8 * seconds + 60, layout,
+                                      "sensors"])
+            feeder.wait_line("feeding", 60)
+            time.sleep(min(3.0, seconds))
+            d0, t0 = drainer.cpu_s(), time.monotonic()
+            loaded = min(cpu_us_per_block() for _ in range(2))
+            d1, t1 = drainer.cpu_s(), time.monotonic()
+            feeder.stop()
+            drainer.interrupt_and_wait(30)
+            taken = json.loads(drainer.stdout)["taken"]
+        finally:
+            _stop(feeder, drainer, router)
+    block_s = blocks[0].dt_ns * len(blocks[0].cabin) * 1e-9
+    return {"cars": cars, "layout": layout, "blocks": len(rows),
+            "quiet_cpu_us_per_block": round(quiet, 1),
+            "quiet_cars_per_core": round(block_s * 1e6 / quiet, 1),
+            "loaded_cpu_us_per_block": round(loaded, 1),
+            "loaded_cars_per_core": round(block_s * 1e6 / loaded, 1),
+            "bus_side_cpu_ms_per_car_s": round((d1 - d0) / (cars * (t1 - t0)) * 1e3, 2),
+            "bus_side_batches_taken": taken}
