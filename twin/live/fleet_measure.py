@@ -37,6 +37,7 @@ processes on loopback:
 from __future__ import annotations
 
 import json
+import statistics
 import tempfile
 import threading
 import time
@@ -417,6 +418,9 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
             "cars_per_core": round(car_s / (c1 - c0), 1)}
 
 
+WARM_BLOCKS = 5  # a twin's first blocks, not timed in core_cost
+
+
 def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
     """The twin core of ``cars`` cars in this process, one thread, stepped as ``twin live``
     steps them (:func:`twin.live.bench.step_with_wire`) on emulator blocks in ``layout``:
@@ -433,19 +437,24 @@ def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
     from twin.tower.scenario import load_scenario
     params = params_mod.load()
     em = Emulator(load_scenario(), params=params)
-    blocks = [em.step_block() for _ in range(max(50, int(seconds * 20)))]
+    blocks = [em.step_block() for _ in range(WARM_BLOCKS + max(50, int(seconds * 20)))]
     rows = [[(name, wire.encode(b)) for name, b in block_batches(blk, layout, seq).items()]
             for seq, blk in enumerate(blocks)]
     dt_ns = blocks[0].dt_ns
-    step_with_wire([CarTwin(params, dt_ns)], rows[:20])  # the numba cache loaded
 
     def cpu_us_per_block() -> float:
-        twins = [CarTwin(params, dt_ns) for _ in range(cars)]
-        c = time.thread_time()
-        step_with_wire(twins, rows)
-        return (time.thread_time() - c) / (cars * len(rows)) * 1e6
+        """The median of three passes, each over fresh twins after their first blocks
+        (a twin builds its integrator on its first block)."""
+        costs = []
+        for _ in range(3):
+            twins = [CarTwin(params, dt_ns) for _ in range(cars)]
+            step_with_wire(twins, rows[:WARM_BLOCKS])
+            c = time.thread_time()
+            step_with_wire(twins, rows[WARM_BLOCKS:])
+            costs.append((time.thread_time() - c) / (cars * (len(rows) - WARM_BLOCKS)) * 1e6)
+        return statistics.median(costs)
 
-    quiet = min(cpu_us_per_block() for _ in range(2))
+    quiet = cpu_us_per_block()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = feeder = drainer = None
     with tempfile.TemporaryDirectory() as tmp:
@@ -460,7 +469,7 @@ def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
             feeder.wait_line("feeding", 60)
             time.sleep(min(3.0, seconds))
             d0, t0 = drainer.cpu_s(), time.monotonic()
-            loaded = min(cpu_us_per_block() for _ in range(2))
+            loaded = cpu_us_per_block()
             d1, t1 = drainer.cpu_s(), time.monotonic()
             feeder.stop()
             drainer.interrupt_and_wait(30)
@@ -468,7 +477,7 @@ def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
         finally:
             _stop(feeder, drainer, router)
     block_s = blocks[0].dt_ns * len(blocks[0].cabin) * 1e-9
-    return {"cars": cars, "layout": layout, "blocks": len(rows),
+    return {"cars": cars, "layout": layout, "blocks": len(rows) - WARM_BLOCKS,
             "quiet_cpu_us_per_block": round(quiet, 1),
             "quiet_cars_per_core": round(block_s * 1e6 / quiet, 1),
             "loaded_cpu_us_per_block": round(loaded, 1),
