@@ -36,6 +36,7 @@ processes on loopback:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import statistics
 import tempfile
@@ -209,6 +210,21 @@ def _client_bus(directory: Path, endpoint: str) -> Path:
     return bus
 
 
+@contextlib.contextmanager
+def _routed():
+    """A ``twin router`` on a free loopback port and a client bus file for it, in a
+    temporary folder: (bus file, router, folder); the router stops on leaving."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with tempfile.TemporaryDirectory() as tmp:
+        bus = _client_bus(Path(tmp), endpoint)
+        router = Child.twin("twin router", ["router", "--listen", endpoint])
+        try:
+            router.wait_line("twin router:", 30)
+            yield bus, router, Path(tmp)
+        finally:
+            router.stop()
+
+
 def _stop(*children: Child | None) -> None:
     for child in children:
         if child is not None:
@@ -289,14 +305,10 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
     seconds are those the twins' outputs covered in the window (a load that falls behind
     on a busy machine makes fewer than ``cars`` times its speed per second)."""
     from twin.bus.session import load_bus_config, open_session
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = em = worker = session = counter = None
+    em = worker = session = counter = None
     warmup_s = min(6.0, 1.5 * seconds)  # the cars' start-up; a short run needs less
-    with tempfile.TemporaryDirectory() as tmp:
-        bus = _client_bus(Path(tmp), endpoint)
+    with _routed() as (bus, router, _):
         try:
-            router = Child.twin("twin router", ["router", "--listen", endpoint])
-            router.wait_line("twin router:", 30)
             session = open_session(load_bus_config(bus))
             counter = OutputCounter(session)
             worker = Child.twin("twin live --worker", ["live", "--worker", "--worker-id",
@@ -320,7 +332,7 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
             worker.interrupt_and_wait(60)
             summary = json.loads(worker.stdout)
         finally:
-            _stop(em, worker, router)
+            _stop(em, worker)
             if counter is not None:
                 counter.close()
             if session is not None:
@@ -347,18 +359,14 @@ def view_cost(cars: int, seconds: float) -> dict:
     shows (``/api/cars`` with samples buffered) at the end."""
     import secrets
     import urllib.request
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = feeder = server = None
+    feeder = server = None
     warmup_s = min(4.0, 1.5 * seconds)
     token, port = secrets.token_hex(8), free_port()
-    with tempfile.TemporaryDirectory() as tmp:
-        bus = _client_bus(Path(tmp), endpoint)
+    with _routed() as (bus, _, tmp):
         try:
-            router = Child.twin("twin router", ["router", "--listen", endpoint])
-            router.wait_line("twin router:", 30)
             server = Child.twin("twin serve", [
                 "serve", "--no-emulator", "--no-viser", "--cars", VIEW_ONLY_CARS, "--bus",
-                bus, "--port", port, "--data-dir", Path(tmp) / "view-data", "--token", token])
+                bus, "--port", port, "--data-dir", tmp / "view-data", "--token", token])
             server.wait_line("dashboard:", 120)
             feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3,
                                       "frames", "outputs"])
@@ -372,7 +380,7 @@ def view_cost(cars: int, seconds: float) -> dict:
             with urllib.request.urlopen(req, timeout=30) as resp:
                 shown = json.loads(resp.read())
         finally:
-            _stop(feeder, server, router)
+            _stop(feeder, server)
     car_s = cars * (t1 - t0)
     return {"cars": cars, "window_s": round(t1 - t0, 2),
             "cars_shown": sum(c["samples_buffered"] > 0 for c in shown),
@@ -385,15 +393,11 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
     through a router, fed by the feeder's ``cars`` cars at 1 kHz in ``layout`` with the
     twin's two output streams of each (the feeder publishes them, no worker): its CPU per
     car and sensor second and per message, the messages counted from the file."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = feeder = recorder = None
+    feeder = recorder = None
     warmup_s = min(4.0, 1.5 * seconds)
-    with tempfile.TemporaryDirectory() as tmp:
-        bus = _client_bus(Path(tmp), endpoint)
-        out = Path(tmp) / "bench.mcap"
+    with _routed() as (bus, _, tmp):
+        out = tmp / "bench.mcap"
         try:
-            router = Child.twin("twin router", ["router", "--listen", endpoint])
-            router.wait_line("twin router:", 30)
             recorder = Child.twin("twin record", ["record", str(out), "--bus", bus, "--json"])
             recorder.wait_line("twin record: recording", 60)
             feeder = Child("feeder", ["-c", FEEDER, bus, cars, warmup_s + seconds + 3,
@@ -407,7 +411,7 @@ def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
             recorder.interrupt_and_wait(60)
             summary = json.loads(recorder.stdout)
         finally:
-            _stop(feeder, recorder, router)
+            _stop(feeder, recorder)
     car_s = cars * (t1 - t0)
     msgs = car_s * (SENSOR_MESSAGES[layout] + OUTPUT_STREAMS) * BATCHES_PER_S
     dropped = sum(n for reasons in summary["dropped"].values() for n in reasons.values())
@@ -455,13 +459,9 @@ def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
         return statistics.median(costs)
 
     quiet = cpu_us_per_block()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = feeder = drainer = None
-    with tempfile.TemporaryDirectory() as tmp:
-        bus = _client_bus(Path(tmp), endpoint)
+    feeder = drainer = None
+    with _routed() as (bus, _, _tmp):
         try:
-            router = Child.twin("twin router", ["router", "--listen", endpoint])
-            router.wait_line("twin router:", 30)
             drainer = Child("drainer", ["-c", DRAINER, bus, cars, 8 * seconds + 60])
             drainer.wait_line("draining", 60)
             feeder = Child("feeder", ["-c", FEEDER, bus, cars, 8 * seconds + 60, layout,
@@ -475,7 +475,7 @@ def core_cost(cars: int, seconds: float, layout: str = "frames") -> dict:
             drainer.interrupt_and_wait(30)
             taken = json.loads(drainer.stdout)["taken"]
         finally:
-            _stop(feeder, drainer, router)
+            _stop(feeder, drainer)
     block_s = blocks[0].dt_ns * len(blocks[0].cabin) * 1e-9
     return {"cars": cars, "layout": layout, "blocks": len(rows) - WARM_BLOCKS,
             "quiet_cpu_us_per_block": round(quiet, 1),
