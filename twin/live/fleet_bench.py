@@ -6,10 +6,10 @@ once per sensor layout (``[bridge] layout``): the five streams a block (today's 
 path, the baseline), then one car frame a block, in the same run. Worker and view
 together give the cars per core end to end; the twin core alone, on a quiet machine and
 under the same load, says how much of a worker's cost is the twin. :func:`fleet_estimate`
-turns them into workers, routers, views and recorders for a fleet. The cost of a car to the router
-counts its sensor messages in and out to its worker, its twin outputs in and out to one
-consumer, and the health; the workers learn of the cars from liveliness tokens, which
-cost nothing per batch.
+turns them into workers, routers, views and recorders for a fleet. The cost of a car to
+the router counts its sensor messages in and out to its worker, its twin outputs in and
+out to one consumer, and the health; the workers learn of the cars from liveliness
+tokens, which cost nothing per batch.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ order, each named ``<channel>_<unit>`` (``ax_m_per_s2``, ``force_N``).
 Every field has explicit presence and a fixed width, so protobuf writes a message of a
 kind always as the same tags at the same offsets: ``0x09`` + 8 bytes of time, then for
 field k its tag ``8k + 1`` (a varint: one byte up to field 15, two from 16) + 8 bytes of
-a little-endian double. :func:`encode_samples` builds the
-messages of a whole batch with one numpy assignment into that layout, and
+a little-endian double. :func:`encode_samples` builds the messages of a whole batch
+with one numpy assignment per run of same-width tags into that layout, and
 :func:`decode_samples` reads many back the same way; both are checked against protobuf's
 own serializer and parser in the tests.
 """

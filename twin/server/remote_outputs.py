@@ -53,7 +53,7 @@ class RemoteOutputs:
                                            "twin-remote-outputs")
 
     def _checked(self, sample, suffix: str, kind: str):
-        """(car base, batch), or None: not a remote car's, or a bad batch."""
+        """(key, car base, batch), or None: not a remote car's, or a bad batch."""
         key = str(sample.key_expr)
         known = self._keys.get(key)
         if known is None:
@@ -66,22 +66,22 @@ class RemoteOutputs:
             return None
         # a restart: another worker took the car over, its stream starts afresh
         batch, _ = guard.receive(sample.payload.to_bytes(), source_of(sample))
-        return None if batch is None else (base, batch)
+        return None if batch is None else (key, base, batch)
 
     def _on_round(self, taken: list[list]) -> None:
         residuals, predictions = taken
         for sample in predictions:
             got = self._checked(sample, PREDICTED, "imu")
             if got is not None:
-                base, batch = got
+                _, base, batch = got
                 self._predicted.setdefault(base, {})[batch.t0_ns] = batch
         paired: dict[str, list] = {}  # per car, its blocks of the round in time order
         for sample in residuals:
             got = self._checked(sample, RESIDUAL, "residual")
             if got is not None:
-                block = self._pair(str(sample.key_expr), *got)
+                block = self._pair(*got)
                 if block is not None:
-                    paired.setdefault(got[0], []).append(block)
+                    paired.setdefault(got[1], []).append(block)
         for base, blocks in paired.items():
             self.hub.append_outputs(base, blocks)
 

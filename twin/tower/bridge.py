@@ -20,7 +20,6 @@ from twin.bus.keys import CarKeys
 from twin.bus.session import load_bus_config
 from twin.bus.stream import BatchPublisher, announce_car
 from twin.tower import udp
-from twin.tower.emulator import FRAME, stream_keys
 
 log = logging.getLogger("twin.bridge")
 
@@ -49,8 +48,8 @@ class Bridge:
             max_datagram_bytes, "[bridge] max_datagram_bytes")
         self.sock = udp.listening_socket(*bind, where)
         self.sock.settimeout(0.2)
-        self.publishers = {name: BatchPublisher(session, key, wire.STREAM_KIND[name])
-                           for name, key in {**stream_keys(keys), FRAME: keys.frame}.items()}
+        self.publishers = {name: BatchPublisher(session, keys.sensor(name), kind)
+                           for name, kind in wire.STREAM_KIND.items()}
         self.token = announce_car(session, keys.base)
         self.expected: dict[str, int] = {}
         self.counts = Counter()
