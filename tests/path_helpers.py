@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
 CAR = "multi/rottweil/car1"
 TWIN = "twin/rottweil/car1"
+OUTPUT = f"{TWIN}/output/imu/cabin"  # the twin's prediction and residual, side by side
 SENSOR_KEYS = [f"{CAR}/imu/cabin", f"{CAR}/imu/sledge", f"{CAR}/actuator/1/state",
                f"{CAR}/actuator/2/state", f"{CAR}/travel"]
 DEMO = ROOT / "config" / "scenarios" / "demo.toml"
@@ -146,6 +147,13 @@ def series(bs: list[wire.Batch]) -> tuple[np.ndarray, np.ndarray]:
     """Concatenated sample times (ns) and rows of a key's batches."""
     return (np.concatenate([b.times_ns() for b in bs]),
             np.vstack([b.data for b in bs]))
+
+
+def residual_series(recorded: dict[str, list[wire.Batch]], key: str = OUTPUT
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times (ns) and the residual (n, 6) of a car's twin output batches."""
+    t, rows = series(recorded[key])
+    return t, rows[:, len(wire.KIND_BY_NAME["imu"].channels):]
 
 
 def noise_only_scenario(tmp_path) -> Path:

@@ -3,7 +3,7 @@
 import time
 
 import pytest
-from path_helpers import TWIN, batches, cleanup, free_port, twin
+from path_helpers import OUTPUT, batches, cleanup, free_port, twin
 
 pytestmark = pytest.mark.integration
 
@@ -22,7 +22,7 @@ def test_emulator_twin_and_recorder_as_clients_of_a_router(tmp_path):
         router.wait_line("twin router:")
         live = twin("live", "--bus", bus, "--json")
         live.wait_line("twin live:")
-        rec = twin("record", out, "--bus", bus, "--keys", "twin/*/*/residual/**", "--json")
+        rec = twin("record", out, "--bus", bus, "--keys", "twin/*/*/output/**", "--json")
         rec.wait_line("recording")
         # the emulator starts once the twin's subscriptions reach it through the router
         em = twin("emulate", "--bus", bus, "--join", "--duration", "3", "--speed", "2",
@@ -35,5 +35,5 @@ def test_emulator_twin_and_recorder_as_clients_of_a_router(tmp_path):
         rsum = rec.json()
     finally:
         cleanup(em, live, rec, router)
-    assert rsum["messages"].get(f"{TWIN}/residual/imu/cabin", 0) >= 250
-    assert len(batches(out)[f"{TWIN}/residual/imu/cabin"]) >= 250
+    assert rsum["messages"].get(OUTPUT, 0) >= 250
+    assert len(batches(out)[OUTPUT]) >= 250

@@ -64,7 +64,7 @@ def _random_batches(count=60):
     rng = np.random.default_rng(7)
     for i in range(count):
         kind = list(wire.KINDS.values())[i % len(wire.KINDS)]
-        n = int(rng.choice([1, 2, 10, 17, 300, wire.MAX_SAMPLES]))
+        n = int(rng.choice([1, 2, 10, 17, 300, wire.max_samples(kind)]))
         data = rng.standard_normal((n, len(kind.channels))) * 10.0 ** rng.integers(-300, 300)
         yield wire.Batch(kind, int(rng.integers(0, 2**32)) if i % 3 else 0,
                          int(rng.integers(-2**63, 2**63 - 10**12)), int(rng.integers(1, 10**9)),
@@ -155,7 +155,7 @@ def _flip_sample_bit(p):
     (lambda p: p + bytes(wire.MAX_PAYLOAD_BYTES), "oversized"),
     (_flip_sample_bit, "CRC"),
     (lambda p: p[:-5], "no CRC"),
-    (lambda p: b"\x08\x07" + p[2:], "unknown stream kind 7"),
+    (lambda p: b"\x08\x09" + p[2:], "unknown stream kind 9"),
     (lambda p: b"\x08\x02" + p[2:], "channels"),
     (lambda p: b"XXXX" + p[4:], "not a multi_twin.v2.SampleBatch"),
     (lambda p: b"MTWX" + p[4:], "magic"),

@@ -157,7 +157,7 @@ def test_bad_input_counted_logged_once_twin_runs_on_nothing_recorded_lost(tmp_pa
         go.write_text("go")
         inj.wait_line("publishing", timeout_s=40)
         # subscribed only now: a subscriber earlier would count as one of the injector's
-        with ResidualWatch(hub, "twin/rottweil/car2/residual/imu/cabin") as watch:
+        with ResidualWatch(hub, "twin/rottweil/car2/output/imu/cabin") as watch:
             inj.finish(timeout_s=40)
             wait_for(lambda: watch.quiet(1.0), 30,
                      "the twin to work its queue off (its residual quiet for 1 s)", poll_s=0.05)
@@ -191,7 +191,7 @@ def test_bad_input_counted_logged_once_twin_runs_on_nothing_recorded_lost(tmp_pa
     # the twin kept running: its residual covers the whole run without a hole
     rec_file = mcap_io.read_recording(out)
     resid = [wire.decode(m.data) for m in rec_file.messages
-             if m.key == "twin/rottweil/car2/residual/imu/cabin"]
+             if m.key == "twin/rottweil/car2/output/imu/cabin"]
     t, r = series(resid)
     assert np.isfinite(r).all() and (np.diff(t) > 0).all()
     assert np.diff(t).max() < 1.5 * resid[0].dt_ns

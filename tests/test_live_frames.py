@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 import pytest
-from path_helpers import CAR, DEMO, SENSOR_KEYS, TWIN, batches, live_run
+from path_helpers import CAR, DEMO, SENSOR_KEYS, batches, live_run, residual_series
 
 from twin import params as params_mod
 from twin.bus import wire
@@ -128,7 +128,7 @@ def test_a_tower_of_car_frames_through_the_bus_the_recorder_and_back(tmp_path):
     assert sum(b.n for b in recorded[f"{CAR}/frame"]) == 5000
     health = summary["cars"][CAR]
     assert health["status"] == "running" and not health["drops"], health
-    live_resid = np.vstack([b.data for b in recorded[f"{TWIN}/residual/imu/cabin"]])
+    live_resid = residual_series(recorded)[1]
     assert len(live_resid) >= 5000 - 20
 
     from twin.live.offline import run_recording

@@ -28,11 +28,10 @@ import pytest
 from path_helpers import (
     DEMO,
     STRUCTURAL,
-    TWIN,
     batches,
     live_run,
     noise_only_scenario,
-    series,
+    residual_series,
 )
 from scipy import signal
 
@@ -46,11 +45,11 @@ SECONDS, SKIP_S = 30, 5.0
 
 
 def residual_rms(tmp_path, scenario, tag):
-    out, summary = live_run(tmp_path, SECONDS, 0, scenario, ["twin/*/*/residual/**"], tag)
+    out, summary = live_run(tmp_path, SECONDS, 0, scenario, ["twin/*/*/output/**"], tag)
     car = summary["cars"]["multi/rottweil/car1"]
     expected = SECONDS * 1000 - LOOKAHEAD
     assert car["samples"] == expected and sum(car["bridged_samples"].values()) == 0
-    t, r = series(batches(out)[f"{TWIN}/residual/imu/cabin"])
+    t, r = residual_series(batches(out))
     assert len(t) == expected, "the recorder missed residual batches"
     vib = signal.sosfiltfilt(signal.butter(2, 0.5, "highpass", fs=1000.0, output="sos"), r,
                              axis=0)

@@ -28,7 +28,7 @@ def on(sample):
     b = wire.decode(sample.payload.to_bytes())
     if b.seq == 0:
         print(f"first residual {now:.6f} t0 {b.t0_ns}", file=sys.stderr, flush=True)
-sub = session.declare_subscriber("twin/*/*/residual/imu/cabin", on)
+sub = session.declare_subscriber("twin/*/*/output/imu/cabin", on)
 print("observing", file=sys.stderr, flush=True)
 while True:
     time.sleep(1)

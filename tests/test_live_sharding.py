@@ -46,28 +46,28 @@ def test_a_leaving_worker_moves_only_its_cars_and_a_joining_one_takes_only_its_o
 
 
 def test_the_fleet_estimate_counts_what_each_car_sends_through_the_router():
-    # per car: 5 sensor + 2 output streams at 100 batches/s and a health message, each
-    # into the router and out of it once
+    # per car: 5 sensor streams and the twin's output at 100 batches/s and a health
+    # message, each into the router and out of it once
     est = fleet_estimate(1000, cars_per_core=10.0, router_msgs_per_s=1e6,
                          router_cpu_us_per_msg=2.0)
-    assert est["router_msgs_per_s"] == 1000 * 2 * 701
+    assert est["router_msgs_per_s"] == 1000 * 2 * 601
     assert est["router_capacity_msgs_per_s"] == 500_000  # one core at 2 us per message
     assert est["routers"] == 3 and est["worker_cores"] == 100
-    assert est["cars_per_router"] == 356
+    assert est["cars_per_router"] == 415
     assert est["first_bottleneck"] == "the workers' CPU per car"
 
 
 def test_a_fleet_of_car_frames_sends_a_car_s_sensors_as_one_message_a_block():
-    # per car: 1 frame + 2 output streams at 100 batches/s and a health message, in and out
+    # per car: 1 frame and the output at 100 batches/s and a health message, in and out
     est = fleet_estimate(1000, cars_per_core=10.0, router_msgs_per_s=1e6,
                          router_cpu_us_per_msg=2.0, recorder_cpu_us_per_msg=30.0,
                          layout="frames")
-    assert est["router_msgs_per_s"] == 1000 * 2 * 301
-    assert est["routers"] == 2 and est["cars_per_router"] == 830
-    assert est["recorder_cores"] == 9  # 300 000 batches/s at 30 us
+    assert est["router_msgs_per_s"] == 1000 * 2 * 201
+    assert est["routers"] == 1 and est["cars_per_router"] == 1243
+    assert est["recorder_cores"] == 6  # 200 000 batches/s at 30 us
     assert est["first_bottleneck"] == "the workers' CPU per car"  # 100 worker cores
     slow_recorder = fleet_estimate(1000, 100.0, 1e6, 2.0, 90.0, "frames")
-    assert (slow_recorder["worker_cores"], slow_recorder["recorder_cores"]) == (10, 27)
+    assert (slow_recorder["worker_cores"], slow_recorder["recorder_cores"]) == (10, 18)
     assert slow_recorder["first_bottleneck"] == "the recorders' CPU per message"
     with_view = fleet_estimate(1000, 100.0, 1e6, 2.0, 30.0, "frames",
                                view_cpu_ms_per_car_s=12.5)
@@ -76,8 +76,9 @@ def test_a_fleet_of_car_frames_sends_a_car_s_sensors_as_one_message_a_block():
 
 
 def test_the_fleet_estimate_counts_the_recorders_of_every_batch():
-    # 1000 cars' 7 streams at 100 batches/s: 700 000 batches/s at 30 us each is 21 cores
+    # 1000 cars' 5 sensor streams and output at 100 batches/s: 600 000 batches/s at 30 us
+    # each is 18 cores
     est = fleet_estimate(1000, cars_per_core=10.0, router_msgs_per_s=1e6,
                          router_cpu_us_per_msg=2.0, recorder_cpu_us_per_msg=30.0)
-    assert est["recorder_cores"] == 21
+    assert est["recorder_cores"] == 18
     assert fleet_estimate(1000, 10.0, 1e6, 2.0)["recorder_cores"] is None

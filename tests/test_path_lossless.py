@@ -14,11 +14,11 @@ import pytest
 from path_helpers import (
     CAR,
     SENSOR_KEYS,
-    TWIN,
     batches,
     cleanup,
     free_udp_port,
     hub_endpoint,
+    residual_series,
     series,
     twin,
 )
@@ -94,7 +94,7 @@ def test_whole_hardware_path_with_the_live_twin(tmp_path):
     try:
         br = twin("bridge", "--bind", f"127.0.0.1:{port}", "--hub", hub, "--json")
         br.wait_line("twin bridge:")
-        rec = twin("record", out, "--hub", hub, "--keys", "multi/**", "twin/*/*/residual/**",
+        rec = twin("record", out, "--hub", hub, "--keys", "multi/**", "twin/*/*/output/**",
                    "--json")
         rec.wait_line("recording")
         # the recorder, the only subscriber yet, has reached the bridge: it sees every frame
@@ -122,7 +122,7 @@ def test_whole_hardware_path_with_the_live_twin(tmp_path):
     recorded = batches(out)
     check_contiguous({k: v for k, v in recorded.items() if k in SENSOR_KEYS}, 1000)
     t_m, measured = series(recorded[f"{CAR}/imu/cabin"])
-    t_r, residual = series(recorded[f"{TWIN}/residual/imu/cabin"])
+    t_r, residual = residual_series(recorded)
     assert len(t_r) == 10_000 - LOOKAHEAD
     band = signal.butter(2, 0.5, "highpass", fs=1000.0, output="sos")
     keep = slice(3000, len(t_r))

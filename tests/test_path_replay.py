@@ -3,7 +3,7 @@
 A live run: emulator (the hub) -> zenoh -> ``twin live`` and ``twin record`` of
 ``multi/**`` and ``twin/**``. Then only ``multi/**`` of that file is replayed (the
 replayer is the hub) into a fresh ``twin live``, and its ``twin/**`` output recorded.
-The predicted and residual batches must match one to one: same sensor time t0, same
+The twin's output batches (prediction and residual) must match one to one: same sensor time t0, same
 sample interval, same number of samples and identical float64 bytes. The header's
 publish time (host clock at sending) differs by nature; the sequence numbers match here
 too (both twins start at 0 and publish every output) but are not what is compared.
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from path_helpers import (
     CAR,
+    OUTPUT,
     SENSOR_KEYS,
-    TWIN,
     batches,
     cleanup,
     hub_endpoint,
@@ -25,7 +25,6 @@ from path_helpers import (
 
 pytestmark = pytest.mark.integration
 
-OUT_KEYS = [f"{TWIN}/predicted/imu/cabin", f"{TWIN}/residual/imu/cabin"]
 
 
 def replay_run(tmp_path, live_file, speed=4):
@@ -57,7 +56,7 @@ def test_replay_reproduces_twin_output_bit_for_bit(tmp_path):
     assert rsum["published"] == {k: 1000 for k in SENSOR_KEYS}
     second = batches(replayed_file)
     report = []
-    for key in OUT_KEYS:
+    for key in [OUTPUT]:
         a, b = first[key], second[key]
         report.append(f"{key.rsplit('/', 3)[1]}: {len(a)} live, {len(b)} replayed batches")
         assert len(a) == len(b), report[-1]
@@ -71,7 +70,7 @@ def test_replay_reproduces_twin_output_bit_for_bit(tmp_path):
                               for x, y in zip(a, b, strict=True)]) * 1e-9
         report.append(f"  identical t0, n and data bytes; seq identical: {same_seq}; "
                       f"publish time differs (median {pub_diff:.1f} s later)")
-    n = sum(x.n for x in first[OUT_KEYS[1]])
+    n = sum(x.n for x in first[OUTPUT])
     print(f"\nreplay bit for bit: {n} residual samples; " + "; ".join(report))
     for s in (live_sum, replay_sum):
         car = s["cars"][CAR]

@@ -25,7 +25,7 @@ CAR = "multi/rottweil/car1"
 STREAMS = {f"{CAR}/imu/cabin": "imu", f"{CAR}/imu/sledge": "imu",
            f"{CAR}/actuator/1/state": "actuator_state",
            f"{CAR}/actuator/2/state": "actuator_state",
-           "twin/rottweil/car1/residual/imu/cabin": "residual"}
+           "twin/rottweil/car1/output/imu/cabin": "twin_output"}
 
 # The tower side: 5 streams at 1 kHz in batches of 10 (one message per stream every
 # 10 ms) for DURATION s, once somebody subscribes; plus one malformed payload. It is the

@@ -156,26 +156,33 @@ def test_short_gaps_filled_and_marked_longer_ones_refused():
     assert fill_short_gaps(odd, "odd", max_gap_s=0.05).count == 0
 
 
-def twin_recording(path, batches=6):
-    """A car's cabin IMU, and the twin's outputs from the second batch on, and health."""
+def twin_recording(path, batches=6, legacy=False):
+    """A car's cabin IMU, and the twin's outputs from the second batch on, and health.
+    ``legacy``: the outputs as recordings before the one output batch a block hold them,
+    the prediction and the residual on keys of their own."""
     w = mcap_io.RecordingWriter(path)
     imu, resid = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
     for seq in range(batches):
         t0 = 5_000_000_000 + seq * 10_000_000
         b = wire.Batch(imu, seq, t0, 1_000_000, np.full((10, 6), float(seq)), 0)
         w.add(CAR.imu("cabin"), b)
-        if seq:
-            w.add(CAR.predicted("cabin"), wire.Batch(imu, seq, t0, 1_000_000,
-                                                      np.full((10, 6), seq + 0.5), 0))
-            w.add(CAR.residual("cabin"), wire.Batch(resid, seq, t0, 1_000_000,
-                                                     np.full((10, 6), -0.5), 0))
+        predicted, residual = np.full((10, 6), seq + 0.5), np.full((10, 6), -0.5)
+        if seq and legacy:
+            w.add(f"{CAR.twin_base}/predicted/imu/cabin",
+                  wire.Batch(imu, seq, t0, 1_000_000, predicted, 0))
+            w.add(f"{CAR.twin_base}/residual/imu/cabin",
+                  wire.Batch(resid, seq, t0, 1_000_000, residual, 0))
+        elif seq:
+            w.add(CAR.output, wire.Batch(wire.TWIN_OUTPUT, seq, t0, 1_000_000,
+                                         np.hstack([predicted, residual]), 0))
         w.add_json(CAR.health, {"car": CAR.base, "status": "running", "lag_s": seq * 0.01,
                                 "outputs": seq, "reason": None})
     w.close()
 
 
-def test_export_twin_outputs_and_health(tmp_path):
-    twin_recording(tmp_path / "r.mcap")
+@pytest.mark.parametrize("legacy", [False, True])
+def test_export_twin_outputs_and_health(tmp_path, legacy):
+    twin_recording(tmp_path / "r.mcap", legacy=legacy)
     s = csv_io.export_csv(tmp_path / "r.mcap", tmp_path / "o.csv", twin=True)
     back = interchange.read_csv(tmp_path / "o.csv")
     assert s.rows == 50 and back["t"][0] == pytest.approx(5.010)  # where the twin has rows

@@ -17,7 +17,7 @@ CAR = "rottweil/car1"
 SENSORS = [f"multi/{CAR}/imu/cabin", f"multi/{CAR}/imu/sledge",
            f"multi/{CAR}/actuator/1/state", f"multi/{CAR}/actuator/2/state",
            f"multi/{CAR}/travel"]
-TWIN = [f"twin/{CAR}/predicted/imu/cabin", f"twin/{CAR}/residual/imu/cabin"]
+TWIN = [f"twin/{CAR}/output/imu/cabin"]
 HEALTH = f"twin/{CAR}/health"
 RECORD_S = 4.0
 

@@ -1,7 +1,8 @@
 """The outputs of other workers' cars into the server's buffers
 (:mod:`twin.server.remote_outputs`), taken from ring channels every poll: each block's
-prediction paired with its residual, however many blocks a round takes; a residual
-without its prediction counted, never buffered. Real zenoh sessions on loopback."""
+prediction and residual buffered in order, however many blocks a round takes; a batch
+of another kind on the output key counted, never buffered. Real zenoh sessions on
+loopback."""
 
 import time
 
@@ -27,7 +28,7 @@ class Hub:
         return False
 
     def append_outputs(self, car, blocks):
-        self.blocks += [(car, t0_ns, p.copy(), r.copy()) for t0_ns, _, p, r in blocks]
+        self.blocks += [(car, t0_ns, out.copy()) for t0_ns, _, out in blocks]
 
 
 def _wait(cond, timeout_s: float, what: str) -> None:
@@ -37,35 +38,33 @@ def _wait(cond, timeout_s: float, what: str) -> None:
         time.sleep(0.01)
 
 
-def test_every_block_is_paired_and_a_lone_residual_is_counted():
+def test_every_block_is_buffered_in_order_and_a_bad_batch_is_counted():
     live = load_config()["live"]
     hub_end = f"tcp/127.0.0.1:{free_port()}"
     worker = open_session(load_bus_config().with_hub(hub_end), is_hub=True)
     server = open_session(load_bus_config().with_hub(hub_end), is_hub=False)
     hub, remote = Hub(), None
+    key = f"twin/{CAR}/output/imu/cabin"
     try:
         remote = RemoteOutputs(server, hub, live["remote_poll_s"], live["remote_ring_batches"])
-        pred = BatchPublisher(worker, f"twin/{CAR}/predicted/imu/cabin", wire.KIND_BY_NAME["imu"])
-        resid = BatchPublisher(worker, f"twin/{CAR}/residual/imu/cabin",
-                               wire.KIND_BY_NAME["residual"])
-        _wait(lambda: pred.matched and resid.matched, 10, "route to the server")
+        out = BatchPublisher(worker, key, wire.TWIN_OUTPUT)
+        _wait(lambda: out.matched, 10, "route to the server")
         rng = np.random.default_rng(7)
         sent = []
         for k in range(300):  # as fast as the twin's puts: many blocks a round
-            p, r = rng.standard_normal((10, 6)), rng.standard_normal((10, 6))
-            pred.publish(k * 10_000_000, 1_000_000, p)
-            resid.publish(k * 10_000_000, 1_000_000, r)
-            sent.append((k * 10_000_000, p, r))
+            block = rng.standard_normal((10, 12))
+            out.publish(k * 10_000_000, 1_000_000, block)
+            sent.append((k * 10_000_000, block))
         _wait(lambda: len(hub.blocks) == 300, 10, "300 blocks buffered")
-        for (car, t0, p, r), (t0_sent, p_sent, r_sent) in zip(hub.blocks, sent, strict=True):
+        for (car, t0, got), (t0_sent, block) in zip(hub.blocks, sent, strict=True):
             assert car == f"multi/{CAR}" and t0 == t0_sent
-            np.testing.assert_array_equal(p, p_sent)
-            np.testing.assert_array_equal(r, r_sent)
+            np.testing.assert_array_equal(got, block)
         assert remote.drops.as_dict() == {}
-        resid.publish(300 * 10_000_000, 1_000_000, np.zeros((10, 6)))  # its prediction lost
-        key = f"twin/{CAR}/residual/imu/cabin"
-        _wait(lambda: remote.drops.as_dict().get(key, {}).get("unpaired") == 1, 10,
-              "the lone residual counted")
+        # a worker that still publishes a lone residual (6 channels) on the output key
+        BatchPublisher(worker, key, wire.KIND_BY_NAME["residual"]).publish(
+            300 * 10_000_000, 1_000_000, np.zeros((10, 6)))
+        _wait(lambda: sum(remote.drops.as_dict().get(key, {}).values()) == 1, 10,
+              "the residual batch counted")
         assert len(hub.blocks) == 300
     finally:
         if remote is not None:

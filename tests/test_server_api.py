@@ -299,7 +299,7 @@ def test_recording_the_bus(served, tmp_path):
     local.write_bytes(download.content)
     counts = mcap_io.read_recording(local).counts()
     assert counts[f"multi/{CAR}/imu/cabin"] > 0
-    assert counts[f"twin/{CAR}/residual/imu/cabin"] > 0
+    assert counts[f"twin/{CAR}/output/imu/cabin"] > 0
     assert sum(counts.values()) == summary["total_messages"]
     r = served.client.post("/api/recordings/start", json={"keys": ["multi//x"]})
     assert r.status_code == 422 and "multi//x" in r.json()["detail"]

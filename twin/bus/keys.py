@@ -21,6 +21,7 @@ SENSOR_PATHS = {"cabin": "imu/cabin", "sledge": "imu/sledge",
                 "actuator1": "actuator/1/state", "actuator2": "actuator/2/state",
                 "travel": "travel", CAR_FRAME_STREAM: "frame"}
 TWIN_ROOT = "twin"
+OUTPUT_PATH = "output/imu/cabin"  # a car's twin output, under twin/<tower>/<car>/
 # a twin worker's liveliness token and health: twin/@workers/<id>[/health]. A chunk that
 # starts with "@" is verbatim in zenoh: no wildcard matches it, so neither twin/*/*/health
 # nor twin/** (a car's consumers, a recorder) sees the workers' keys
@@ -102,11 +103,11 @@ class CarKeys:
     def abort(self) -> str:
         return f"{self.base}/abort"
 
-    def predicted(self, where: str = "cabin") -> str:
-        return f"{self.twin_base}/predicted/imu/{where}"
-
-    def residual(self, where: str = "cabin") -> str:
-        return f"{self.twin_base}/residual/imu/{where}"
+    @property
+    def output(self) -> str:
+        """The twin's prediction of the cabin IMU and its residual, one batch a block
+        (:data:`twin.bus.wire.TWIN_OUTPUT`)."""
+        return f"{self.twin_base}/{OUTPUT_PATH}"
 
     @property
     def health(self) -> str:

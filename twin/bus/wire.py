@@ -92,18 +92,25 @@ SENSOR_STREAM_KINDS = {"cabin": "imu", "sledge": "imu", "actuator1": "actuator_s
                        "actuator2": "actuator_state", "travel": "travel"}
 
 
-def _car_frame(by_name: dict[str, Kind]) -> Kind:
-    """Every sensor stream of a car in one batch: the streams' channels side by side,
-    named ``<stream>_<channel>`` (``STREAM_KIND_CAR_FRAME`` in batch.proto)."""
-    parts = [(stream, by_name[kind]) for stream, kind in SENSOR_STREAM_KINDS.items()]
-    return Kind(batch_pb2.STREAM_KIND_CAR_FRAME, "car_frame",
-                tuple(f"{stream}_{ch}" for stream, k in parts for ch in k.channels),
-                tuple(u for _, k in parts for u in k.units))
+def _side_by_side(code: int, name: str, parts: dict[str, str],
+                  by_name: dict[str, Kind]) -> Kind:
+    """A kind whose batch holds the kinds of ``parts`` ({part: kind name}) side by side,
+    its channels named ``<part>_<channel>``, in the order of ``parts``."""
+    kinds = [(part, by_name[kind]) for part, kind in parts.items()]
+    return Kind(code, name, tuple(f"{part}_{ch}" for part, k in kinds for ch in k.channels),
+                tuple(u for _, k in kinds for u in k.units))
 
 
-CAR_FRAME = _car_frame({k.name: k for k in _ONE_STREAM_KINDS})
+_BY_NAME = {k.name: k for k in _ONE_STREAM_KINDS}
+# every sensor stream of a car in one batch (STREAM_KIND_CAR_FRAME in batch.proto)
+CAR_FRAME = _side_by_side(batch_pb2.STREAM_KIND_CAR_FRAME, "car_frame", SENSOR_STREAM_KINDS,
+                          _BY_NAME)
 CAR_FRAME_STREAM = "frame"  # a car frame's stream name (over UDP, and the twin's)
-KINDS = {k.code: k for k in (*_ONE_STREAM_KINDS, CAR_FRAME)}
+# the twin's prediction of the cabin IMU and the residual of one block in one batch
+# (STREAM_KIND_TWIN_OUTPUT): what a twin publishes per car and block
+TWIN_OUTPUT = _side_by_side(batch_pb2.STREAM_KIND_TWIN_OUTPUT, "twin_output",
+                            {"predicted": "imu", "residual": "residual"}, _BY_NAME)
+KINDS = {k.code: k for k in (*_ONE_STREAM_KINDS, CAR_FRAME, TWIN_OUTPUT)}
 KIND_BY_NAME = {k.name: k for k in KINDS.values()}
 # the kind of each stream a car's gateway may send, by stream name: the five sensor
 # streams, and the car frame that holds them side by side
@@ -151,6 +158,13 @@ class Header(NamedTuple):
     publish_ns: int
 
 
+def max_samples(kind: Kind) -> int:
+    """The most samples a batch of ``kind`` may hold: :data:`MAX_SAMPLES`, or fewer where
+    its channels would pass :data:`MAX_PAYLOAD_BYTES` (a car frame: 3200)."""
+    room = MAX_PAYLOAD_BYTES - 128 - MAX_STREAM_CHARS
+    return min(MAX_SAMPLES, room // (8 * len(kind.channels)))
+
+
 def encode(batch: Batch) -> bytes:
     """The serialized ``SampleBatch`` of ``batch``, its CRC trailer last; :class:`WireError`
     if it is not one."""
@@ -161,14 +175,14 @@ def encode(batch: Batch) -> bytes:
     n, nch = data.shape
     if not 0 < n <= MAX_SAMPLES:
         raise WireError(f"{kind.name}: {n} samples (1..{MAX_SAMPLES})")
+    if n > max_samples(kind):
+        raise WireError(f"{kind.name}: {n} samples x {nch} channels exceed the "
+                        f"{MAX_PAYLOAD_BYTES} bytes a batch may have: send fewer samples")
     if batch.dt_ns <= 0:
         raise WireError(f"{kind.name}: sample interval {batch.dt_ns} ns must be > 0")
     if len(batch.stream) > MAX_STREAM_CHARS:
         raise WireError(f"{kind.name}: stream name of {len(batch.stream)} characters "
                         f"(at most {MAX_STREAM_CHARS})")
-    if 8 * n * nch > MAX_PAYLOAD_BYTES - 128 - MAX_STREAM_CHARS:
-        raise WireError(f"{kind.name}: {n} samples x {nch} channels exceed the "
-                        f"{MAX_PAYLOAD_BYTES} bytes a batch may have: send fewer samples")
     samples = data.tobytes()
     t1, t2, t3, t4, t5, t6, t7, t8 = _FIXED_TAGS
     try:

@@ -138,6 +138,7 @@ s.close()
 OBSERVER = r"""
 import bisect, json, sys, threading, time
 from twin.bus import wire
+from twin.bus.keys import OUTPUT_PATH
 from twin.bus.session import load_bus_config, open_session
 from twin.live.bench import run_until_quiet
 hub, car, twin_car, cap_s, warm = (sys.argv[1], sys.argv[2], sys.argv[3],
@@ -170,7 +171,7 @@ def on_resid(sample):
 s = open_session(load_bus_config().with_hub(hub), is_hub=False)
 subs = [s.declare_subscriber(car + "/**", on_sensor),
         s.declare_subscriber("bench/echo/" + car + "/**", on_echo),
-        s.declare_subscriber(twin_car + "/residual/imu/cabin", on_resid)]
+        s.declare_subscriber(f"{twin_car}/{OUTPUT_PATH}", on_resid)]
 run_until_quiet(lambda: newest[0], cap_s)
 with lock:
     # matched once every batch is in: a residual may overtake the observer's own copy
@@ -323,13 +324,12 @@ def step_with_wire(twins: list, rows: list[list[tuple[str, bytes]]]) -> None:
     """Step every twin (:class:`~twin.live.car.CarTwin`) on the same blocks as ``twin
     live`` does, its payloads per block ``(stream name, payload)``: each input batch
     decoded and checked (a StreamGuard per twin and stream), added, the twin stepped and
-    both output batches encoded."""
+    its output batch encoded."""
     from twin.bus import wire
     from twin.bus.stream import DropLog, StreamGuard
     drops = DropLog()
     guards = [{name: StreamGuard(name, drops, wire.STREAM_KIND[name]) for name, _ in rows[0]}
               for _ in twins]
-    imu, res = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
     for row in rows:
         for twin, guard in zip(twins, guards, strict=True):
             for name, payload in row:
@@ -337,8 +337,8 @@ def step_with_wire(twins: list, rows: list[list[tuple[str, bytes]]]) -> None:
                 twin.add(name, batch.t0_ns, batch.data)
                 out = twin.process()
                 if out is not None:
-                    wire.encode(wire.Batch(imu, 0, out.t0_ns, out.dt_ns, out.predicted))
-                    wire.encode(wire.Batch(res, 0, out.t0_ns, out.dt_ns, out.residual))
+                    wire.encode(wire.Batch(wire.TWIN_OUTPUT, 0, out.t0_ns, out.dt_ns,
+                                           out.published))
 
 
 def wire_cost_us(dt_ns: int, batches: int = 10_000, runs: int = 7) -> dict:

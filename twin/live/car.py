@@ -40,6 +40,12 @@ class TwinOutput:
     inputs: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUTS)))
 
     @property
+    def published(self) -> np.ndarray:
+        """(n, 12) the prediction and the residual side by side: the batch a twin
+        publishes (:data:`twin.bus.wire.TWIN_OUTPUT`)."""
+        return np.hstack([self.predicted, self.residual])
+
+    @property
     def t_end_ns(self) -> int:
         """Time of the block's last sample (ns)."""
         return self.t0_ns + self.dt_ns * (len(self.residual) - 1)

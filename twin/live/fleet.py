@@ -2,12 +2,12 @@
 
 :class:`FleetWatch` listens to the workers' liveliness tokens and health
 (``twin/@workers/<id>[/health]``), every car's twin health (``twin/<tower>/<car>/health``,
-which names its worker) and residual stream (``.../residual/imu/cabin``). A car's
-residual comes from one publisher per twin it runs on; a batch from another publisher is
+which names its worker) and output stream (``.../output/imu/cabin``). A car's
+output comes from one publisher per twin it runs on; a batch from another publisher is
 a handover (:func:`twin.bus.stream.seq_gap`), whose gap is counted in sensor time (the
 samples no worker produced; negative when the new twin's outputs overlap the old one's)
 and in wall time (since the last batch of the old worker).
-A car's followers are the publishers of its residual heard in the last
+A car's followers are the publishers of its output heard in the last
 :data:`FOLLOWER_WINDOW_S`: two for a while after a handover, one in steady state.
 """
 
@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from twin.bus import wire
-from twin.bus.keys import TWIN_ROOT, WORKERS_ROOT
+from twin.bus.keys import OUTPUT_PATH, TWIN_ROOT, WORKERS_ROOT
 from twin.bus.stream import seq_gap, source_of
 
 FOLLOWER_WINDOW_S = 0.5  # a publisher silent this long no longer counts as following
@@ -67,8 +67,8 @@ class FleetWatch:
             session.declare_subscriber(f"{cars}/health", self._on_car_health),
         ]
         if outputs:
-            self._subs.append(session.declare_subscriber(f"{cars}/residual/imu/cabin",
-                                                         self._on_residual))
+            self._subs.append(session.declare_subscriber(f"{cars}/{OUTPUT_PATH}",
+                                                         self._on_output))
 
     def _on_token(self, sample) -> None:
         worker = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -103,13 +103,13 @@ class FleetWatch:
                 if handover["to_worker"] is None and worker != handover["from_worker"]:
                     handover["to_worker"] = worker
 
-    def _on_residual(self, sample) -> None:
+    def _on_output(self, sample) -> None:
         now = time.time()
         head = wire.peek(sample.payload.to_bytes())
         if head is None:
             return
         source = source_of(sample)
-        car = str(sample.key_expr).removesuffix("/residual/imu/cabin")
+        car = str(sample.key_expr).removesuffix("/" + OUTPUT_PATH)
         with self._lock:
             view = self.cars.setdefault(car, CarView())
             if view.outputs:

@@ -19,11 +19,11 @@ processes on loopback:
    the data path sends them, a hundred a second per stream, far fewer at a time than
    the ceiling's, and the cost a fleet pays.
 3. A recorder of every key (``twin record``, as the server records), fed by the feeder
-   through a router with no worker: a car's sensor messages and the twin's two output
-   streams, as a fleet's recorder keeps them. Its CPU per car and sensor second and per
+   through a router with no worker: a car's sensor messages and the twin's output
+   stream, as a fleet's recorder keeps them. Its CPU per car and sensor second and per
    message.
 4. The server as a view: a ``twin serve`` whose own twin follows no car, fed the twin's
-   two output streams and a health of each car by the feeder through a router (no
+   output stream and a health of each car by the feeder through a router (no
    worker, no browser): what keeping a car's buffers from the workers' outputs costs,
    per car and sensor second.
 5. The twin core of the worker's cars in this process (:func:`core_cost`), on a quiet
@@ -50,7 +50,7 @@ from twin.procs import Child, free_port
 # travel as five batches, or one car frame ([bridge] layout)
 SENSOR_MESSAGES = {"streams": 5, "frames": 1}
 LAYOUTS = tuple(SENSOR_MESSAGES)
-OUTPUT_STREAMS = 2  # predicted and residual cabin IMU
+OUTPUT_STREAMS = 1  # the twin output: predicted and residual cabin IMU in one batch
 VIEW_ONLY_CARS = "multi/no-tower/*"  # the view server's own twin follows none of the cars
 BATCHES_PER_S = 100  # 1 kHz in batches of 10 samples
 
@@ -132,10 +132,11 @@ import json, sys, time
 import numpy as np
 from twin.bus import wire
 from twin.bus.session import load_bus_config, open_session
+from twin.bus.keys import OUTPUT_PATH
 from twin.bus.stream import BatchPublisher, announce_car
 from twin.live.runner import STREAM_OF_KEY
 bus, cars, seconds, layout = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
-what = sys.argv[5]  # "sensors", "outputs" (the twin's two, as a worker's) or "both"
+what = sys.argv[5]  # "sensors", "outputs" (the twin's, as a worker's) or "both"
 ROWS = {"cabin": [0, 0, 9.81, 0, 0, 0], "sledge": [0, 0, 9.81, 0, 0, 0],
         "actuator1": [0] * 5, "actuator2": [0] * 5, "travel": [0] * 3}
 ROWS["frame"] = sum(ROWS.values(), [])
@@ -154,9 +155,8 @@ if what != "sensors":
                             "reason": None, "stale_s": 0.0}).encode()) for b in bases]
     for b, car in zip(bases, pubs):
         twin = b.replace("multi/", "twin/", 1)
-        car += [(BatchPublisher(s, f"{twin}/{out}/imu/cabin", wire.KIND_BY_NAME[kind]),
-                 np.array(ROWS["cabin"], float))
-                for out, kind in (("predicted", "imu"), ("residual", "residual"))]
+        car.append((BatchPublisher(s, f"{twin}/{OUTPUT_PATH}", wire.TWIN_OUTPUT),
+                    np.array(ROWS["cabin"] * 2, float)))
 tokens = [announce_car(s, b) for b in bases]  # held: how the worker learns of the cars
 print("feeding", file=sys.stderr, flush=True)
 start = time.monotonic()
@@ -262,8 +262,8 @@ def throughput(seconds: float, keys: int, through_router: bool) -> dict:
 
 
 class OutputCounter:
-    """The consumer of every car's two outputs (as the fleet estimate has one): counts
-    the residual samples, the sensor time the twins covered. It takes them from zenoh's
+    """The consumer of every car's output (as the fleet estimate has one): counts its
+    samples, the sensor time the twins covered. It takes them from zenoh's
     channels every :data:`COUNT_PERIOD_S` (:mod:`twin.bus.polled`), not in a Python
     callback per message, which would cost the machine that the worker shares a wake-up
     per output."""
@@ -272,17 +272,18 @@ class OutputCounter:
 
     def __init__(self, session):
         from twin.bus import wire
+        from twin.bus.keys import OUTPUT_PATH
         from twin.bus.polled import PolledSubscriptions
         self._peek = wire.peek
         self._lock = threading.Lock()
         self.samples = 0
         self.dt_ns = 0
         self._poller = PolledSubscriptions(
-            session, [f"twin/*/*/{out}/imu/cabin" for out in ("predicted", "residual")],
+            session, [f"twin/*/*/{OUTPUT_PATH}"],
             self._count, self.COUNT_PERIOD_S, 100_000, "bench-output-counter")
 
     def _count(self, taken: list[list]) -> None:
-        for sample in taken[1]:  # the residuals; the predictions are only taken
+        for sample in taken[0]:
             head = self._peek(sample.payload.to_bytes())
             if head is not None:
                 with self._lock:
@@ -354,7 +355,7 @@ def worker_cost(cars: int, seconds: float, speed: float, load: str = "feeder",
 
 def view_cost(cars: int, seconds: float) -> dict:
     """A ``twin serve`` as a view only (no emulator, no 3D view, its own twin following
-    a key expression no car has) fed the two output streams of ``cars`` cars at 1 kHz by
+    a key expression no car has) fed the output stream of ``cars`` cars at 1 kHz by
     the feeder through a router: its CPU per car and sensor second, and the cars it
     shows (``/api/cars`` with samples buffered) at the end."""
     import secrets
@@ -391,7 +392,7 @@ def view_cost(cars: int, seconds: float) -> dict:
 def recorder_cost(cars: int, seconds: float, layout: str = "streams") -> dict:
     """A ``twin record`` of every key (``multi/**`` and ``twin/**``, as the server records)
     through a router, fed by the feeder's ``cars`` cars at 1 kHz in ``layout`` with the
-    twin's two output streams of each (the feeder publishes them, no worker): its CPU per
+    twin's output stream of each (the feeder publishes them, no worker): its CPU per
     car and sensor second and per message, the messages counted from the file."""
     feeder = recorder = None
     warmup_s = min(4.0, 1.5 * seconds)

@@ -3,9 +3,10 @@
 It subscribes to the sensor streams of every car matched by a key expression (for
 example ``multi/rottweil/*``), and for each car aligns the streams, estimates the
 sledge motion, steps the 3-DOF model on the measured forces, and publishes on
-``twin/<tower>/<car>/``: ``predicted/imu/cabin`` (what the cabin IMU should read),
-``residual/imu/cabin`` (measured minus predicted) and ``health`` (JSON, every
-``health_period_s``: latency, lag, gaps, drops, bridged samples).
+``twin/<tower>/<car>/``: ``output/imu/cabin`` (what the cabin IMU should read and the
+residual, measured minus predicted, side by side in one batch a block:
+:data:`twin.bus.wire.TWIN_OUTPUT`) and ``health`` (JSON, every ``health_period_s``:
+latency, lag, gaps, drops, bridged samples).
 
 zenoh puts the batches of each subscription in a ring channel, with no Python on its
 network threads; one thread takes them from every channel, decodes and checks each and
@@ -68,8 +69,7 @@ STREAM_OF_KEY = {path: stream for stream, path in SENSOR_PATHS.items()}
 class CarRuntime:
     keys: CarKeys
     twin: CarTwin | None  # None: it could not be built (the car is failed)
-    pub_pred: BatchPublisher
-    pub_resid: BatchPublisher
+    pub_output: BatchPublisher
     pub_health: object
     guards: dict = field(default_factory=dict)
     # the health's latency figures cover the newest outputs; a day-long run stays bounded
@@ -191,12 +191,9 @@ class LiveTwin:
     def _car(self, car_keys: CarKeys, dt_ns: int) -> CarRuntime:
         rt = self.cars.get(car_keys.base)
         if rt is None:
-            imu = wire.KIND_BY_NAME["imu"]
             rt = CarRuntime(
                 car_keys, None,
-                BatchPublisher(self.session, car_keys.predicted("cabin"), imu),
-                BatchPublisher(self.session, car_keys.residual("cabin"),
-                               wire.KIND_BY_NAME["residual"]),
+                BatchPublisher(self.session, car_keys.output, wire.TWIN_OUTPUT),
                 self.session.declare_publisher(car_keys.health), dt_ns=dt_ns)
             self.cars[car_keys.base] = rt
             self._build(rt, "starting its twin")
@@ -354,8 +351,7 @@ class LiveTwin:
         out = rt.twin.process()
         if out is None:
             return
-        rt.pub_pred.publish(out.t0_ns, out.dt_ns, out.predicted)
-        rt.pub_resid.publish(out.t0_ns, out.dt_ns, out.residual)
+        rt.pub_output.publish(out.t0_ns, out.dt_ns, out.published)
         rt.latencies_s.append(time.perf_counter() - arrival_s)
         rt.processed_ns = out.t_end_ns
         rt.outputs += 1
@@ -371,7 +367,7 @@ class LiveTwin:
             rt = self.cars.pop(base, None)
             if rt is None:
                 return
-            for pub in (rt.pub_pred, rt.pub_resid, rt.pub_health):
+            for pub in (rt.pub_output, rt.pub_health):
                 self._undeclare(pub)
             log.info("%s: no longer followed here", base)
         self._do(forget)

@@ -74,10 +74,17 @@ def _frame_stream(car: CarKeys) -> tuple[str, wire.Kind, dict[str, str]]:
                                        for ch, col in cols.items()}
 
 
-def _twin_streams(car: CarKeys) -> list[tuple[str, wire.Kind, dict[str, str]]]:
-    """(key, kind, {channel: column}) of the twin's outputs for the cabin IMU."""
-    return [(car.predicted("cabin"), IMU, {c: f"predicted_{c}" for c in IMU.channels}),
-            (car.residual("cabin"), RESIDUAL, {c: f"residual_{c}" for c in RESIDUAL.channels})]
+def _twin_streams(car: CarKeys) -> list[list[tuple[str, wire.Kind, dict[str, str]]]]:
+    """The ways a recording holds the twin's outputs for the cabin IMU, the one of now
+    first: each a list of (key, kind, {channel: column}). Now one batch a block
+    (:data:`twin.bus.wire.TWIN_OUTPUT`, its channels named as the columns); recordings
+    made before it hold the prediction and the residual on keys of their own."""
+    out = wire.TWIN_OUTPUT
+    return [[(car.output, out, {c: c for c in out.channels})],
+            [(f"{car.twin_base}/predicted/imu/cabin", IMU,
+              {c: f"predicted_{c}" for c in IMU.channels}),
+             (f"{car.twin_base}/residual/imu/cabin", RESIDUAL,
+              {c: f"residual_{c}" for c in RESIDUAL.channels})]]
 
 
 @dataclass
@@ -220,11 +227,15 @@ def aligned_columns(mcap_path: str | Path, car: str | None = None,
     if not streams:
         raise InputError(f"{mcap_path}: car {ck.tower}/{ck.car} has no exportable stream")
     if twin:
-        outputs = [(s, kind, cols) for key, kind, cols in _twin_streams(ck)
-                   if (s := _collect(rec, key)) is not None]
+        outputs = []
+        for way in _twin_streams(ck):
+            outputs = [(s, kind, cols) for key, kind, cols in way
+                       if (s := _collect(rec, key)) is not None]
+            if outputs:
+                break
         if not outputs:
             raise InputError(f"{mcap_path}: no twin output of {ck.tower}/{ck.car} "
-                             f"({ck.predicted()}, {ck.residual()}) in the recording")
+                             f"({ck.output}) in the recording")
         streams += outputs
     ref = streams[0][0]
     rows = np.ones(len(ref.t_ns), dtype=bool)

@@ -53,6 +53,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from twin.bus.keys import OUTPUT_PATH
 from twin.procs import Child, free_port, wait_for
 from twin.server.stop_bench import alive, emulator_pid, port_open
 
@@ -60,7 +61,7 @@ CAR = "rottweil/car1"
 SENSOR_BASE = f"multi/{CAR}"
 TWIN_BASE = f"twin/{CAR}"
 CABIN = f"{SENSOR_BASE}/imu/cabin"
-PREDICTED = f"{TWIN_BASE}/predicted/imu/cabin"
+OUTPUT = f"{TWIN_BASE}/{OUTPUT_PATH}"
 SENSOR_KEYS = [CABIN, f"{SENSOR_BASE}/imu/sledge", f"{SENSOR_BASE}/actuator/1/state",
                f"{SENSOR_BASE}/actuator/2/state", f"{SENSOR_BASE}/travel"]
 CASES = ("emulator", "live", "record", "server", "router")
@@ -243,16 +244,16 @@ def kill9(child: Child) -> float:
 def case_live(cl: Cluster) -> CaseResult:
     """``kill -9`` of the ``twin live`` worker, a new one started at once."""
     s = cl.s
-    cl.flowing(PREDICTED, time.monotonic() - s["flow_before_kill_s"])
+    cl.flowing(OUTPUT, time.monotonic() - s["flow_before_kill_s"])
     time.sleep(s["flow_before_kill_s"])
     t_kill = kill9(cl.live)
-    old = cl.observer.items(PREDICTED)
+    old = cl.observer.items(OUTPUT)
     last_old = old[-1]
     cl.live = cl.start_live()
     t_started = time.monotonic()
-    first_new = cl.flowing(PREDICTED, t_kill, new_source_than=last_old.source)
+    first_new = cl.flowing(OUTPUT, t_kill, new_source_than=last_old.source)
     time.sleep(s["flow_after_s"])
-    items = cl.observer.items(PREDICTED)
+    items = cl.observer.items(OUTPUT)
     new = [x for x in items if x.source == first_new.source]
     lost_samples = max(0, round((first_new.t0_ns - last_old.t_end_ns) / first_new.dt_ns))
     return CaseResult(
@@ -317,10 +318,10 @@ def case_router(cl: Cluster) -> CaseResult:
     rec, out = cl.start_recorder(["multi/**", "twin/**"])
     # the recorder and the (new) live worker have data before the fault
     cl.flowing(CABIN, time.monotonic())
-    cl.flowing(PREDICTED, time.monotonic())
+    cl.flowing(OUTPUT, time.monotonic())
     time.sleep(s["flow_before_kill_s"])
     t_kill = kill9(cl.router)
-    before = {k: cl.observer.items(k) for k in (*SENSOR_KEYS, PREDICTED)}
+    before = {k: cl.observer.items(k) for k in (*SENSOR_KEYS, OUTPUT)}
     time.sleep(s["router_down_s"])
     t_spawn = time.monotonic()
     cl.router = Child.twin("twin router", ["router", "--listen", cl.endpoint])
@@ -332,7 +333,7 @@ def case_router(cl: Cluster) -> CaseResult:
     cl.router.wait_line("twin router:", s["ready_timeout_s"])
     t_line = time.monotonic()
     sensor = cl.flowing(CABIN, t_up)
-    outputs = cl.flowing(PREDICTED, t_up)
+    outputs = cl.flowing(OUTPUT, t_up)
     time.sleep(s["flow_after_s"])
     rec.interrupt_and_wait(s["ready_timeout_s"])
     cl.recorder = None
@@ -355,7 +356,7 @@ def case_router(cl: Cluster) -> CaseResult:
         kept &= first is not None and all(
             (x.seq, x.t0_ns) in recorded for x in before[key]
             if (x.seq, x.t0_ns) >= first and x.at < t_kill - s["record_tail_bound_s"])
-    pred = cl.observer.items(PREDICTED)
+    pred = cl.observer.items(OUTPUT)
     gap_samples = sum(round((b.t0_ns - a.t_end_ns) / b.dt_ns) for a, b in
                       zip(pred, pred[1:], strict=False)
                       if a.source == b.source and b.t0_ns > a.t_end_ns)

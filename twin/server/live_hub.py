@@ -253,17 +253,17 @@ class LiveHub:
         """An output of the server's own twin (``car``: the key base)."""
         self._buffer(car, out.dt_ns).append(out)
 
-    def append_outputs(self, car: str, blocks: list[tuple[int, int, np.ndarray, np.ndarray]]
-                       ) -> None:
-        """Blocks of a car another worker follows, in time order: (t0 ns, dt ns,
-        predicted, residual (n, 6)) from the bus (measured is their sum), without the
-        twin's inputs or pose (:mod:`twin.server.remote_outputs`). One append for all of
-        them: a view takes several blocks of a car a round."""
+    def append_outputs(self, car: str, blocks: list[tuple[int, int, np.ndarray]]) -> None:
+        """Blocks of a car another worker follows, in time order: (t0 ns, dt ns, the
+        twin's output (n, 12): predicted then residual, :data:`twin.bus.wire.TWIN_OUTPUT`)
+        from the bus (measured is their sum), without the twin's inputs or pose
+        (:mod:`twin.server.remote_outputs`). One append for all of them: a view takes
+        several blocks of a car a round."""
         dt_ns = blocks[0][1]
         buf = self._buffer(car, dt_ns)
-        t_s = np.concatenate([t0 + dt * np.arange(len(p)) for t0, dt, p, _ in blocks]) * 1e-9
-        predicted = np.concatenate([p for _, _, p, _ in blocks])
-        residual = np.concatenate([r for _, _, _, r in blocks])
+        t_s = np.concatenate([t0 + dt * np.arange(len(out)) for t0, dt, out in blocks]) * 1e-9
+        outputs = np.concatenate([out for _, _, out in blocks])
+        predicted, residual = outputs[:, :6], outputs[:, 6:]
         buf.append_rows(t_s, predicted, residual, predicted + residual)
         buf.remote = True
 

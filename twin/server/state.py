@@ -16,8 +16,7 @@ from twin.server.recordings import RecordingStore
 
 log = logging.getLogger("twin.server")
 
-DEFAULT_RECORD_KEYS = ["multi/**", "twin/*/*/predicted/**", "twin/*/*/residual/**",
-                       "twin/*/*/health"]
+DEFAULT_RECORD_KEYS = ["multi/**", "twin/*/*/output/**", "twin/*/*/health"]
 
 
 @dataclass

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19multi_twin/v2/batch.proto\x12\rmulti_twin.v2\"\xb3\x03\n\x0bSampleBatch\x12\'\n\x04kind\x18\x01 \x01(\x0e\x32\x19.multi_twin.v2.StreamKind\x12\x1a\n\rchannel_count\x18\x02 \x01(\x07H\x00\x88\x01\x01\x12\x19\n\x0csample_count\x18\x03 \x01(\x07H\x01\x88\x01\x01\x12\x1c\n\x0fsequence_number\x18\x04 \x01(\x07H\x02\x88\x01\x01\x12!\n\x14\x66irst_sample_time_ns\x18\x05 \x01(\x10H\x03\x88\x01\x01\x12\x1f\n\x12sample_interval_ns\x18\x06 \x01(\x10H\x04\x88\x01\x01\x12\x1c\n\x0fpublish_time_ns\x18\x07 \x01(\x10H\x05\x88\x01\x01\x12\x15\n\rsamples_f64le\x18\x08 \x01(\x0c\x12\x0e\n\x06stream\x18\n \x01(\t\x12\x12\n\x05\x63rc32\x18\x0b \x01(\x07H\x06\x88\x01\x01\x42\x10\n\x0e_channel_countB\x0f\n\r_sample_countB\x12\n\x10_sequence_numberB\x17\n\x15_first_sample_time_nsB\x15\n\x13_sample_interval_nsB\x12\n\x10_publish_time_nsB\x08\n\x06_crc32J\x04\x08\t\x10\n*\xcd\x01\n\nStreamKind\x12\x1b\n\x17STREAM_KIND_UNSPECIFIED\x10\x00\x12\x13\n\x0fSTREAM_KIND_IMU\x10\x01\x12\x1e\n\x1aSTREAM_KIND_ACTUATOR_STATE\x10\x02\x12 \n\x1cSTREAM_KIND_ACTUATOR_COMMAND\x10\x03\x12\x16\n\x12STREAM_KIND_TRAVEL\x10\x04\x12\x18\n\x14STREAM_KIND_RESIDUAL\x10\x05\x12\x19\n\x15STREAM_KIND_CAR_FRAME\x10\x06\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x19multi_twin/v2/batch.proto\x12\rmulti_twin.v2\"\xb3\x03\n\x0bSampleBatch\x12\'\n\x04kind\x18\x01 \x01(\x0e\x32\x19.multi_twin.v2.StreamKind\x12\x1a\n\rchannel_count\x18\x02 \x01(\x07H\x00\x88\x01\x01\x12\x19\n\x0csample_count\x18\x03 \x01(\x07H\x01\x88\x01\x01\x12\x1c\n\x0fsequence_number\x18\x04 \x01(\x07H\x02\x88\x01\x01\x12!\n\x14\x66irst_sample_time_ns\x18\x05 \x01(\x10H\x03\x88\x01\x01\x12\x1f\n\x12sample_interval_ns\x18\x06 \x01(\x10H\x04\x88\x01\x01\x12\x1c\n\x0fpublish_time_ns\x18\x07 \x01(\x10H\x05\x88\x01\x01\x12\x15\n\rsamples_f64le\x18\x08 \x01(\x0c\x12\x0e\n\x06stream\x18\n \x01(\t\x12\x12\n\x05\x63rc32\x18\x0b \x01(\x07H\x06\x88\x01\x01\x42\x10\n\x0e_channel_countB\x0f\n\r_sample_countB\x12\n\x10_sequence_numberB\x17\n\x15_first_sample_time_nsB\x15\n\x13_sample_interval_nsB\x12\n\x10_publish_time_nsB\x08\n\x06_crc32J\x04\x08\t\x10\n*\xea\x01\n\nStreamKind\x12\x1b\n\x17STREAM_KIND_UNSPECIFIED\x10\x00\x12\x13\n\x0fSTREAM_KIND_IMU\x10\x01\x12\x1e\n\x1aSTREAM_KIND_ACTUATOR_STATE\x10\x02\x12 \n\x1cSTREAM_KIND_ACTUATOR_COMMAND\x10\x03\x12\x16\n\x12STREAM_KIND_TRAVEL\x10\x04\x12\x18\n\x14STREAM_KIND_RESIDUAL\x10\x05\x12\x19\n\x15STREAM_KIND_CAR_FRAME\x10\x06\x12\x1b\n\x17STREAM_KIND_TWIN_OUTPUT\x10\x07\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -32,7 +32,7 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'multi_twin.v2.batch_pb2', _
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_STREAMKIND']._serialized_start=483
-  _globals['_STREAMKIND']._serialized_end=688
+  _globals['_STREAMKIND']._serialized_end=717
   _globals['_SAMPLEBATCH']._serialized_start=45
   _globals['_SAMPLEBATCH']._serialized_end=480
 # @@protoc_insertion_point(module_scope)
