@@ -58,6 +58,10 @@ DRAIN_MAX = 500  # batches taken from one channel in a round: no car starves the
 RING_CAPACITY = {"car": 4096, "selector": 100_000}  # batches: a car's 8 s, or many cars'
 POLL_BUSY_S = 0.0003  # the pause after a round that found nothing, while data flow
 POLL_IDLE_S = 0.01  # ... and once nothing has come for IDLE_AFTER_S
+# how long a stepped output may wait to be published with the next ones: a put right
+# after another costs a quarter of one after a car's step (zenoh's structures are still
+# in the cache, and its sending thread wakes once for the lot)
+OUTBOX_WAIT_S = 0.0005
 IDLE_AFTER_S = 0.5
 MAX_ROUTES = 100_000  # parsed sensor keys kept (20 000 cars' five streams)
 LATENCY_WINDOW = 2000  # outputs (20 s at 100 batches/s) behind the health's latency figures
@@ -118,6 +122,9 @@ class LiveTwin:
         self._inputs: dict[str, object] = {}  # key expression -> its subscriber
         self._inputs_lock = threading.Lock()
         self._polled: tuple = ()  # the subscribers the stepping thread polls
+        # outputs stepped and not published yet: (car, output, arrival of its newest batch)
+        self._outbox: list[tuple[CarRuntime, object, float]] = []
+        self._outbox_since = 0.0  # perf_counter time of the oldest in the outbox
         self.stop_event = threading.Event()
         self._stop_by = float("inf")  # perf_counter time the draining must end by
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
@@ -168,13 +175,18 @@ class LiveTwin:
     def take(self, key: str, payload: bytes, source: bytes | None, arrival_s: float) -> None:
         """A batch that arrived on ``key``: route it to its car and stream, then
         :meth:`handle` it."""
+        self._take(key, payload, source, arrival_s)
+        self._send_outputs()
+
+    def _take(self, key: str, payload: bytes, source: bytes | None, arrival_s: float) -> None:
+        """:meth:`take` with the output left in the outbox (:meth:`_send_outputs`)."""
         route = self._routes.get(key, False)
         if route is False:
             route = self._route(key)
         if route is None:
             return  # commands, abort and other keys are not the twin's input
         car_keys, stream = route
-        self.handle(car_keys, stream, key, payload, arrival_s, source)
+        self._handle(car_keys, stream, key, payload, arrival_s, source)
 
     def _route(self, key: str) -> tuple[CarKeys, str] | None:
         """The car and stream of a sensor key (None: not one of the twin's inputs), parsed
@@ -270,17 +282,25 @@ class LiveTwin:
                     break
                 taken += 1
                 try:
-                    self.take(str(sample.key_expr), sample.payload.to_bytes(),
-                              source_of(sample), time.perf_counter())
+                    self._take(str(sample.key_expr), sample.payload.to_bytes(),
+                               source_of(sample), time.perf_counter())
                 except Exception:  # never the end of the thread that steps every car
                     log.exception("the live twin's worker: a batch failed")
+                if self._outbox and time.perf_counter() - self._outbox_since > OUTBOX_WAIT_S:
+                    self._send_outputs()
+        self._send_outputs()
         return taken
 
     def handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
                arrival_s: float, source: bytes | None = None) -> None:
-        """Check one batch, add it to its car's twin and step the car over what that
-        releases (the worker thread's work for a queued batch; a caller may feed batches
-        by hand)."""
+        """Check one batch, add it to its car's twin, step the car over what that
+        releases and publish the output (the worker thread's work for a queued batch; a
+        caller may feed batches by hand)."""
+        self._handle(car_keys, stream, key, payload, arrival_s, source)
+        self._send_outputs()
+
+    def _handle(self, car_keys: CarKeys, stream: str, key: str, payload: bytes,
+                arrival_s: float, source: bytes | None = None) -> None:
         base = car_keys.base
         if self.follows is not None and not self.follows(base):
             return  # queued before the car went to another worker
@@ -344,19 +364,30 @@ class LiveTwin:
 
     def _outputs(self, rt: CarRuntime, arrival_s: float) -> None:
         """Step the car over what its aligner releases (one output at most: a step takes
-        every sample released) and publish it; the latency counts from ``arrival_s``,
-        the newest batch's arrival."""
-        base = rt.keys.base
-        faults.check("car_step", base)  # a no-op unless TWIN_FAULT_INJECT (tests)
+        every sample released) and put the output in the outbox; ``arrival_s`` is the
+        newest batch's arrival."""
+        faults.check("car_step", rt.keys.base)  # a no-op unless TWIN_FAULT_INJECT (tests)
         out = rt.twin.process()
         if out is None:
             return
-        rt.pub_output.publish(out.t0_ns, out.dt_ns, out.published)
-        rt.latencies_s.append(time.perf_counter() - arrival_s)
-        rt.processed_ns = out.t_end_ns
-        rt.outputs += 1
-        if self.on_output is not None:
-            self.on_output(base, out)
+        if not self._outbox:
+            self._outbox_since = time.perf_counter()
+        self._outbox.append((rt, out, arrival_s))
+
+    def _send_outputs(self) -> None:
+        """Publish the outbox's outputs, oldest first; the latency counts from the
+        arrival of the newest batch each needed to the publication."""
+        outbox, self._outbox = self._outbox, []
+        for rt, out, arrival_s in outbox:
+            try:
+                rt.pub_output.publish(out.t0_ns, out.dt_ns, out.published)
+                rt.latencies_s.append(time.perf_counter() - arrival_s)
+                rt.processed_ns = out.t_end_ns
+                rt.outputs += 1
+                if self.on_output is not None:
+                    self.on_output(rt.keys.base, out)
+            except Exception as exc:  # as a failed step: the car stops, the others go on
+                self._failed(rt, exc, "publishing")
 
     def drop(self, base: str) -> None:
         """Stop following car ``base`` (another worker took it): its subscription, twin
