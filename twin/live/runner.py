@@ -18,9 +18,10 @@ and a wake-up per batch, or a Python callback (zenoh runs each in a thread of it
 one per car in a sharded worker, each waiting for the interpreter lock), cost more than
 the twin itself. A channel that overflows (the twin fell :data:`RING_CAPACITY` batches
 behind) loses its oldest batches, which the stream guard counts and logs as a gap and
-the aligner bridges. Bad messages are counted and logged once per key and reason (see
-:mod:`twin.bus.stream`); gaps and stopped sensors are bridged by the aligner and
-reported, never fatal.
+the aligner bridges. The outputs of a round go out together (:data:`OUTBOX_WAIT_S`): a
+put right after another costs a quarter of one after a car's step. Bad messages are
+counted and logged once per key and reason (see :mod:`twin.bus.stream`); gaps and
+stopped sensors are bridged by the aligner and reported, never fatal.
 
 Each car's twin is supervised: an exception while building or stepping it (no static
 equilibrium for a new set, a bug) marks that car ``failed`` with the reason (its
