@@ -153,7 +153,7 @@ def residual_series(recorded: dict[str, list[wire.Batch]], key: str = OUTPUT
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Sample times (ns) and the residual (n, 6) of a car's twin output batches."""
     t, rows = series(recorded[key])
-    return t, rows[:, len(wire.KIND_BY_NAME["imu"].channels):]
+    return t, rows[:, wire.OUTPUT_RESIDUAL]
 
 
 def noise_only_scenario(tmp_path) -> Path:

@@ -186,3 +186,13 @@ def test_guard_counts_each_fault_once_logged(caplog):
     g.check(batch(9, 90_000_000)[:30])
     assert drops.as_dict()["multi/t/c/imu/cabin"]["malformed (truncated)"] == 2
     assert sum("truncated" in r.message for r in caplog.records) == 1
+
+
+def test_a_twin_output_holds_the_prediction_then_the_residual():
+    imu, residual = wire.KIND_BY_NAME["imu"], wire.KIND_BY_NAME["residual"]
+    out = wire.TWIN_OUTPUT
+    assert out.channels[wire.OUTPUT_PREDICTED] == tuple(f"predicted_{c}" for c in imu.channels)
+    assert out.channels[wire.OUTPUT_RESIDUAL] == tuple(
+        f"residual_{c}" for c in residual.channels)
+    assert out.units == imu.units + residual.units
+    assert wire.max_samples(out) == 6666 and wire.max_samples(wire.CAR_FRAME) == 3200

@@ -110,6 +110,9 @@ CAR_FRAME_STREAM = "frame"  # a car frame's stream name (over UDP, and the twin'
 # (STREAM_KIND_TWIN_OUTPUT): what a twin publishes per car and block
 TWIN_OUTPUT = _side_by_side(batch_pb2.STREAM_KIND_TWIN_OUTPUT, "twin_output",
                             {"predicted": "imu", "residual": "residual"}, _BY_NAME)
+# the columns of a twin output batch that hold the prediction, and the residual
+OUTPUT_PREDICTED = slice(0, len(_BY_NAME["imu"].channels))
+OUTPUT_RESIDUAL = slice(OUTPUT_PREDICTED.stop, len(TWIN_OUTPUT.channels))
 KINDS = {k.code: k for k in (*_ONE_STREAM_KINDS, CAR_FRAME, TWIN_OUTPUT)}
 KIND_BY_NAME = {k.name: k for k in KINDS.values()}
 # the kind of each stream a car's gateway may send, by stream name: the five sensor

@@ -123,9 +123,9 @@ class LiveTwin:
         self._inputs: dict[str, object] = {}  # key expression -> its subscriber
         self._inputs_lock = threading.Lock()
         self._polled: tuple = ()  # the subscribers the stepping thread polls
-        # outputs stepped and not published yet: (car, output, arrival of its newest batch)
-        self._outbox: list[tuple[CarRuntime, object, float]] = []
-        self._outbox_since = 0.0  # perf_counter time of the oldest in the outbox
+        # outputs stepped and not published yet, oldest first: (car, output, arrival of
+        # its newest batch, when it was stepped), perf_counter times
+        self._outbox: list[tuple[CarRuntime, object, float, float]] = []
         self.stop_event = threading.Event()
         self._stop_by = float("inf")  # perf_counter time the draining must end by
         self.worker = threading.Thread(target=self._work, name="twin-live", daemon=True)
@@ -287,7 +287,7 @@ class LiveTwin:
                                source_of(sample), time.perf_counter())
                 except Exception:  # never the end of the thread that steps every car
                     log.exception("the live twin's worker: a batch failed")
-                if self._outbox and time.perf_counter() - self._outbox_since > OUTBOX_WAIT_S:
+                if self._outbox and time.perf_counter() - self._outbox[0][3] > OUTBOX_WAIT_S:
                     self._send_outputs()
         self._send_outputs()
         return taken
@@ -371,15 +371,13 @@ class LiveTwin:
         out = rt.twin.process()
         if out is None:
             return
-        if not self._outbox:
-            self._outbox_since = time.perf_counter()
-        self._outbox.append((rt, out, arrival_s))
+        self._outbox.append((rt, out, arrival_s, time.perf_counter()))
 
     def _send_outputs(self) -> None:
         """Publish the outbox's outputs, oldest first; the latency counts from the
         arrival of the newest batch each needed to the publication."""
         outbox, self._outbox = self._outbox, []
-        for rt, out, arrival_s in outbox:
+        for rt, out, arrival_s, _ in outbox:
             try:
                 rt.pub_output.publish(out.t0_ns, out.dt_ns, out.published)
                 rt.latencies_s.append(time.perf_counter() - arrival_s)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.bus import wire
 from twin.bus.keys import CarKeys
 from twin.errors import InputError
 from twin.live.car import N_INPUTS, TwinOutput
@@ -263,7 +264,8 @@ class LiveHub:
         buf = self._buffer(car, dt_ns)
         t_s = np.concatenate([t0 + dt * np.arange(len(out)) for t0, dt, out in blocks]) * 1e-9
         outputs = np.concatenate([out for _, _, out in blocks])
-        predicted, residual = outputs[:, :6], outputs[:, 6:]
+        predicted = outputs[:, wire.OUTPUT_PREDICTED]
+        residual = outputs[:, wire.OUTPUT_RESIDUAL]
         buf.append_rows(t_s, predicted, residual, predicted + residual)
         buf.remote = True
 
